@@ -11,7 +11,7 @@ import numpy as np
 
 from ._validate import as_points, as_positive, broadcast_batch, check_sensor_count
 
-__all__ = ["bearings", "ranges", "uaa", "unit_vectors", "validate_geometry"]
+__all__ = ["bearings", "covariance_ellipse", "ranges", "uaa", "unit_vectors", "validate_geometry"]
 
 
 def validate_geometry(
@@ -87,3 +87,50 @@ def uaa(M: int, r: float, *, theta0: float = 0.0, center: object = (0.0, 0.0)) -
         raise ValueError(f"center must be one point, shape (2,); got shape {c.shape}")
     phi = theta0 + 2.0 * np.pi * np.arange(M) / M
     return c + r * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+
+
+#: Chi-square quantile with 2 degrees of freedom for 95% probability: ``-2 ln 0.05``.
+CHI2_2DOF_95 = float(-2.0 * np.log(0.05))
+
+
+def covariance_ellipse(mean: object, cov: object, *, k2: float = CHI2_2DOF_95, n: int = 48) -> np.ndarray:
+    """Closed outlines ``{m + L v : |v| = sqrt(k2)}`` of Gaussian confidence ellipses, ``L L^T = cov``.
+
+    The region ``(x - m)^T C^-1 (x - m) <= k2`` holds probability ``1 - exp(-k2 / 2)`` of a 2-D
+    Gaussian (the default ``k2`` = 5.991: 95%). Uses the symmetric eigendecomposition, so a
+    covariance that is only positive semi-definite gives a degenerate (flat) ellipse.
+
+    Parameters
+    ----------
+    mean : array (..., 2)
+    cov : array (..., 2, 2)
+        Symmetric positive semi-definite.
+    k2 : float
+        Squared Mahalanobis radius, > 0.
+    n : int
+        Points per outline (>= 3); the first point is repeated at the end to close it.
+
+    Returns
+    -------
+    array (..., n + 1, 2)
+        NaN for a batch entry whose mean or covariance is not finite.
+    """
+    m = np.asarray(mean, dtype=float)
+    C = np.asarray(cov, dtype=float)
+    if m.shape[-1:] != (2,) or C.shape[-2:] != (2, 2) or C.shape[:-2] != m.shape[:-1]:
+        msg = f"mean must be (..., 2) and cov (..., 2, 2) with the same batch shape; got {m.shape}, {C.shape}"
+        raise ValueError(msg)
+    if not (isinstance(k2, (int, float)) and np.isfinite(k2) and k2 > 0):
+        raise ValueError(f"k2 must be a finite number > 0; got {k2!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 3:
+        raise ValueError(f"n must be an integer >= 3; got {n!r}")
+    ok = np.isfinite(m).all(axis=-1) & np.isfinite(C).all(axis=(-2, -1))
+    Cs = np.where(ok[..., None, None], 0.5 * (C + np.swapaxes(C, -1, -2)), np.eye(2))
+    w, V = np.linalg.eigh(Cs)
+    axes = V * np.sqrt(np.clip(w, 0.0, None) * k2)[..., None, :]  # columns: semi-axes
+    phi = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    circle = np.stack([np.cos(phi), np.sin(phi)], axis=-1)  # (n + 1, 2)
+    circle[-1] = circle[0]  # closed exactly (sin 2 pi is not 0 in floating point)
+    out = m[..., None, :] + np.einsum("...ij,pj->...pi", axes, circle)
+    out[~ok] = np.nan
+    return out

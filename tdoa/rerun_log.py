@@ -8,8 +8,9 @@ Timelines: ``step`` (sequence, the paper's k = 1..n) and ``sim_time`` (duration,
 ``t = (k - 1) T`` [s]). Every series is sent whole with ``send_columns``; styling
 (``SeriesLines`` names and colours, point colours and sizes) is logged once, static.
 
-Entity paths (``P`` a policy name, ``i`` = 0..M-1 a UAV; the map and the per-run series
-are those of the representative run of each policy):
+Entity paths (``P`` a series: the policy name, or ``policy_M{M}`` when the frame holds
+several swarm sizes; ``i`` = 0..M-1 a UAV; the map and the per-run series are those of
+the representative run of each series):
 
 =======================  ==================  ==============================================
 path                     archetype           content
@@ -18,7 +19,10 @@ path                     archetype           content
 ``map/P/uav/i``          Points2D            waypoint x_i(k) of UAV i [m]
 ``map/P/trail/i``        LineStrips2D        path of UAV i up to step k [m]
 ``map/P/emitter``        Points2D            true emitter x_t(k) [m]
+``map/P/emitter_trail``  LineStrips2D        path of the emitter up to step k [m]
 ``map/P/ekf``            Points2D            EKF estimate x_hat(k) [m] (steps with a track)
+``map/P/ekf_cov``        LineStrips2D        95% ellipse of the EKF covariance P(k) around
+                                             x_hat(k) (chi-square 2 dof, 5.991) [m]
 ``map/P/fix``            Points2D            SDP fix [m] (steps with a fix)
 ``bearing/P/uav{i}``     Scalars             theta_i(k) [deg], bearing of the emitter seen
                                              from UAV i, unwrapped over time
@@ -27,6 +31,7 @@ path                     archetype           content
 ``P_trace/P``            Scalars             tr P of the EKF [m^2]
 ``margin/P/g1`` .. g4    Scalars             constraint margins of eq (53)-(56) [m]
 ``rmse/P``               Scalars             sqrt(mean over runs of err^2) [m], all runs
+``rmse_log10/P``         Scalars             log10 of the same (the RMSE spans 4 decades)
 =======================  ==================  ==============================================
 
 Non-finite values (no track yet, a singular FIM, a constraint not in force) are not
@@ -45,15 +50,26 @@ import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .geometry import bearings
+from .geometry import bearings, covariance_ellipse
 
-__all__ = ["log_study", "rmse_per_step", "study_blueprint", "open_file_recording", "close_file_recording"]
+__all__ = [
+    "close_file_recording",
+    "efficiency_blueprint",
+    "log_efficiency",
+    "log_study",
+    "open_file_recording",
+    "rmse_per_step",
+    "series_names",
+    "study_blueprint",
+]
 
 #: One colour per policy (RGB), in the order the policies appear in the frame.
 POLICY_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189))
 #: One colour per UAV (RGB).
 UAV_COLORS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240))
 EMITTER_COLOR = (0, 0, 0)
+#: Points per covariance ellipse outline.
+ELLIPSE_POINTS = 48
 EKF_COLOR = (255, 0, 255)
 FIX_COLOR = (128, 128, 128)
 
@@ -62,32 +78,39 @@ def _color(table: Sequence[tuple[int, int, int]], i: int) -> tuple[int, int, int
     return table[i % len(table)]
 
 
-def _policies(df: pd.DataFrame) -> list[str]:
-    """Policy names in order of first appearance."""
-    return list(dict.fromkeys(df["policy"].tolist()))
-
-
 def _n_uavs(df: pd.DataFrame) -> int:
+    """UAVs with a finite position column ``x_uav{i}`` in ``df``."""
     i = 0
-    while f"x_uav{i}" in df.columns:
+    while f"x_uav{i}" in df.columns and np.isfinite(df[f"x_uav{i}"].to_numpy(dtype=float)).any():
         i += 1
     return i
 
 
-def rmse_per_step(df: pd.DataFrame) -> pd.DataFrame:
-    """RMSE over runs per (policy, step): ``sqrt(mean of err^2)`` over the runs with a finite ``err``.
+def series_names(df: pd.DataFrame) -> pd.Series:
+    """The series each row belongs to: its policy, or ``policy_M{M}`` when ``df`` holds several M."""
+    if "M" in df.columns and df["M"].nunique() > 1:
+        return df["policy"].astype(str) + "_M" + df["M"].astype(int).astype(str)
+    return df["policy"].astype(str)
 
-    Returns a frame with columns ``policy, step, t, rmse, n`` (``n`` the runs counted;
-    ``rmse`` is NaN where ``n = 0``), policies in order of appearance, steps ascending.
+
+def rmse_per_step(df: pd.DataFrame) -> pd.DataFrame:
+    """RMSE over runs per (series, step): ``sqrt(mean of err^2)`` over the runs with a finite ``err``.
+
+    Returns a frame with columns ``series, policy, M, step, t, rmse, n`` (``series`` as
+    :func:`series_names`, ``n`` the runs counted; ``rmse`` is NaN where ``n = 0``), series in
+    order of appearance, steps ascending.
     """
     sq = df["err"].to_numpy(dtype=float) ** 2
-    frame = pd.DataFrame({"policy": df["policy"], "step": df["step"], "t": df["t"], "sq": sq})
-    g = frame.groupby(["policy", "step"], sort=False)
-    out = g.agg(t=("t", "first"), mse=("sq", "mean"), n=("sq", "count")).reset_index()
+    series = series_names(df)
+    M = df["M"] if "M" in df.columns else pd.Series(-1, index=df.index)
+    frame = pd.DataFrame({"series": series, "policy": df["policy"], "M": M, "step": df["step"], "t": df["t"], "sq": sq})
+    g = frame.groupby(["series", "step"], sort=False)
+    out = g.agg(policy=("policy", "first"), M=("M", "first"), t=("t", "first"), mse=("sq", "mean"), n=("sq", "count"))
+    out = out.reset_index()
     out["rmse"] = np.sqrt(out.pop("mse"))
-    order = {p: k for k, p in enumerate(_policies(df))}
-    out = out.sort_values(["policy", "step"], key=lambda s: s.map(order) if s.name == "policy" else s)
-    return out[["policy", "step", "t", "rmse", "n"]].reset_index(drop=True)
+    order = {p: k for k, p in enumerate(dict.fromkeys(series.tolist()))}
+    out = out.sort_values(["series", "step"], key=lambda s: s.map(order) if s.name == "series" else s)
+    return out[["series", "policy", "M", "step", "t", "rmse", "n"]].reset_index(drop=True)
 
 
 def _index(step: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:
@@ -111,6 +134,16 @@ def _points(rec, path: str, step, t, xy, *, color, radius: float, label: str) ->
         rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.Points2D.columns(positions=xy[ok]))
 
 
+def _trail(rec, path: str, step, t, xy, *, color) -> None:
+    """The path of one point up to each step (finite rows only), styling static."""
+    rec.log(path, rr.LineStrips2D.from_fields(colors=color, radii=rr.Radius.ui_points(1.0)), static=True)
+    ok = np.isfinite(xy).all(axis=1)
+    if ok.any():
+        pts = xy[ok]
+        strips = [pts[: k + 1] for k in range(len(pts))]
+        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.LineStrips2D.columns(strips=strips))
+
+
 def _log_run(rec, run: pd.DataFrame, policy: str, M: int, color) -> None:
     """The representative run of one policy: map entities and per-run series."""
     run = run.sort_values("step")
@@ -118,16 +151,22 @@ def _log_run(rec, run: pd.DataFrame, policy: str, M: int, color) -> None:
     t = run["t"].to_numpy(dtype=float)
     uav = np.stack([run[[f"x_uav{i}", f"y_uav{i}"]].to_numpy(dtype=float) for i in range(M)], axis=1)  # (n, M, 2)
     truth = run[["x_true", "y_true"]].to_numpy(dtype=float)
+    _trail(rec, f"map/{policy}/emitter_trail", step, t, truth, color=EMITTER_COLOR)
     for i in range(M):
         c = _color(UAV_COLORS, i)
         _points(rec, f"map/{policy}/uav/{i}", step, t, uav[:, i], color=c, radius=5.0, label=f"UAV {i}")
-        path = f"map/{policy}/trail/{i}"
-        rec.log(path, rr.LineStrips2D.from_fields(colors=c, radii=rr.Radius.ui_points(1.0)), static=True)
-        strips = [uav[: k + 1, i] for k in range(len(step))]
-        rec.send_columns(path, indexes=_index(step, t), columns=rr.LineStrips2D.columns(strips=strips))
+        _trail(rec, f"map/{policy}/trail/{i}", step, t, uav[:, i], color=c)
     _points(rec, f"map/{policy}/emitter", step, t, truth, color=EMITTER_COLOR, radius=6.0, label="emitter")
     ekf = run[["x_hat", "y_hat"]].to_numpy(dtype=float)
     _points(rec, f"map/{policy}/ekf", step, t, ekf, color=EKF_COLOR, radius=4.0, label="EKF")
+    cov = run[["P_xx", "P_xy", "P_xy", "P_yy"]].to_numpy(dtype=float).reshape(-1, 2, 2)
+    ellipse = covariance_ellipse(ekf, cov, n=ELLIPSE_POINTS)
+    ok = np.isfinite(ellipse).all(axis=(1, 2))
+    path = f"map/{policy}/ekf_cov"
+    rec.log(path, rr.LineStrips2D.from_fields(colors=EKF_COLOR, radii=rr.Radius.ui_points(1.0)), static=True)
+    if ok.any():
+        strips = rr.LineStrips2D.columns(strips=list(ellipse[ok]))
+        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=strips)
     fix = run[["x_fix", "y_fix"]].to_numpy(dtype=float)
     _points(rec, f"map/{policy}/fix", step, t, fix, color=FIX_COLOR, radius=2.5, label="fix")
 
@@ -168,7 +207,7 @@ def log_study(
     description_md
         Markdown shown in the description panel.
     representative_run
-        The run shown on the map and in the per-run series, for every policy.
+        The run shown on the map and in the per-run series, for every series.
     """
     required = {"policy", "run", "step", "t", "err", "x_true", "y_true", "x_uav0", "y_uav0"}
     missing = sorted(required - set(df.columns))
@@ -181,23 +220,32 @@ def log_study(
     if config is not None:
         text += "\n\n## Scenario (config.json)\n\n```json\n" + json.dumps(config, indent=2, sort_keys=True) + "\n```\n"
     rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-    M = _n_uavs(df)
     rmse = rmse_per_step(df)
-    for k, policy in enumerate(_policies(df)):
+    series = series_names(df)
+    for k, name in enumerate(dict.fromkeys(series.tolist())):
         color = _color(POLICY_COLORS, k)
-        sel = df[(df["policy"] == policy) & (df["run"] == representative_run)]
-        _log_run(rec, sel, policy, M, color)
-        r = rmse[rmse["policy"] == policy]
-        step = r["step"].to_numpy(dtype=np.int64)
-        _series(rec, f"rmse/{policy}", step, r["t"].to_numpy(dtype=float), r["rmse"], name=policy, color=color)
+        rows = df[series == name]
+        M = int(rows["M"].iloc[0]) if "M" in rows.columns else _n_uavs(rows)
+        _log_run(rec, rows[rows["run"] == representative_run], name, M, color)
+        r = rmse[rmse["series"] == name]
+        step, t, value = r["step"].to_numpy(dtype=np.int64), r["t"].to_numpy(dtype=float), r["rmse"].to_numpy()
+        _series(rec, f"rmse/{name}", step, t, value, name=name, color=color)
+        with np.errstate(divide="ignore"):
+            _series(rec, f"rmse_log10/{name}", step, t, np.log10(value), name=f"log10 {name}", color=color)
 
 
 def study_blueprint(policies: Sequence[str]) -> rrb.Blueprint:
-    """Default layout: a 2-D map per policy and the description; RMSE, bearings, eigenvalues and bounds plots."""
+    """Default layout: a 2-D map per series and the description; RMSE, bearings, eigenvalues and bounds plots.
+
+    ``policies`` are the series names (:func:`series_names`), in display order.
+    """
     maps = [rrb.Spatial2DView(origin=f"map/{p}", name=f"map: {p} (run shown)") for p in policies]
     left = rrb.Vertical(rrb.Horizontal(*maps), rrb.TextDocumentView(origin="description", name="description"))
     right = rrb.Vertical(
-        rrb.TimeSeriesView(origin="rmse", name="RMSE over runs [m]"),
+        rrb.Tabs(
+            rrb.TimeSeriesView(origin="rmse_log10", name="log10 RMSE over runs [m]"),
+            rrb.TimeSeriesView(origin="rmse", name="RMSE over runs [m]"),
+        ),
         rrb.TimeSeriesView(origin="bearing", name="bearings θ_i [deg]"),
         rrb.Tabs(
             rrb.TimeSeriesView(origin="fim_eig", name="FIM eigenvalues [1/m²]"),
@@ -232,3 +280,52 @@ def close_file_recording(rec: rr.RecordingStream, path: str | os.PathLike) -> Pa
     rec.disconnect()
     os.replace(path.with_name(f".{path.name}.tmp"), path)
     return path
+
+
+_EFFICIENCY_SERIES = (("efficiency", "efficiency_ratio"), ("efficiency_j1", "efficiency_ratio_j1"), ("rmse", "rmse"))
+
+
+def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md: str) -> None:
+    """Log the frame of :func:`tdoa.estimators.estimator_efficiency` (RMSE / sqrt(tr CRLB) against sigma0).
+
+    Timeline ``sigma0_mm`` (sequence): sigma0 in millimetres, so the x axis is sigma0.
+    Paths ``efficiency/{geometry}/{estimator}`` (RMSE / sqrt(tr CRLB), J1 + J2) and
+    ``efficiency_j1/{geometry}/{estimator}`` (against the J1-only bound), ``rmse/{geometry}/{estimator}``
+    and ``rmse/{geometry}/crlb`` [m]; ``description`` (markdown).
+    """
+    required = {"geometry", "sigma0", "estimator", "rmse", "crlb_rmse", "efficiency_ratio", "efficiency_ratio_j1"}
+    missing = sorted(required - set(df.columns))
+    if missing:
+        raise ValueError(f"df must be an estimator_efficiency frame; missing columns {missing}")
+    rec.log("description", rr.TextDocument(description_md, media_type=rr.MediaType.MARKDOWN), static=True)
+    for geometry, g in df.groupby("geometry", sort=False):
+        for k, (estimator, e) in enumerate(g.groupby("estimator", sort=False)):
+            e = e.sort_values("sigma0")
+            sigma_mm = np.rint(e["sigma0"].to_numpy(dtype=float) * 1e3).astype(np.int64)
+            color = _color(POLICY_COLORS, k)
+            for root, column in _EFFICIENCY_SERIES:
+                path = f"{root}/{geometry}/{estimator}"
+                rec.log(path, rr.SeriesLines(names=estimator, colors=color), static=True)
+                values = e[column].to_numpy(dtype=float)
+                ok = np.isfinite(values)
+                if ok.any():
+                    idx = [rr.TimeColumn("sigma0_mm", sequence=sigma_mm[ok])]
+                    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values[ok]))
+        c = g.drop_duplicates("sigma0").sort_values("sigma0")
+        path = f"rmse/{geometry}/crlb"
+        rec.log(path, rr.SeriesLines(names="sqrt tr CRLB", colors=EMITTER_COLOR), static=True)
+        idx = [rr.TimeColumn("sigma0_mm", sequence=np.rint(c["sigma0"].to_numpy() * 1e3).astype(np.int64))]
+        rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=c["crlb_rmse"].to_numpy(dtype=float)))
+
+
+def efficiency_blueprint(geometries: Sequence[str]) -> rrb.Blueprint:
+    """Default layout of :func:`log_efficiency`: per geometry, the efficiency ratio and the RMSE against sigma0."""
+    views = []
+    for g in geometries:
+        views.append(rrb.TimeSeriesView(origin=f"efficiency/{g}", name=f"{g}: RMSE / sqrt(tr CRLB)"))
+        views.append(rrb.TimeSeriesView(origin=f"rmse/{g}", name=f"{g}: RMSE and sqrt(tr CRLB) [m]"))
+    grid = rrb.Grid(*views)
+    return rrb.Blueprint(
+        rrb.Horizontal(grid, rrb.TextDocumentView(origin="description", name="description"), column_shares=[3, 1]),
+        rrb.TimePanel(timeline="sigma0_mm"),
+    )

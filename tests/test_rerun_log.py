@@ -43,8 +43,10 @@ def test_study_folder_layout(smoke_runs):
     man = json.loads((folder / "manifest.json").read_text())
     assert (man["seed"], man["runs"], man["steps"]) == (3, _cli.SMOKE_RUNS, _cli.SMOKE_STEPS)
     config = json.loads((folder / "config.json").read_text())
-    assert config["noise"]["type"] == "ConstantNoise"
-    assert config["planner"]["constraints"] == []
+    assert config["study"] == "angle_rule" and set(config["scenarios"]) == {"default"}
+    assert config["scenarios"]["default"]["noise"]["type"] == "ConstantNoise"
+    assert config["scenarios"]["default"]["planner"]["constraints"] == []
+    assert config["policies"] == {p: {"policy": p, "scenarios": ["default"]} for p in angle_rule.POLICIES}
     df = pd.read_parquet(folder / "results.parquet")
     assert set(df["policy"]) == set(angle_rule.POLICIES)
     assert len(df) == len(angle_rule.POLICIES) * _cli.SMOKE_RUNS * _cli.SMOKE_STEPS
@@ -58,9 +60,10 @@ def test_entity_paths_and_timelines(smoke_runs):
     expected = {"/description"}
     for p in angle_rule.POLICIES:
         expected |= {f"/map/{p}/uav/{i}" for i in range(M)} | {f"/map/{p}/trail/{i}" for i in range(M)}
-        expected |= {f"/map/{p}/{e}" for e in ("emitter", "ekf", "fix")}
+        expected |= {f"/map/{p}/{e}" for e in ("emitter", "emitter_trail", "ekf", "ekf_cov", "fix")}
         expected |= {f"/bearing/{p}/uav{i}" for i in range(M)}
         expected |= {f"/fim_eig/{p}/min", f"/fim_eig/{p}/max", f"/crlb_trace/{p}", f"/P_trace/{p}", f"/rmse/{p}"}
+        expected |= {f"/rmse_log10/{p}"}
         expected |= {f"/margin/{p}/g{g}" for g in range(1, 5)}
     assert expected <= paths, sorted(expected - paths)
 
