@@ -18,18 +18,31 @@ from __future__ import annotations
 import argparse
 import time
 import uuid
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import pandas as pd
 import rerun as rr
 
 from tdoa.io import manifest, save_results
-from tdoa.rerun_log import close_file_recording, log_study, open_file_recording, study_blueprint
+from tdoa.rerun_log import close_file_recording, log_study, open_file_recording, series_names, study_blueprint
 from tdoa.scenario import Scenario, scenario_to_dict
 from tdoa.simulate import run_monte_carlo
 
-__all__ = ["SMOKE_RUNS", "SMOKE_STEPS", "StudyArgs", "build_parser", "parse_args", "run_study", "recording_id"]
+__all__ = [
+    "SMOKE_RUNS",
+    "SMOKE_STEPS",
+    "Arm",
+    "StudyArgs",
+    "build_parser",
+    "parse_args",
+    "record",
+    "recording_id",
+    "run_arms",
+    "run_study",
+    "write_recording",
+]
 
 #: ``--smoke``: a tiny run that exercises the whole pipeline.
 SMOKE_RUNS = 2
@@ -118,46 +131,110 @@ def _wants_live(ns: argparse.Namespace) -> bool:
     return bool(ns.stdout or ns.serve or ns.connect or ns.save is not None or not ns.headless)
 
 
+@dataclass(frozen=True)
+class Arm:
+    """One scenario and the policies run on it.
+
+    ``rename`` maps a policy name to the name it gets in the results (the J1-only ablation
+    runs ``planned`` on a scenario whose planner drops J2, saved as ``planned_j1``). Every
+    arm draws run r from the r-th child of ``SeedSequence(seed)``: common random numbers.
+    """
+
+    label: str
+    scenario: Scenario
+    policies: tuple[str, ...]
+    rename: Mapping[str, str] = field(default_factory=dict)
+
+
+def run_arms(study: str, arms: Sequence[Arm], args: StudyArgs, *, progress: bool) -> tuple[pd.DataFrame, dict, float]:
+    """Monte Carlo of every arm; the concatenated frame, the ``config.json`` content and the wall time [s]."""
+    labels = [arm.label for arm in arms]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"arm labels must be unique; got {labels}")
+    t0 = time.perf_counter()
+    frames, scenarios = [], {}
+    for arm in arms:
+        scenario = replace(arm.scenario, n_steps=args.steps)
+        df = run_monte_carlo(
+            scenario,
+            arm.policies,
+            n_runs=args.runs,
+            seed=args.seed,
+            executor=args.executor,
+            progress=progress,
+            study=study,
+        )
+        df["policy"] = df["policy"].map(lambda p, arm=arm: arm.rename.get(p, p))
+        frames.append(df)
+        scenarios[arm.label] = scenario_to_dict(scenario)
+    wall = time.perf_counter() - t0
+    df = pd.concat(frames, ignore_index=True)
+    config = {"study": study, "scenarios": scenarios, "policies": _policy_table(arms)}
+    return df, config, wall
+
+
+def _policy_table(arms: Sequence[Arm]) -> dict:
+    """Result policy name -> the policy class name and the arms (scenario labels) it ran on."""
+    table: dict[str, dict] = {}
+    for arm in arms:
+        for p in arm.policies:
+            entry = table.setdefault(arm.rename.get(p, p), {"policy": p, "scenarios": []})
+            entry["scenarios"].append(arm.label)
+    return table
+
+
 def run_study(
     study: str,
-    scenario: Scenario,
-    policies: Sequence[str],
-    args: StudyArgs,
+    arms: Scenario | Sequence[Arm],
+    policies: Sequence[str] = (),
+    args: StudyArgs | None = None,
     *,
     description_md: str,
     progress: bool = True,
 ) -> Path:
-    """Run, save and record one study into ``args.out / study``; returns that folder."""
-    scenario = replace(scenario, n_steps=args.steps)
-    t0 = time.perf_counter()
-    df = run_monte_carlo(
-        scenario,
-        tuple(policies),
-        n_runs=args.runs,
-        seed=args.seed,
-        executor=args.executor,
-        progress=progress,
-        study=study,
-    )
-    wall = time.perf_counter() - t0
-    config = scenario_to_dict(scenario)
+    """Run, save and record one study into ``args.out / study``; returns that folder.
+
+    ``arms`` is a sequence of :class:`Arm`, or one scenario run with ``policies``. The
+    results are saved (atomically, :mod:`tdoa.io`) before the recording is written, so a
+    failure while recording loses no simulation.
+    """
+    if args is None:
+        raise ValueError("args must be the StudyArgs from parse_args")
+    if isinstance(arms, Scenario):
+        arms = [Arm("default", arms, tuple(policies))]
+    df, config, wall = run_arms(study, arms, args, progress=progress)
     folder = args.out / study
     meta = manifest(seed=args.seed, wall_time_s=wall, study=study, runs=args.runs, steps=args.steps, smoke=args.smoke)
     save_results(folder, df, config, meta)
+    write_recording(study, df, config, args, description_md=description_md)
+    return folder
 
-    names = list(dict.fromkeys(df["policy"].tolist()))
-    blueprint = study_blueprint(names)
+
+def write_recording(study: str, df: pd.DataFrame, config: dict, args: StudyArgs, *, description_md: str) -> Path:
+    """``args.out/study/study.rrd`` of a Monte Carlo results frame (and the live copy Rerun's arguments ask for)."""
+    names = list(dict.fromkeys(series_names(df).tolist()))
+    return record(
+        study, args, study_blueprint(names), lambda rec: log_study(rec, df, config, description_md=description_md)
+    )
+
+
+def record(study: str, args: StudyArgs, blueprint, log: Callable[[rr.RecordingStream], None]) -> Path:
+    """Write ``args.out/study/study.rrd`` by calling ``log(rec)``, then the live copy if Rerun's arguments ask.
+
+    The file recording has a recording id fixed by the study and its options, no
+    ``log_time`` and no recording properties, so equal inputs give equal files.
+    """
     rec_id = recording_id(study, args)
     app_id = f"tdoa_{study}"
-    rrd = folder / f"{study}.rrd"
+    rrd = args.out / study / f"{study}.rrd"
     rec = open_file_recording(app_id, rec_id, rrd, blueprint)
-    log_study(rec, df, config, description_md=description_md)
+    log(rec)
     close_file_recording(rec, rrd)
 
     if _wants_live(args.rerun):
         live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
         live.set_log_time_enabled(False)
-        log_study(live, df, config, description_md=description_md)
+        log(live)
         live.flush()
         rr.script_teardown(args.rerun)
-    return folder
+    return rrd

@@ -1,9 +1,19 @@
-"""The ``tdoa`` command line."""
+"""The ``tdoa`` command line: ``crlb``, ``study``, ``reproduce``, ``view`` and ``report``.
+
+``tdoa study NAME [options]`` runs one study of :data:`studies.STUDIES` (its options are
+the study's own: ``tdoa study angle_rule --help``); ``tdoa reproduce [--quick]`` runs every
+study, then builds the report; ``tdoa view NAME`` opens a study's recording in the Rerun
+viewer. The study modules (and with them rerun) are imported only by those commands.
+"""
 
 from __future__ import annotations
 
 import argparse
+import shutil
+import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
@@ -37,15 +47,116 @@ def _cmd_crlb(args: argparse.Namespace) -> int:
     return 0
 
 
+def _studies():
+    import studies
+
+    return studies
+
+
+def _cmd_study(args: argparse.Namespace) -> int:
+    """Run one study with its own options."""
+    return int(_studies().load(args.name).main(args.options) or 0)
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    """Every study (full scale, or ``--smoke`` with ``--quick``), then the report."""
+    st = _studies()
+    names = list(st.STUDIES)
+    options = ["--headless", "--out", str(args.out), "--seed", str(args.seed)] + (["--smoke"] if args.quick else [])
+    walls = {}
+    for name in names:
+        print(f"tdoa reproduce: {name} ({st.STUDIES[name][0]})", flush=True)
+        t0 = time.perf_counter()
+        code = int(st.load(name).main(options) or 0)
+        walls[name] = time.perf_counter() - t0
+        if code:
+            msg = f"tdoa reproduce: study {name} failed (exit {code}); the studies before it are saved"
+            print(msg, file=sys.stderr)
+            return code
+    for name, wall in walls.items():
+        print(f"  {name:<22} {wall:7.1f} s")
+    if args.no_report:
+        return 0
+    from .report import build_report
+
+    path = build_report(args.out, args.report_out, bench_json=args.bench)
+    print(f"tdoa reproduce: report {path}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    """Build the report from saved results."""
+    from .report import build_report
+
+    path = build_report(args.results, args.out, bench_json=args.bench)
+    print(f"tdoa report: wrote {path}")
+    return 0
+
+
+def _rerun_cli() -> str | None:
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.exists() else shutil.which("rerun")
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    """Open ``OUT/NAME/NAME.rrd`` in the Rerun viewer."""
+    if args.name not in _studies().STUDIES:
+        raise ValueError(f"study must be one of {list(_studies().STUDIES)}; got {args.name!r}")
+    rrd = Path(args.out) / args.name / f"{args.name}.rrd"
+    if not rrd.is_file():
+        raise ValueError(f"no recording at {rrd}; run `tdoa study {args.name}` first (or pass --out)")
+    cli = _rerun_cli()
+    if cli is None:
+        raise ValueError("the rerun viewer is not installed (pip install rerun-sdk)")
+    if args.print_only:
+        print(f"{cli} {rrd}")
+        return 0
+    return subprocess.call([cli, str(rrd)])
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``tdoa`` command."""
-    parser = argparse.ArgumentParser(prog="tdoa", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="tdoa", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("crlb", help="print the CRLB of the paper's Table 1 geometry")
     p.add_argument("--sigma0", type=float, default=10.0, help="range std. dev. [m] at r <= r0 (default 10)")
     p.add_argument("--r0", type=float, default=TABLE1_R_L, help="noise knee r0 [m] (default 1000)")
     p.add_argument("--snr0-db", type=float, default=30.0, help="SNR0 [dB] (default 30)")
     p.set_defaults(func=_cmd_crlb)
+
+    p = sub.add_parser(
+        "study",
+        help="run one study (tdoa study NAME --help for its options)",
+        description="Run one study. Studies: angle_rule, distance_rule, swarm_size, dynamic_emitter, "
+        "static_geometry, estimator_efficiency. Options after NAME go to the study "
+        "(--runs, --steps, --seed, --out, --smoke, --executor, and Rerun's --headless/--connect/--save/...).",
+    )
+    p.add_argument("name", help="study name")
+    p.add_argument("options", nargs=argparse.REMAINDER, help="the study's own options")
+    p.set_defaults(func=_cmd_study)
+
+    p = sub.add_parser("reproduce", help="run every study, then build the report")
+    p.add_argument("--quick", action="store_true", help="smoke-sized studies (seconds, not minutes)")
+    p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--report-out", type=Path, default=Path("reports/out"), help="report folder (default reports/out)")
+    p.add_argument("--bench", type=Path, default=None, help="pytest-benchmark JSON for the performance table")
+    p.add_argument("--no-report", action="store_true", help="run the studies only")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("report", help="build the report from saved results")
+    p.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
+    p.add_argument("--out", type=Path, default=Path("reports/out"), help="report folder (default reports/out)")
+    p.add_argument("--bench", type=Path, default=None, help="pytest-benchmark JSON for the performance table")
+    p.set_defaults(func=_cmd_report)
+
+    p = sub.add_parser("view", help="open a study's recording in the Rerun viewer")
+    p.add_argument("name", help="study name")
+    p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
+    p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
+    p.set_defaults(func=_cmd_view)
     return parser
 
 

@@ -1,0 +1,76 @@
+"""§5.2, Fig 5: the distance rule with the angle rule. Distance-dependent noise, all constraints.
+
+Range noise grows with the UAV-emitter distance (eq 5-6), so the planner trades angular
+spread (Theorem 3) against closing in (Theorem 2, true for J1), inside the range,
+communication and collision limits of eq (53)-(56). Three policies on common random
+numbers: the CRLB-driven planner with the paper's objective J1 + J2 (``planned``), the same
+planner with the J1-only objective (``planned_j1``: the ablation; J2 is range information an
+estimator using only the TDOA values cannot exploit, MATH.md), and the straight-line
+baseline (``straight``).
+
+Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
+``distance_rule.rrd``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Sequence
+
+from tdoa.scenario import Scenario, paper_scenario
+
+from ._cli import Arm, build_parser, parse_args, run_study
+
+STUDY = "distance_rule"
+POLICIES = ("planned", "straight", "planned_j1")
+RUNS = 50
+STEPS = 150
+
+DESCRIPTION = """# Distance rule and angle rule (paper §5.2, Fig 5)
+
+**Setup.** M = 4 UAVs from the paper's Table 1 start, static emitter at the origin,
+distance-dependent range noise (σ0 = 10 m at r ≤ r0 = 1 km, SNR0 = 30 dB, eq 6), every
+constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 m,
+c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
+`planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l);
+{runs} Monte Carlo runs × {steps} steps, seed {seed}.
+
+**What to look at.**
+- *map*: run 0 of each policy — UAV trails, the true emitter (black), the EKF estimate
+  (magenta) with its 95% covariance ellipse, the SDP fix (grey). The paper: UAVs first
+  spread in angle, then close in; UAV1 starts to orbit the emitter on R_l at about t = 63 s.
+- *bearings θ_i*: Fig 5b.
+- *RMSE over runs* (log10 and linear tabs): Fig 5c — planned below straight-line; the
+  ablation shows what the J2 term of the objective does to the path and the error.
+- *margins*: g1..g4 of eq (53)-(56) against the estimate; negative means violated.
+"""
+
+
+def scenario() -> Scenario:
+    """§5.2: the Table 1 scenario (distance-dependent noise, all constraints)."""
+    return paper_scenario()
+
+
+def arms() -> list[Arm]:
+    """The paper's objective (planned, straight) and the J1-only objective (planned_j1)."""
+    base = scenario()
+    j1 = dataclasses.replace(base, planner=dataclasses.replace(base.planner, variance_term=False))
+    return [
+        Arm("default", base, ("planned", "straight")),
+        Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
+    ]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the study (``python -m studies.distance_rule --help``)."""
+    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
+    args = parse_args(parser, argv)
+    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
+    folder = run_study(STUDY, arms(), args=args, description_md=text, progress=not args.smoke)
+    print(f"{STUDY}: wrote {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""§5.4, Fig 7: a moving emitter. Constant velocity from x_t(1) = [0, 50/√2, 0, 50/√2] (eq 60-61).
+
+The emitter flies north-east at 50 m/s; the EKF runs the constant-velocity model (4 states,
+white-noise acceleration Q, :class:`tdoa.estimators.ekf.EKFConfig`); the constraints are
+those of §5.2, taken to the estimate. Policies: the CRLB-driven planner (posterior objective
+with the CV prediction) and the straight-line baseline, on common random numbers.
+
+Writes ``OUT/dynamic_emitter/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
+``dynamic_emitter.rrd``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from tdoa.scenario import Scenario, paper_scenario
+
+from ._cli import build_parser, parse_args, run_study
+
+STUDY = "dynamic_emitter"
+POLICIES = ("planned", "straight")
+RUNS = 50
+STEPS = 150
+
+DESCRIPTION = """# Dynamic emitter (paper §5.4, Fig 7)
+
+**Setup.** M = 4 UAVs from the Table 1 start; the emitter starts at the origin and flies
+at 50 m/s on a straight line heading 45° (x_t(1) = [0, 50/√2, 0, 50/√2], eq 60-61);
+distance-dependent noise and every constraint as in §5.2; constant-velocity EKF.
+Policies: `planned` and `straight`; {runs} Monte Carlo runs × {steps} steps, seed {seed}.
+
+**What to look at.**
+- *map*: Fig 7a — the emitter's track (black trail) and the swarm following it; the EKF
+  estimate (magenta) with its 95% covariance ellipse.
+- *RMSE over runs*: Fig 7b — the paper: planned tracking stays "high and stable" compared
+  with straight-line paths.
+"""
+
+
+def scenario() -> Scenario:
+    """§5.4: the Table 1 scenario with the constant-velocity emitter and EKF."""
+    return paper_scenario(emitter="cv")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the study (``python -m studies.dynamic_emitter --help``)."""
+    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
+    args = parse_args(parser, argv)
+    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
+    folder = run_study(STUDY, scenario(), POLICIES, args, description_md=text, progress=not args.smoke)
+    print(f"{STUDY}: wrote {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

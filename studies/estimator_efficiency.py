@@ -1,0 +1,67 @@
+"""Estimator efficiency (paper §3.2; issue 3): RMSE of the single-snapshot fixes against the CRLB over σ0.
+
+Runs :func:`tdoa.estimators.estimator_efficiency` (SDP, Chan-Ho closed form, ML refinement)
+for σ0 ∈ {1, 3, 10, 30, 100} m in two geometries, the paper's initial cluster (emitter 11 km
+away: the threshold region, where the fixes break away from the bound) and a UAA of M = 4 at
+3 km (the asymptotic regime). ``--runs`` is the number of TDOA snapshots per (geometry, σ0)
+cell (default 1000); ``--steps`` does not apply. It runs serially in one process.
+
+Writes ``OUT/estimator_efficiency/``: ``results.parquet`` (the estimator_efficiency frame),
+``config.json``, ``manifest.json`` and ``estimator_efficiency.rrd``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+
+from tdoa.estimators.efficiency import estimator_efficiency
+from tdoa.io import manifest, save_results
+from tdoa.rerun_log import efficiency_blueprint, log_efficiency
+
+from ._cli import build_parser, parse_args, record
+
+STUDY = "estimator_efficiency"
+SIGMA0S = (1.0, 3.0, 10.0, 30.0, 100.0)
+ESTIMATORS = ("sdp", "closed_form", "ml")
+RUNS = 1000
+SMOKE_TRIALS = 20
+
+DESCRIPTION = """# Estimator efficiency against the CRLB (paper §3.2)
+
+**Setup.** One TDOA snapshot per trial, distance-dependent noise (σ0 at r ≤ r0 = 1 km,
+SNR0 = 30 dB), σ0 ∈ {{1, 3, 10, 30, 100}} m; geometries: the paper's initial cluster
+(`table1_start`, emitter at 11 km) and a UAA of M = 4 at 3 km (`uaa_3km`). Estimators:
+the SDP relaxation (`sdp`), Chan-Ho closed form (`closed_form`), and ML refinement from the
+SDP fix (`ml`); {trials} trials per cell, seed {seed}.
+
+**What to look at.** The x axis is the timeline `sigma0_mm` (σ0 in millimetres).
+- *RMSE / sqrt(tr CRLB)*: 1 is efficient. In the UAA all three sit near 1; in the far-field
+  cluster they break away from the J1 + J2 bound (an estimator using only the TDOA values
+  cannot exploit the variance term J2; compare `efficiency_j1`, against the J1-only bound).
+- *RMSE and sqrt(tr CRLB)* in metres.
+"""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the study (``python -m studies.estimator_efficiency --help``)."""
+    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=1)
+    args = parse_args(parser, argv)
+    trials = args.runs if (not args.smoke or args.rerun.runs is not None) else SMOKE_TRIALS
+    t0 = time.perf_counter()
+    df = estimator_efficiency(sigma0s=SIGMA0S, n_trials=trials, seed=args.seed, estimators=ESTIMATORS)
+    wall = time.perf_counter() - t0
+    config = {"study": STUDY, "sigma0s": list(SIGMA0S), "estimators": list(ESTIMATORS), "n_trials": trials}
+    folder = args.out / STUDY
+    meta = manifest(seed=args.seed, wall_time_s=wall, study=STUDY, runs=trials, steps=1, smoke=args.smoke)
+    save_results(folder, df, config, meta)
+    text = DESCRIPTION.format(trials=trials, seed=args.seed)
+    geometries = list(dict.fromkeys(df["geometry"].tolist()))
+    record(STUDY, args, efficiency_blueprint(geometries), lambda rec: log_efficiency(rec, df, description_md=text))
+    print(f"{STUDY}: wrote {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""§5.3, Fig 6: the number of UAVs, M = 3, 4, 5, on the §5.2 scenario (distance-dependent noise, all constraints).
+
+The paper gives initial positions for M = 4 only. This suite's choice
+(:func:`tdoa.scenario.initial_positions`): M = 3 keeps UAV1-UAV3 of the paper's 400 m
+square, M = 5 adds a fifth UAV at the square's centre (283 m from each corner, above
+c_l = 200 m). Every M runs the planner on the same seeds (common random numbers).
+
+Writes ``OUT/swarm_size/``: ``results.parquet`` (the ``M`` column tells the swarm sizes
+apart; series are named ``planned_M3`` ... in the recording), ``config.json``,
+``manifest.json`` and ``swarm_size.rrd``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from tdoa.scenario import paper_scenario
+
+from ._cli import Arm, build_parser, parse_args, run_study
+
+STUDY = "swarm_size"
+SIZES = (3, 4, 5)
+POLICIES = ("planned",)
+RUNS = 50
+STEPS = 150
+
+DESCRIPTION = """# Swarm size M = 3, 4, 5 (paper §5.3, Fig 6)
+
+**Setup.** The §5.2 scenario (distance-dependent noise σ0 = 10 m at r ≤ 1 km, all
+constraints, static emitter at the origin) for M = 3, 4, 5 UAVs. Start layouts: the
+paper's 400 m square for M = 4; its first three corners for M = 3; the square plus its
+centre for M = 5 (this suite's choice; the paper gives only M = 4). Policy: the
+CRLB-driven planner; {runs} Monte Carlo runs × {steps} steps, seed {seed}, the same seeds
+for every M.
+
+**What to look at.**
+- *RMSE over runs*: Fig 6 — the paper: "as M becomes larger, a lower and more stable
+  RMSE is obtained".
+- *map*: run 0 for each M; the bearings spread towards 120°, 90°, 72° spacing (UAA).
+- *tr CRLB*: at the true emitter; the floor is the UAA on R_l = 1 km.
+"""
+
+
+def arms() -> list[Arm]:
+    """One arm per swarm size."""
+    return [Arm(f"M{m}", paper_scenario(m), POLICIES) for m in SIZES]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the study (``python -m studies.swarm_size --help``)."""
+    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
+    args = parse_args(parser, argv)
+    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
+    folder = run_study(STUDY, arms(), args=args, description_md=text, progress=not args.smoke)
+    print(f"{STUDY}: wrote {folder}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
