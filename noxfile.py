@@ -1,7 +1,8 @@
 """Sessions for the tdoa suite. ``nox -l`` lists them; ``nox -s NAME`` runs one.
 
-The README's two commands are ``nox -s reproduce`` (the main job) and
-``nox -s tests`` (the whole test suite).
+The README's two commands are ``nox -s reproduce`` (the main job: every study, then the
+report) and ``nox -s tests`` (the whole test suite). ``report`` rebuilds the report from
+saved results; ``bench`` writes the benchmark JSON the report's performance table reads.
 """
 
 from __future__ import annotations
@@ -48,10 +49,26 @@ def bench(session: nox.Session) -> None:
     )
 
 
+BENCH_JSON = "reports/bench/latest.json"
+
+
+def _bench_args() -> list[str]:
+    """``--bench`` for the report's performance table when ``nox -s bench`` has written its JSON."""
+    return ["--bench", BENCH_JSON] if os.path.exists(BENCH_JSON) else []
+
+
 @nox.session
 def reproduce(session: nox.Session) -> None:
-    """The main job: the paper's studies at full scale into results/ (so far §5.1, the angle rule),
-    then the CRLB table of the Table 1 geometry. The report lands with issue 6."""
+    """The main job: every study of the paper at full scale into results/, then the report in reports/out/.
+
+    ``nox -s reproduce -- --quick`` runs smoke-sized studies instead (seconds).
+    """
     session.install("-e", ".")
-    session.run("python", "-m", "studies.angle_rule", "--headless", *session.posargs)
-    session.run("tdoa", "crlb")
+    session.run("tdoa", "reproduce", *_bench_args(), *session.posargs)
+
+
+@nox.session
+def report(session: nox.Session) -> None:
+    """The report alone, from the saved results in results/ (it never re-simulates)."""
+    session.install("-e", ".")
+    session.run("tdoa", "report", *_bench_args(), *session.posargs)

@@ -37,7 +37,7 @@ from .estimators import (
     localize_sdp,
 )
 from .fim import SINGULAR_RTOL, crlb, crlb_trace, fim, posterior_covariance
-from .geometry import bearings, ranges, uaa, unit_vectors
+from .geometry import bearings, covariance_ellipse, ranges, uaa, unit_vectors
 from .measurement import difference_matrix, simulate_tdoa, tdoa_covariance, tdoa_mean
 from .noise import ConstantNoise, DistanceDependentNoise, NoiseModel, paper_noise
 from .planner import BarrierPlanner, GridPlanner, PlannerConfig, PlanningState, PlanResult, Policy, StraightLinePolicy
@@ -53,11 +53,28 @@ from .printed import (
 )
 from .scenario import Scenario, paper_scenario
 from .simulate import Episode, run_episode, run_monte_carlo
+from .static_geometry import (
+    CrlbMap,
+    OptimalGeometry,
+    TraceSurface,
+    crlb_map,
+    numeric_optimum,
+    optimal_geometry,
+    trace_surface,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "BarrierPlanner",
+    "CrlbMap",
+    "OptimalGeometry",
+    "TraceSurface",
+    "covariance_ellipse",
+    "crlb_map",
+    "numeric_optimum",
+    "optimal_geometry",
+    "trace_surface",
     "EKFConfig",
     "Episode",
     "EstimateResult",
