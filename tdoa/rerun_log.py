@@ -50,6 +50,7 @@ import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
 
+from . import metrics
 from .geometry import bearings, covariance_ellipse
 
 __all__ = [
@@ -94,23 +95,15 @@ def series_names(df: pd.DataFrame) -> pd.Series:
 
 
 def rmse_per_step(df: pd.DataFrame) -> pd.DataFrame:
-    """RMSE over runs per (series, step): ``sqrt(mean of err^2)`` over the runs with a finite ``err``.
+    """RMSE over runs per (series, step), :func:`tdoa.metrics.rmse_per_step` grouped by :func:`series_names`.
 
-    Returns a frame with columns ``series, policy, M, step, t, rmse, n`` (``series`` as
-    :func:`series_names`, ``n`` the runs counted; ``rmse`` is NaN where ``n = 0``), series in
-    order of appearance, steps ascending.
+    Returns columns ``series, policy, M, step, t, rmse, n`` (``n`` the runs with a finite
+    ``err``; ``rmse`` is NaN where ``n = 0``).
     """
-    sq = df["err"].to_numpy(dtype=float) ** 2
-    series = series_names(df)
-    M = df["M"] if "M" in df.columns else pd.Series(-1, index=df.index)
-    frame = pd.DataFrame({"series": series, "policy": df["policy"], "M": M, "step": df["step"], "t": df["t"], "sq": sq})
-    g = frame.groupby(["series", "step"], sort=False)
-    out = g.agg(policy=("policy", "first"), M=("M", "first"), t=("t", "first"), mse=("sq", "mean"), n=("sq", "count"))
-    out = out.reset_index()
-    out["rmse"] = np.sqrt(out.pop("mse"))
-    order = {p: k for k, p in enumerate(dict.fromkeys(series.tolist()))}
-    out = out.sort_values(["series", "step"], key=lambda s: s.map(order) if s.name == "series" else s)
-    return out[["series", "policy", "M", "step", "t", "rmse", "n"]].reset_index(drop=True)
+    frame = df.assign(series=series_names(df))
+    if "M" not in frame.columns:
+        frame["M"] = -1
+    return metrics.rmse_per_step(frame, by=("series", "policy", "M"))
 
 
 def _index(step: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:

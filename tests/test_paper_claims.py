@@ -14,7 +14,7 @@ import pytest
 
 from studies import angle_rule, distance_rule, dynamic_emitter, swarm_size
 from studies._cli import StudyArgs, run_arms
-from tdoa.claims import angular_concentration, orbit_onsets
+from tdoa.metrics import orbit_onsets, spread_index
 
 N_RUNS = 4
 STEPS = 150
@@ -54,15 +54,18 @@ def dynamic():
     return _run("dynamic_emitter", [Arm("default", dynamic_emitter.scenario(), dynamic_emitter.POLICIES)])
 
 
+def _spread(df: pd.DataFrame) -> np.ndarray:
+    """(runs, steps) spread index |sum_i exp(j theta_i)| / M."""
+    return np.array([spread_index(run) for _, run in df.groupby("run")])
+
+
 def test_5_1_uavs_spread_in_angle(angle):
-    """§5.1, Fig 4b: under the planner |sum_i exp(i theta_i)| / M falls from ~1 (a tight cluster) towards 0 (a UAA)."""
-    planned = angle[angle.policy == "planned"]
-    conc = angular_concentration(planned)
-    start = conc[conc.step == 1].concentration.median()
-    end = conc[conc.step == STEPS].concentration.median()
+    """§5.1, Fig 4b: under the planner |sum_i exp(j theta_i)| / M falls from ~1 (a tight cluster) towards 0 (a UAA)."""
+    planned = _spread(angle[angle.policy == "planned"])
+    start, end = np.median(planned[:, 0]), np.median(planned[:, -1])
     assert start > 0.99 and end < 0.3
-    straight = angular_concentration(angle[angle.policy == "straight"])
-    assert straight[straight.step == STEPS].concentration.median() > end + 0.3  # the baseline stays more bunched
+    straight = _spread(angle[angle.policy == "straight"])
+    assert np.median(straight[:, -1]) > end + 0.3  # the baseline stays more bunched
 
 
 def test_5_1_planned_beats_straight(angle):
@@ -73,8 +76,8 @@ def test_5_1_planned_beats_straight(angle):
 def test_5_2_a_uav_reaches_r_l_and_orbits(distance):
     """§5.2: some UAV closes to R_l and then circles the emitter (the paper: UAV1 at about t = 63 s)."""
     planned = distance[distance.policy == "planned"]
-    onsets = orbit_onsets(planned, R_l=distance_rule.scenario().planner.R_l)
-    per_run = onsets.groupby("run").t_onset.min()
+    onsets = orbit_onsets(planned, distance_rule.scenario().planner.R_l)
+    per_run = onsets.groupby("run").onset_t.min()
     assert (per_run.notna()).sum() >= N_RUNS - 1, onsets
     assert per_run.min() >= 60.0  # 11 km at 150 m/s cannot be closed sooner than ~67 s
 
@@ -96,12 +99,12 @@ def test_5_4_planned_tracks_better_than_straight(dynamic):
 
 
 def test_claims_helpers_on_a_known_geometry():
-    """The claim statistics on hand-made frames: a UAA has concentration 0; a UAV circling at R_l from step 5 orbits."""
+    """The claim statistics on hand-made frames: a UAA has spread index 0; a UAV circling on R_l from t = 4 s orbits."""
     theta = np.deg2rad([0.0, 90.0, 180.0, 270.0])
     rows = {"policy": "p", "run": 0, "step": 1, "t": 0.0, "x_true": 0.0, "y_true": 0.0, "M": 4}
     for i, th in enumerate(theta):
         rows[f"x_uav{i}"], rows[f"y_uav{i}"] = 1000 * np.cos(th), 1000 * np.sin(th)
-    assert angular_concentration(pd.DataFrame([rows])).concentration.iloc[0] == pytest.approx(0.0, abs=1e-12)
+    assert spread_index(pd.DataFrame([rows]))[0] == pytest.approx(0.0, abs=1e-12)
 
     steps = np.arange(1, 61)
     phase = np.where(steps < 5, 0.0, (steps - 5) * 0.15)
@@ -110,5 +113,5 @@ def test_claims_helpers_on_a_known_geometry():
         {"policy": "p", "run": 0, "step": steps, "t": steps - 1.0, "x_true": 0.0, "y_true": 0.0, "M": 1}
         | {"x_uav0": r * np.cos(phase), "y_uav0": r * np.sin(phase)}
     )
-    onset = orbit_onsets(frame, R_l=1000.0)
-    assert onset.t_onset.iloc[0] == pytest.approx(4.0)
+    onset = orbit_onsets(frame, 1000.0)
+    assert onset.onset_t.iloc[0] == pytest.approx(4.0)

@@ -1,0 +1,334 @@
+"""The reproduction report (tdoa.report): built from real smoke results where cheap, schema-exact synthetic
+results for the rest; every figure is a referenced PNG, every claim has an allowed verdict, the HTML parses,
+and missing studies give "not run" instead of a crash."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import studies
+from tdoa.estimators.efficiency import estimator_efficiency
+from tdoa.io import manifest, save_results
+from tdoa.metrics import orbit_onsets, rmse_per_step, uav_columns
+from tdoa.report import VERDICTS, build_report, load_studies
+from tdoa.report.__main__ import main as report_main
+from tdoa.report.claims import build_claims
+from tdoa.report.data import scenarios_of
+from tdoa.report.provenance import bench_table
+from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
+from tdoa.simulate import COLUMNS
+
+R_L, V0 = 1000.0, 150.0
+
+# --- schema-exact synthetic Monte Carlo results ----------------------------------------------------------------
+
+
+def _episode(M: int, steps: int, *, moving: bool, decay: float, floor: float, scale: float, rng) -> dict:
+    """UAVs fly straight at the emitter at v0, then orbit it on R_l (UAV1 reaches R_l at t ~ 63 s)."""
+    k = np.arange(steps)
+    vel = np.array([50 / np.sqrt(2), 50 / np.sqrt(2)]) if moving else np.zeros(2)
+    truth = k[:, None] * vel
+    start = initial_positions(M)
+    rho0 = np.hypot(*start.T)
+    phi0 = np.arctan2(start[:, 1], start[:, 0])
+    rho = np.maximum(R_L, rho0[None, :] - V0 * k[:, None])
+    arrive = (rho0 - R_L) / V0
+    phi = phi0[None, :] + np.clip(k[:, None] - arrive[None, :], 0, None) * V0 / R_L
+    uav = truth[:, None, :] + rho[..., None] * np.stack([np.cos(phi), np.sin(phi)], -1)
+    err = scale * (1e4 * np.exp(-k / decay) + floor * (1 + 0.3 * np.abs(rng.standard_normal(steps))))
+    ang = rng.uniform(0, 2 * np.pi, steps)
+    est = truth + err[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+    crlb = 1e9 * np.exp(-k / decay) + 100.0
+    data = {
+        "step": k + 1,
+        "t": k.astype(float),
+        "x_true": truth[:, 0],
+        "y_true": truth[:, 1],
+        "x_hat": est[:, 0],
+        "y_hat": est[:, 1],
+        "err": err,
+        "x_fix": est[:, 0],
+        "y_fix": est[:, 1],
+        "fix_err": err,
+        "crlb_trace": crlb,
+        "crlb_trace_j1": 10 * crlb,
+        "crlb_trace_est": crlb,
+        "P_trace": 2 * crlb,
+        "P_xx": crlb,
+        "P_xy": 0.1 * crlb,
+        "P_yy": crlb,
+        "fim_eig_min": 1 / crlb,
+        "fim_eig_max": 2 / crlb,
+        **{f"margin_g{g}": np.full(steps, 100.0) for g in range(1, 5)},
+        "margin_g1_true": np.full(steps, 100.0),
+        "margin_g2_true": rho.min(axis=1) - R_L,
+        "max_turn": np.full(steps, 0.2),
+        "fix_status": np.full(steps, "ok"),
+        "ekf_status": np.full(steps, "applied"),
+        "plan_status": np.full(steps, "ok"),
+        "log_objective": np.log(crlb),
+        "t_estimate_s": np.full(steps, 0.005),
+        "t_plan_s": np.full(steps, 0.003),
+    }
+    for i in range(M):
+        data[f"x_uav{i}"], data[f"y_uav{i}"] = uav[:, i, 0], uav[:, i, 1]
+        data[f"heading_uav{i}"] = phi[:, i] + np.pi / 2
+    return data
+
+
+def _save_mc(root: Path, study: str, arms: dict[str, tuple[int, tuple[str, ...]]], *, runs=2, steps=90, moving=False):
+    """arms: scenario label -> (M, policies). planned errors fall faster and lower than straight; larger M lower."""
+    rng = np.random.default_rng(0)
+    frames, scen = [], {}
+    for label, (M, pols) in arms.items():
+        scen[label] = scenario_to_dict(paper_scenario(M, emitter="cv" if moving else "static"))
+        for pol in pols:
+            decay, floor = {"planned": (10, 20), "planned_j1": (12, 30), "straight": (40, 300)}[pol]
+            for run in range(runs):
+                ep = _episode(M, steps, moving=moving, decay=decay, floor=floor, scale=16 / M**2, rng=rng)
+                frames.append(pd.DataFrame({"study": study, "policy": pol, "M": M, "run": run, **ep}))
+    df = pd.concat(frames, ignore_index=True)
+    base = [c for c in COLUMNS if c in df.columns]
+    assert base == list(COLUMNS)  # the frame has every column of tdoa.simulate.COLUMNS, in order
+    df = df[[*COLUMNS, *[c for c in df.columns if c not in COLUMNS]]]
+    policies = {p: {"policy": p, "scenarios": [lab for lab, (_, ps) in arms.items() if p in ps]} for p in ("planned",)}
+    config = {"study": study, "scenarios": scen, "policies": policies}
+    meta = manifest(seed=0, wall_time_s=1.0, study=study, runs=runs, steps=steps, smoke=True)
+    save_results(root / study, df, config, meta)
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory) -> Path:
+    """Real smoke runs of angle_rule and static_geometry, the real efficiency sweep (tiny), the rest synthetic."""
+    root = tmp_path_factory.mktemp("results")
+    for name in ("angle_rule", "static_geometry"):
+        assert studies.load(name).main(["--smoke", "--headless", "--out", str(root)]) == 0
+    eff = estimator_efficiency(sigma0s=(1.0, 100.0), n_trials=3, seed=0, estimators=("closed_form", "sdp"))
+    save_results(
+        root / "estimator_efficiency", eff, {"study": "estimator_efficiency"}, manifest(seed=0, wall_time_s=0.1)
+    )
+    _save_mc(root, "distance_rule", {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))})
+    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)})
+    _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, moving=True)
+    return root
+
+
+@pytest.fixture(scope="module")
+def built(results, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("report")
+    bench = out.parent / "bench.json"
+    bench.write_text(json.dumps({"benchmarks": [{"fullname": "t.py::test_planner_step", "stats": {"median": 1e-3}}]}))
+    index = build_report(results, out, bench_json=bench)
+    assert index == out / "index.html"
+    return out
+
+
+# --- HTML well-formedness -------------------------------------------------------------------------------------
+
+_VOID = {"meta", "img", "br", "hr", "link", "input"}
+
+
+class _Checker(HTMLParser):
+    """Tag balance (every non-void element closed in order) and the data the tests look at."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.stack, self.errors, self.files, self.imgs, self.verdicts, self.ids = [], [], [], [], [], []
+        self._in_verdict = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "id" in a:
+            self.ids.append(a["id"])
+        if tag == "figure" and "data-file" in a:
+            self.files.append(a["data-file"])
+        if tag == "img":
+            self.imgs.append(a.get("src", ""))
+        if tag == "span" and "verdict" in (a.get("class") or "").split():
+            self._in_verdict = True
+        if tag not in _VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in _VOID:
+            return
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"</{tag}> closes {self.stack[-1:] or 'nothing'}")
+            return
+        self.stack.pop()
+
+    def handle_data(self, data):
+        if self._in_verdict:
+            self.verdicts.append(data)
+            self._in_verdict = False
+
+
+def _parse(path: Path) -> _Checker:
+    p = _Checker()
+    p.feed(path.read_text(encoding="utf-8"))
+    p.close()
+    return p
+
+
+# --- tests ----------------------------------------------------------------------------------------------------
+
+
+def test_every_figure_is_a_png_referenced_in_html_and_markdown(built):
+    html_text = (built / "index.html").read_text(encoding="utf-8")
+    md = (built / "report.md").read_text(encoding="utf-8")
+    pngs = sorted((built / "figures").glob("*.png"))
+    assert len(pngs) >= 18  # every figure of the issue drew: Figs 1, 2, 4a-d, 5a-c, 6, 7a-b, efficiency, ablation
+    p = _parse(built / "index.html")
+    assert sorted(p.files) == sorted(f"figures/{f.name}" for f in pngs)
+    embedded = {base64.b64decode(src.split(",", 1)[1]) for src in p.imgs if src.startswith("data:image/png;base64,")}
+    for png in pngs:
+        data = png.read_bytes()
+        assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 1000, png.name
+        assert data in embedded, f"{png.name} not embedded in index.html"
+        assert f"](figures/{png.name})" in md, f"{png.name} not referenced in report.md"
+    for key in ("fig1_trj_surface", "fig2_optimal_geometry", "angle_rule_paths", "distance_rule_ablation",
+                "swarm_size_rmse", "dynamic_emitter_paths", "estimator_efficiency"):  # fmt: skip
+        assert f"figures/{key}.png" in p.files, key
+    assert "figure failed" not in html_text and "measurement failed" not in html_text
+    assert not re.search(r"src=\"(https?:|file:|//)", html_text), "the page must not load anything external"
+
+
+def test_html_parses_with_balanced_tags(built):
+    p = _parse(built / "index.html")
+    assert p.errors == []
+    assert p.stack == []
+    assert len(p.ids) == len(set(p.ids)), "duplicate element ids"
+    for section in ("claims", "figures", "errata", "provenance", "performance", "definitions"):
+        assert section in p.ids
+
+
+def test_claims_have_allowed_verdicts_and_measured_values(results, built):
+    claims = build_claims(load_studies(results))
+    assert len({c.key for c in claims}) == len(claims)
+    assert {c.verdict for c in claims} <= set(VERDICTS)
+    by_key = {c.key: c for c in claims}
+    for key in ("T1", "T2", "T3", "T4", "FIG1", "EQ37", "S51_SPREAD", "S52_ORBIT", "S53_M", "S54_TRACK", "ABL_J2"):
+        assert key in by_key
+    assert by_key["T2"].verdict == "false" and "+12%" in by_key["T2"].measured
+    assert by_key["FIG1"].verdict == "holds with correction" and "(120°, 120°)" in by_key["FIG1"].measured
+    # the synthetic §5.2 swarm reaches R_l at t = (10.8 km - 1 km) / 150 m/s ~ 65 s and then orbits
+    assert by_key["S52_ORBIT"].verdict == "holds", by_key["S52_ORBIT"].measured
+    assert by_key["S52_BEATS"].verdict == "holds" and by_key["ABL_J2"].verdict == "holds"
+    assert by_key["S53_M"].verdict == "holds", by_key["S53_M"].measured
+    assert [c.key for c in claims if c.verdict == "not run"] == []  # every study present, every claim measured
+    p = _parse(built / "index.html")
+    assert len(p.verdicts) == len(claims) and set(p.verdicts) <= set(VERDICTS)
+    md = (built / "report.md").read_text(encoding="utf-8")
+    assert md.count("| **") >= len(claims)
+    assert "tests/theorems/test_theorem2_distance_rule.py" in md
+
+
+def test_provenance_errata_and_performance_sections(built):
+    md = (built / "report.md").read_text(encoding="utf-8")
+    assert "planner.u_max" in md and "paper silent" in md and "noise.r0" in md
+    assert "| (2) |" in md  # the errata table from reports/errata.md
+    assert "test_planner_step" in md and "≤ 2 ms" in md
+    html_text = (built / "index.html").read_text(encoding="utf-8")
+    assert "<td>(2)</td>" in html_text
+
+
+def test_missing_studies_give_not_run(results, tmp_path):
+    """Missing, unreadable and UAV-less results: "not run" claims, "not run"/"not available" figures, no crash."""
+    partial = tmp_path / "results"
+    (partial / "static_geometry").mkdir(parents=True)
+    for f in (results / "static_geometry").iterdir():
+        (partial / "static_geometry" / f.name).write_bytes(f.read_bytes())
+    (partial / "swarm_size").mkdir()
+    (partial / "swarm_size" / "results.parquet").write_bytes(b"not a parquet file")
+    df = pd.read_parquet(results / "distance_rule" / "results.parquet")
+    df = df[[c for c in df.columns if "uav" not in c]]  # the frame before per-UAV columns existed
+    save_results(partial / "distance_rule", df, json.loads((results / "distance_rule" / "config.json").read_text()), {})
+    out = tmp_path / "out"
+    build_report(partial, out, bench_json=tmp_path / "absent.json")
+    claims = {c.key: c for c in build_claims(load_studies(partial))}
+    for key in ("S51_SPREAD", "S51_DROP", "S51_BEATS", "S52_ORBIT", "S53_M", "S54_TRACK"):
+        assert claims[key].verdict == "not run", key
+    assert claims["S52_BEATS"].verdict == "holds"  # needs no UAV positions
+    assert "unreadable" in claims["S53_M"].measured
+    html_text = (out / "index.html").read_text(encoding="utf-8")
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert "Studies not run" in html_text and "Studies not run" in md
+    for name in ("angle_rule", "swarm_size", "dynamic_emitter", "estimator_efficiency"):
+        assert f"<code>{name}</code>" in html_text and f"`{name}`" in md
+    assert "not run: no results folder" in html_text
+    assert "not available: the results have no per-UAV columns" in html_text
+    assert "nox -s bench" in md
+    p = _parse(out / "index.html")
+    assert p.errors == [] and p.stack == []
+    assert sorted(p.files) == sorted(f"figures/{f.name}" for f in (out / "figures").glob("*.png"))
+    expected = {"fig1_trj_surface", "fig2_optimal_geometry", "static_crlb_maps", "distance_rule_bounds"}
+    assert {"distance_rule_rmse", "distance_rule_ablation"} | expected == {Path(f).stem for f in p.files}
+
+
+def test_cli_help_and_build(results, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        report_main(["--help"])
+    assert exc.value.code == 0
+    assert "--results" in capsys.readouterr().out
+    assert report_main(["--results", str(tmp_path / "none"), "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "index.html").is_file() and (tmp_path / "o" / "report.md").is_file()
+
+
+# --- the metrics the claims use -------------------------------------------------------------------------------
+
+
+def _frame(uav: np.ndarray) -> pd.DataFrame:
+    n = uav.shape[0]
+    d = {"run": 0, "step": np.arange(1, n + 1), "t": np.arange(n, dtype=float), "x_true": 0.0, "y_true": 0.0}
+    d |= {f"x_uav{i}": uav[:, i, 0] for i in range(uav.shape[1])} | {
+        f"y_uav{i}": uav[:, i, 1] for i in range(uav.shape[1])
+    }
+    return pd.DataFrame(d)
+
+
+def test_orbit_onset_detects_circling_not_a_straight_pass():
+    """An approach then a circle on R_l from t = 63 s is an orbit onset at 63 s; a straight pass is none."""
+    t = np.arange(120.0)
+    r = np.maximum(R_L, 10_450.0 - V0 * t)  # reaches R_l at t = 63 s
+    phi = np.pi + np.clip(t - 63.0, 0, None) * V0 / R_L
+    circling = r[:, None] * np.stack([np.cos(phi), np.sin(phi)], -1)
+    passing = np.stack([V0 * t - 9000.0, np.full_like(t, 950.0)], -1)  # crosses the annulus in a straight line
+    on = orbit_onsets(_frame(np.stack([circling, passing], 1)), R_L)
+    assert on.loc[on["uav"] == 0, "onset_t"].item() == 63.0
+    assert np.isnan(on.loc[on["uav"] == 1, "onset_t"].item())
+
+
+def test_rmse_and_column_conventions():
+    df = pd.DataFrame({"policy": "p", "run": [0, 1, 0, 1], "step": [1, 1, 2, 2], "t": [0.0, 0, 1, 1],
+                       "err": [3.0, 4.0, np.nan, 2.0]})  # fmt: skip
+    rm = rmse_per_step(df)
+    assert rm["rmse"].tolist() == pytest.approx([np.sqrt(12.5), 2.0]) and rm["n"].tolist() == [2, 1]
+    assert [c[:2] for c in uav_columns(pd.DataFrame(columns=["uav0_x", "uav0_y", "uav1_x", "uav1_y"]))] == [
+        ("uav0_x", "uav0_y"),
+        ("uav1_x", "uav1_y"),
+    ]
+    bare = scenario_to_dict(paper_scenario())
+    assert scenarios_of(bare) == {"default": bare}
+    assert list(scenarios_of({"study": "s", "scenarios": {"M3": bare}, "policies": {}})) == ["M3"]
+    assert scenarios_of({"study": "estimator_efficiency", "sigma0s": [1.0]}) == {}
+
+
+def test_bench_table_absent_and_targets(tmp_path):
+    table, note = bench_table(None)
+    assert table is None and "nox -s bench" in note
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps({"benchmarks": [
+        {"fullname": "x::test_fim_batched_1e6_geometries[b]", "stats": {"median": 0.5},
+         "extra_info": {"geometries_per_s_median": 2.5e6}},
+        {"fullname": "x::test_sdp_resolve[clarabel]", "stats": {"median": 2e-3}, "extra_info": {"target_s": 1.5e-3}},
+    ]}))  # fmt: skip
+    table, _ = bench_table(path)
+    assert [r[3:] for r in table.rows] == [("≥ 2 M geometries/s", "yes"), ("≤ 1.5 ms", "no")]
