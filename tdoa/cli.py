@@ -79,16 +79,26 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         return 0
     from .report import build_report
 
-    path = build_report(args.out, args.report_out, bench_json=args.bench)
+    path = build_report(args.out, args.report_out, bench_json=_bench(args.bench))
     print(f"tdoa reproduce: report {path}")
     return 0
+
+
+#: Where ``nox -s bench`` writes its JSON; used for the report's performance table when present.
+BENCH_JSON = Path("reports/bench/latest.json")
+
+
+def _bench(path: Path | None) -> Path | None:
+    if path is not None:
+        return path
+    return BENCH_JSON if BENCH_JSON.is_file() else None
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
     """Build the report from saved results."""
     from .report import build_report
 
-    path = build_report(args.results, args.out, bench_json=args.bench)
+    path = build_report(args.results, args.out, bench_json=_bench(args.bench))
     print(f"tdoa report: wrote {path}")
     return 0
 
@@ -112,6 +122,9 @@ def _cmd_view(args: argparse.Namespace) -> int:
         print(f"{cli} {rrd}")
         return 0
     return subprocess.call([cli, str(rrd)])
+
+
+BENCH_HELP = "pytest-benchmark JSON for the performance table (default reports/bench/latest.json if present)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -142,14 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
     p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     p.add_argument("--report-out", type=Path, default=Path("reports/out"), help="report folder (default reports/out)")
-    p.add_argument("--bench", type=Path, default=None, help="pytest-benchmark JSON for the performance table")
+    p.add_argument("--bench", type=Path, default=None, help=BENCH_HELP)
     p.add_argument("--no-report", action="store_true", help="run the studies only")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("report", help="build the report from saved results")
     p.add_argument("--results", type=Path, default=Path("results"), help="results folder (default results/)")
     p.add_argument("--out", type=Path, default=Path("reports/out"), help="report folder (default reports/out)")
-    p.add_argument("--bench", type=Path, default=None, help="pytest-benchmark JSON for the performance table")
+    p.add_argument("--bench", type=Path, default=None, help=BENCH_HELP)
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("view", help="open a study's recording in the Rerun viewer")
