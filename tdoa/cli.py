@@ -1,9 +1,10 @@
-"""The ``tdoa`` command line: ``crlb``, ``study``, ``reproduce``, ``view`` and ``report``.
+"""The ``tdoa`` command line: ``crlb``, ``study``, ``reproduce``, ``view``, ``report`` and ``sweep``.
 
 ``tdoa study NAME [options]`` runs one study of :data:`studies.STUDIES` (its options are
 the study's own: ``tdoa study angle_rule --help``); ``tdoa reproduce [--quick]`` runs every
 study, then builds the report; ``tdoa view NAME`` opens a study's recording in the Rerun
-viewer. The study modules (and with them rerun) are imported only by those commands.
+viewer; ``tdoa sweep CONFIG.toml`` runs a checkpointed parameter sweep (:mod:`tdoa.sweep`).
+The study modules (and with them rerun) are imported only by the study commands.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from .fim import crlb_trace
 from .geometry import uaa
 from .noise import ConstantNoise, DistanceDependentNoise
 from .paper import TABLE1_EMITTER, TABLE1_R_L, TABLE1_UAV_START
+from .sweep import DESCRIPTION as SWEEP_DESCRIPTION
+from .sweep import add_sweep_arguments, sweep_from_args
 
 
 def _cmd_crlb(args: argparse.Namespace) -> int:
@@ -170,6 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("results"), help="results folder (default results/)")
     p.add_argument("--print-only", action="store_true", help="print the viewer command instead of running it")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser(
+        "sweep",
+        help="run a parameter sweep from a TOML file (checkpointed; --resume continues it)",
+        description=SWEEP_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_sweep_arguments(p)
+    p.set_defaults(func=sweep_from_args)
     return parser
 
 

@@ -207,3 +207,86 @@ def scenario_from_dict(data: dict) -> Scenario:
         emitter_start=tuple(data.pop("emitter_start")),
         **data,
     )
+
+
+def scenario_problems(scenario: Scenario) -> list[str]:
+    """Why ``scenario`` cannot be flown as configured: one line per problem, empty when it can.
+
+    Only what is truly impossible is reported (each line names the setting, its value
+    and the allowed range). The rules, for the constraints active in
+    ``scenario.planner.constraints``:
+
+    1. **The start respects eq (53)-(56)** against the emitter's start position: every
+       UAV's range within ``[R_l, R_h]``, every pair's separation within ``[c_l, c_h]``
+       (equality is feasible, as for the margins).
+    2. **A UAV can stay within R_h** (``range_high``). Flying at v0 and turning at most
+       u_max per step T, the tightest path is a regular polygon of circumradius
+       ``rho = v0 T / (2 sin(u_max/2))`` (``PlannerConfig.turn_radius``); a path that turns
+       less is wider. So the UAVs can loiter in ``[R_l, R_h]`` for ever (on a circle about
+       the emitter of radius ``max(rho, R_l) <= R_h``) iff ``rho <= R_h``. With ``rho > R_h``
+       it is impossible when the planner's viability wall is on (it demands exactly that),
+       and otherwise when the episode is longer than the longest path that fits in the
+       disc (``n_steps v0 T > pi R_h``). ``range_low`` alone never conflicts with the turn
+       limit (a wider circle always exists).
+
+    Not checked (not impossible, or not decidable this simply): whether the *initial
+    headings* let every UAV avoid R_l near the start (the planner then reports
+    ``recovering``), and whether M UAVs can loiter together within ``[c_l, c_h]``.
+    The field-level checks (finite, positive, R_l < R_h, c_l < c_h, 0 < u_max <= pi) are
+    the dataclasses' own and raise at construction.
+    """
+    cfg = scenario.planner
+    active = set(cfg.constraints)
+    X = scenario.start_positions
+    emitter = np.array([scenario.emitter_start[0], scenario.emitter_start[2]])
+    r = np.hypot(*(X - emitter).T)
+    out = []
+    if "range_low" in active and r.min() < cfg.R_l:
+        i = int(np.argmin(r))
+        out.append(
+            f"planner.R_l = {cfg.R_l:g} m: UAV{i + 1} starts {r[i]:.1f} m from the emitter (eq 54); "
+            f"allowed: planner.R_l <= {r.min():.1f} m (the closest start range), or a start farther away"
+        )
+    if "range_high" in active and r.max() > cfg.R_h:
+        i = int(np.argmax(r))
+        out.append(
+            f"planner.R_h = {cfg.R_h:g} m: UAV{i + 1} starts {r[i]:.1f} m from the emitter (eq 53); "
+            f"allowed: planner.R_h >= {r.max():.1f} m (the farthest start range), or a start closer in"
+        )
+    i, j = np.triu_indices(len(X), k=1)
+    sep = np.hypot(*(X[i] - X[j]).T)
+    if "collision" in active and sep.min() < cfg.c_l:
+        p = int(np.argmin(sep))
+        out.append(
+            f"planner.c_l = {cfg.c_l:g} m: UAV{i[p] + 1} and UAV{j[p] + 1} start {sep[p]:.1f} m apart (eq 56); "
+            f"allowed: planner.c_l <= {sep.min():.1f} m (the closest start pair)"
+        )
+    if "comm" in active and sep.max() > cfg.c_h:
+        p = int(np.argmax(sep))
+        out.append(
+            f"planner.c_h = {cfg.c_h:g} m: UAV{i[p] + 1} and UAV{j[p] + 1} start {sep[p]:.1f} m apart (eq 55); "
+            f"allowed: planner.c_h >= {sep.max():.1f} m (the widest start pair)"
+        )
+    rho, L = cfg.turn_radius, cfg.step_length
+    too_long = scenario.n_steps * L > np.pi * cfg.R_h
+    if "range_high" in active and rho > cfg.R_h and (cfg.viability or too_long):
+        why = "the planner's viability wall" if cfg.viability else f"n_steps = {scenario.n_steps}"
+        if L <= 2 * cfg.R_h:
+            fix = f"planner.u_max >= {np.rad2deg(2 * np.arcsin(L / (2 * cfg.R_h))):.4g} deg at this v0 T"
+        else:
+            fix = f"planner.v0 * planner.T <= 2 R_h = {2 * cfg.R_h:g} m"
+        out.append(
+            f"planner.u_max = {np.rad2deg(cfg.u_max):.4g} deg with planner.v0 = {cfg.v0:g} m/s, "
+            f"planner.T = {cfg.T:g} s: "
+            f"the tightest turn has radius {rho:.1f} m > planner.R_h = {cfg.R_h:g} m, so no UAV can stay within R_h "
+            f"({why}); allowed: v0 T / (2 sin(u_max/2)) <= R_h, i.e. {fix}"
+        )
+    return out
+
+
+def validate_scenario(scenario: Scenario) -> Scenario:
+    """Return ``scenario`` if it can be flown; else ``ValueError``, one line per :func:`scenario_problems` item."""
+    problems = scenario_problems(scenario)
+    if problems:
+        raise ValueError("\n".join(problems))
+    return scenario

@@ -1,0 +1,445 @@
+"""Sweep configuration: the sweepable keys, the base scenarios, :class:`SweepSpec`, TOML loading and validation.
+
+A sweep's TOML file (``studies/sweeps/example.toml``)::
+
+    name = "example"            # label: the ``study`` column and the default folder name
+    study = "table1"            # base scenario: a key of BASES
+    policies = ["planned", "straight"]
+    runs = 2                    # Monte Carlo runs per point and policy
+    seed = 0
+    steps = 30                  # episode length (default: the base's 150)
+
+    [grid]                      # cartesian product, first key slowest ...
+    M = [3, 4, 5]
+    noise.sigma0 = [1.0, 10.0]
+
+    # [[points]]                # ... or explicit points (keys may differ between points)
+    # M = 3
+    # [fixed]                   # overrides for every point (not result columns)
+    # planner.u_max_deg = 20.0
+
+:func:`validate_sweep` checks everything before any work and reports every problem, one
+line each, naming the key, the value and the allowed range (:class:`SweepConfigError`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .noise import ConstantNoise, DistanceDependentNoise
+from .planner import PlannerConfig
+from .scenario import ESTIMATORS, Scenario, paper_scenario, scenario_problems
+
+__all__ = [
+    "BASES",
+    "KEYS",
+    "POLICIES",
+    "Key",
+    "SweepSpec",
+    "SweepConfigError",
+    "validate_sweep",
+    "sweep_problems",
+    "spec_from_dict",
+    "load_sweep_toml",
+    "point_scenario",
+]
+
+#: Policy names a sweep may use (:func:`tdoa.simulate.make_policy`).
+POLICIES = ("planned", "straight", "grid")
+
+
+def _angle_rule(M: int) -> Scenario:
+    base = paper_scenario(M, noise=ConstantNoise(10.0))
+    return dataclasses.replace(base, planner=dataclasses.replace(PlannerConfig(), constraints=()))
+
+
+#: Base scenarios: name -> (what it is, builder of the M-UAV scenario).
+BASES = {
+    "table1": ("§5.2, Table 1: distance-dependent noise, all constraints, static emitter", paper_scenario),
+    "table1_cv": ("§5.4: Table 1 with the constant-velocity emitter", lambda M: paper_scenario(M, emitter="cv")),
+    "angle_rule": ("§5.1: constant noise sigma = 10 m, turn-rate limit only", _angle_rule),
+}
+
+
+@dataclass(frozen=True)
+class Key:
+    """One sweepable setting: its type, unit, allowed range and meaning."""
+
+    kind: type
+    unit: str = ""
+    low: float | None = None  # inclusive unless low_open
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple = ()
+    doc: str = ""
+
+    def allowed(self, name: str) -> str:
+        """The allowed range as text, e.g. ``0 < planner.u_max_deg <= 180 [deg]``."""
+        unit = f" [{self.unit}]" if self.unit else ""
+        if self.choices:
+            return f"one of {list(self.choices)}"
+        kind = {int: "integer", float: "finite number", bool: "true or false", str: "string"}[self.kind]
+        lo = "" if self.low is None else f"{self.low:g} {'<' if self.low_open else '<='} "
+        hi = "" if self.high is None else f" <= {self.high:g}"
+        return f"{kind} {lo}{name}{hi}{unit}" if (lo or hi) else f"{kind} {name}{unit}"
+
+    def check(self, value: Any) -> str | None:
+        """The problem with ``value``, or None."""
+        if self.kind is bool:
+            return None if isinstance(value, bool) else "not true/false"
+        if self.kind is str:
+            return None if value in self.choices else "not an allowed choice"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return "not a number"
+        if self.kind is int and not isinstance(value, int):
+            return "not an integer"
+        if not math.isfinite(value):
+            return "not finite"
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return "out of range"
+        if self.high is not None and value > self.high:
+            return "out of range"
+        return None
+
+
+#: The sweepable keys (TOML ``[grid]``, ``[[points]]`` and ``[fixed]``).
+KEYS: dict[str, Key] = {
+    "M": Key(int, "", 3, 8, doc="number of UAVs (initial_positions has start layouts for 3..8)"),
+    "start_distance": Key(
+        float, "m", 0, None, True, doc="emitter to start-layout centroid; the layout moves along that line (11094 m)"
+    ),
+    "noise.sigma0": Key(float, "m", 0, None, True, doc="range std. dev. at r <= r0 (constant noise: sigma)"),
+    "noise.snr0_db": Key(float, "dB", doc="SNR0 at fixed a (eq 5-6), so sigma0 = sqrt(a/SNR0) moves with it"),
+    "noise.r0": Key(float, "m", 0, None, True, doc="noise knee r0 of eq (6)"),
+    "planner.v0": Key(float, "m/s", 0, None, True, doc="flight speed"),
+    "planner.T": Key(float, "s", 0, None, True, doc="waypoint interval (the EKF's dt follows it)"),
+    "planner.u_max_deg": Key(float, "deg", 0, 180, True, doc="turn limit per step, eq (52)"),
+    "planner.R_l": Key(float, "m", 0, None, True, doc="minimum UAV-emitter distance, eq (54)"),
+    "planner.R_h": Key(float, "m", 0, None, True, doc="maximum UAV-emitter distance, eq (53)"),
+    "planner.c_l": Key(float, "m", 0, None, True, doc="minimum UAV-UAV separation, eq (56)"),
+    "planner.c_h": Key(float, "m", 0, None, True, doc="communication range, eq (55)"),
+    "planner.gamma": Key(float, "", 0, None, doc="log-barrier weight, eq (58)"),
+    "planner.variance_term": Key(bool, doc="objective with J1 + J2 (true) or J1 only"),
+    "planner.turn_handling": Key(str, choices=("bounds", "clip"), doc="turn limit as bounds, or the paper's clip"),
+    "estimator": Key(str, choices=ESTIMATORS, doc="source of the per-step fix"),
+}
+
+_TOP = ("name", "study", "policies", "runs", "seed", "steps", "grid", "points", "fixed")
+
+
+class SweepConfigError(ValueError):
+    """Bad sweep input; ``problems`` holds one line per problem (each names key, value, allowed range)."""
+
+    def __init__(self, problems: Sequence[str]) -> None:
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+def _items(value: Any) -> Any:
+    return tuple(value.items()) if isinstance(value, Mapping) else value
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A sweep: base scenario, policies, Monte Carlo size, and the parameter points.
+
+    Attributes
+    ----------
+    name : str
+        Label (the ``study`` column; default folder name). Letters, digits, ``_ . -``.
+    study : str
+        Base scenario, a key of :data:`BASES`.
+    policies : tuple of str
+        Policy names (``planned``, ``straight``, ``grid``).
+    n_runs, seed : int
+        Monte Carlo runs per (point, policy) and the root seed (TOML ``runs``, ``seed``).
+    n_steps : int or None
+        Episode length (TOML ``steps``); None keeps the base's 150.
+    grid : tuple of (key, values)
+        Cartesian product, first key slowest (a dict is accepted).
+    points : tuple of tuple of (key, value)
+        Explicit points instead of a grid (dicts accepted).
+    fixed : tuple of (key, value)
+        Overrides applied to every point (not columns of the result).
+    """
+
+    name: str = "sweep"
+    study: str = "table1"
+    policies: tuple[str, ...] = ("planned", "straight")
+    n_runs: int = 2
+    seed: int = 0
+    n_steps: int | None = None
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    points: tuple[tuple[tuple[str, Any], ...], ...] = ()
+    fixed: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if isinstance(self.policies, list):
+            object.__setattr__(self, "policies", tuple(self.policies))
+        grid = _items(self.grid)
+        if isinstance(grid, (tuple, list)):
+            grid = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in grid)
+        object.__setattr__(self, "grid", grid)
+        points = self.points
+        if isinstance(points, (tuple, list)):
+            points = tuple(_items(p) for p in points)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "fixed", _items(self.fixed))
+
+    @property
+    def swept_keys(self) -> list[str]:
+        """The keys that vary across points (the result's parameter columns, ``M`` aside)."""
+        if self.grid:
+            return [k for k, _ in self.grid]
+        return list(dict.fromkeys(k for p in self.points for k, _ in p))
+
+    def overrides(self) -> list[dict[str, Any]]:
+        """The swept overrides of each point, in point order (one empty point without grid or points)."""
+        if self.grid:
+            keys = [k for k, _ in self.grid]
+            return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in self.grid))]
+        if self.points:
+            return [dict(p) for p in self.points]
+        return [{}]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec in the TOML's shape (values coerced to their key's type): ``sweep.json``'s ``spec``."""
+        return {
+            "name": self.name,
+            "study": self.study,
+            "policies": list(self.policies),
+            "runs": self.n_runs,
+            "seed": self.seed,
+            "steps": self.n_steps,
+            "grid": {k: [_coerce(k, x) for x in v] for k, v in self.grid},
+            "points": [{k: _coerce(k, x) for k, x in p} for p in self.points],
+            "fixed": {k: _coerce(k, x) for k, x in self.fixed},
+        }
+
+
+def _coerce(key: str, value: Any) -> Any:
+    spec = KEYS.get(key)
+    return float(value) if spec is not None and spec.kind is float and not isinstance(value, bool) else value
+
+
+def _flatten(table: Any, prefix: str = "") -> Any:
+    """TOML tables nest dotted keys (``noise.sigma0 = ...``); flatten them back to dotted names."""
+    if not isinstance(table, Mapping):
+        return table
+    out = {}
+    for k, v in table.items():
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def spec_from_dict(data: Mapping[str, Any], *, name: str = "sweep") -> SweepSpec:
+    """A validated :class:`SweepSpec` from TOML-shaped data (``runs``, ``seed``, ``steps``, ``[grid]``, ...)."""
+    problems = [f"{k} = {v!r}: unknown key; allowed: one of {list(_TOP)}" for k, v in data.items() if k not in _TOP]
+    for table in ("grid", "fixed"):
+        if table in data and not isinstance(data[table], Mapping):
+            problems.append(f"{table} = {data[table]!r}: not a table; allowed: a table of key = value(s)")
+    points = data.get("points", [])
+    if not (isinstance(points, list) and all(isinstance(p, Mapping) for p in points)):
+        problems.append(f"points = {points!r}: not an array of tables; allowed: [[points]] entries of key = value")
+        points = []
+    if problems:
+        raise SweepConfigError(problems)
+    spec = SweepSpec(
+        name=data.get("name", name),
+        study=data.get("study", "table1"),
+        policies=data.get("policies", ("planned", "straight")),
+        n_runs=data.get("runs", 2),
+        seed=data.get("seed", 0),
+        n_steps=data.get("steps"),
+        grid=_flatten(data.get("grid", {})),
+        points=tuple(_flatten(p) for p in points),
+        fixed=_flatten(data.get("fixed", {})),
+    )
+    return validate_sweep(spec)
+
+
+def load_sweep_toml(path: str | Path, **overrides: Any) -> SweepSpec:
+    """Read and validate a sweep config (tomllib); ``overrides`` (``runs=``, ``seed=``, ``steps=``) win."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise SweepConfigError([f"config = {str(path)!r}: no such file; allowed: a readable TOML file"]) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, IsADirectoryError) as exc:
+        msg = " ".join(str(exc).split())
+        raise SweepConfigError([f"config = {str(path)!r}: not valid TOML ({msg}); allowed: a TOML file"]) from None
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    return spec_from_dict(data, name=path.stem)
+
+
+def _top_problems(spec: SweepSpec) -> list[str]:
+    out = []
+
+    def integer(label: str, value: Any, low: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            out.append(f"{label} = {value!r}: not an integer >= {low}; allowed: integer {label} >= {low}")
+
+    if not (isinstance(spec.name, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", spec.name)):
+        out.append(f"name = {spec.name!r}: not a plain name; allowed: letters, digits, '_', '.', '-'")
+    if spec.study not in BASES:
+        out.append(f"study = {spec.study!r}: unknown base scenario; allowed: one of {list(BASES)}")
+    pol = spec.policies
+    if not (isinstance(pol, tuple) and pol and all(isinstance(p, str) for p in pol)):
+        out.append(f"policies = {pol!r}: not a non-empty list of names; allowed: a list from {list(POLICIES)}")
+    else:
+        bad = [p for p in pol if p not in POLICIES]
+        if bad or len(set(pol)) != len(pol):
+            why = f"unknown {bad}" if bad else "duplicate names"
+            out.append(f"policies = {list(pol)!r}: {why}; allowed: distinct names from {list(POLICIES)}")
+    integer("runs", spec.n_runs, 1)
+    integer("seed", spec.seed, 0)
+    if spec.n_steps is not None:
+        integer("steps", spec.n_steps, 1)
+    return out
+
+
+def _value_problems(where: str, key: str, values: Sequence[Any]) -> list[str]:
+    if key not in KEYS:
+        return [f"{where}{key}: unknown key; allowed: one of {list(KEYS)}"]
+    spec, out = KEYS[key], []
+    for v in values:
+        problem = spec.check(v)
+        if problem:
+            out.append(f"{where}{key} = {v!r}: {problem}; allowed: {spec.allowed(key)}")
+    return out
+
+
+def _point_problems(spec: SweepSpec, ov: dict[str, Any]) -> list[str]:
+    """Combination rules and :func:`tdoa.scenario.scenario_problems` for one point's overrides."""
+    base_noise = BASES[spec.study][1](4).noise  # M does not change the noise or the planner
+    if isinstance(base_noise, ConstantNoise):
+        bad = [k for k in ("noise.snr0_db", "noise.r0") if k in ov]
+        if bad:
+            return [
+                f"{bad[0]} = {ov[bad[0]]!r}: study {spec.study!r} has constant noise; "
+                "allowed: only noise.sigma0 with constant noise"
+            ]
+    if "noise.sigma0" in ov and "noise.snr0_db" in ov:
+        return [
+            f"noise.snr0_db = {ov['noise.snr0_db']!r} with noise.sigma0 = {ov['noise.sigma0']!r}: at fixed sigma0 "
+            "SNR0 has no effect (eq 6: sigma^2 = sigma0^2 max(1, r/r0)^2); allowed: one of the two keys"
+        ]
+    base = BASES[spec.study][1](4).planner
+    for lo, hi, eq in (("R_l", "R_h", "54 vs 53"), ("c_l", "c_h", "56 vs 55")):
+        a, b = ov.get(f"planner.{lo}", getattr(base, lo)), ov.get(f"planner.{hi}", getattr(base, hi))
+        if not a < b:
+            return [
+                f"planner.{lo} = {a!r} with planner.{hi} = {b!r}: not below it (eq {eq}); "
+                f"allowed: planner.{lo} < planner.{hi}"
+            ]
+    try:
+        sc = point_scenario(spec, ov)
+    except ValueError as exc:
+        return [" ".join(str(exc).split())]
+    return scenario_problems(sc)
+
+
+def sweep_problems(spec: SweepSpec) -> list[str]:
+    """Everything wrong with ``spec``, one line each (empty when it can run)."""
+    out = _top_problems(spec)
+    grid, points, fixed = spec.grid, spec.points, spec.fixed
+    shape_ok = isinstance(grid, tuple) and isinstance(points, tuple) and isinstance(fixed, tuple)
+    if not shape_ok:
+        out.append("grid, points, fixed: not tables; allowed: [grid] key = [values], [[points]], [fixed] key = value")
+        return out
+    for key, values in grid:
+        if not isinstance(values, tuple):
+            out.append(f"grid.{key} = {values!r}: not a list; allowed: a list of values, e.g. {key} = [a, b]")
+            shape_ok = False
+    if grid and points:
+        out.append("grid and points: both given; allowed: a [grid] table or [[points]] entries, not both")
+        shape_ok = False
+    if shape_ok:
+        for key, values in grid:
+            if not values:
+                out.append(f"grid.{key} = []: no values; allowed: a non-empty list")
+            elif len({repr(_coerce(key, v)) for v in values}) != len(values):
+                out.append(f"grid.{key} = {list(values)!r}: duplicate values; allowed: distinct values")
+            out += _value_problems("grid.", key, values)
+    for i, p in enumerate(points):
+        if not p:
+            out.append(f"points[{i}] = {{}}: empty point; allowed: at least one key = value")
+        for key, value in p:
+            out += _value_problems(f"points[{i}].", key, [value])
+    for key, value in fixed:
+        out += _value_problems("fixed.", key, [value])
+        if shape_ok and key in spec.swept_keys:
+            out.append(f"fixed.{key} = {value!r}: also swept; allowed: a key in either fixed or the grid/points")
+    if out or spec.study not in BASES:
+        return out
+    seen = 0
+    for i, ov in enumerate(spec.overrides()):
+        for line in _point_problems(spec, {**dict(fixed), **ov}):
+            seen += 1
+            if seen <= 10:
+                label = ", ".join(f"{k}={v!r}" for k, v in ov.items())
+                out.append(f"point {i} ({label or 'base'}): {line}")
+    if seen > 10:
+        out.append(f"... and {seen - 10} more point problems of the same kinds")
+    return out
+
+
+def validate_sweep(spec: SweepSpec) -> SweepSpec:
+    """Return ``spec`` if it can run; else :class:`SweepConfigError` with every problem, one line each.
+
+    The rules: top-level types (``runs`` >= 1, ``seed`` >= 0, ``steps`` >= 1, known study and
+    policies); every key in :data:`KEYS` with the type and range stated there (non-finite
+    rejected); grid lists non-empty and distinct; a key in ``fixed`` or the points, not both;
+    ``noise.snr0_db``/``noise.r0`` only with distance-dependent noise and ``noise.snr0_db``
+    not with ``noise.sigma0``; each point's scenario must construct (R_l < R_h, c_l < c_h)
+    and pass :func:`tdoa.scenario.scenario_problems` (start within the active constraints,
+    turn radius within R_h).
+    """
+    problems = sweep_problems(spec)
+    if problems:
+        raise SweepConfigError(problems)
+    return spec
+
+
+def point_scenario(spec: SweepSpec, overrides: Mapping[str, Any]) -> Scenario:
+    """The scenario of one point: ``BASES[spec.study]`` for ``M``, then each override, then ``steps``."""
+    ov = {k: _coerce(k, v) for k, v in overrides.items()}
+    sc = BASES[spec.study][1](ov.get("M", 4))
+    noise = sc.noise
+    if "noise.sigma0" in ov and isinstance(noise, ConstantNoise):
+        noise = ConstantNoise(ov["noise.sigma0"])
+    elif any(k.startswith("noise.") for k in ov):
+        snr = ov.get("noise.snr0_db", noise.snr0_db)
+        r0 = ov.get("noise.r0", noise.r0)
+        a = ov["noise.sigma0"] ** 2 * 10.0 ** (snr / 10.0) if "noise.sigma0" in ov else noise.a
+        noise = DistanceDependentNoise(a=a, snr0_db=snr, r0=r0)
+    fields = {k.split(".", 1)[1]: v for k, v in ov.items() if k.startswith("planner.")}
+    if "u_max_deg" in fields:
+        fields["u_max"] = float(np.deg2rad(fields.pop("u_max_deg")))
+    planner = dataclasses.replace(sc.planner, **fields) if fields else sc.planner
+    ekf = dataclasses.replace(sc.ekf, dt=planner.T) if "T" in fields else sc.ekf
+    changes: dict[str, Any] = {"noise": noise, "planner": planner, "ekf": ekf}
+    if "estimator" in ov:
+        changes["estimator"] = ov["estimator"]
+    if spec.n_steps is not None:
+        changes["n_steps"] = spec.n_steps
+    if "start_distance" in ov:
+        X = sc.start_positions
+        e = np.array([sc.emitter_start[0], sc.emitter_start[2]])
+        c = X.mean(axis=0) - e
+        shift = (ov["start_distance"] / float(np.hypot(*c)) - 1.0) * c
+        changes["uav_start"] = tuple(map(tuple, X + shift))
+    return dataclasses.replace(sc, **changes)
