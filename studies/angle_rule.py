@@ -45,9 +45,9 @@ CRLB-driven planner (`planned`) and the straight-line baseline (`straight`);
 
 
 def scenario() -> Scenario:
-    """§5.1: the Table 1 scenario with constant noise and the turn-rate constraint only."""
+    """§5.1: the Table 1 scenario with constant noise and the turn-rate constraint only (the paper's planner)."""
     base = paper_scenario(noise=ConstantNoise(SIGMA0))
-    return dataclasses.replace(base, planner=dataclasses.replace(PlannerConfig(), constraints=()))
+    return dataclasses.replace(base, planner=PlannerConfig.paper(constraints=()))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -5,8 +5,10 @@ spread (Theorem 3) against closing in (Theorem 2, true for J1), inside the range
 communication and collision limits of eq (53)-(56). Three policies on common random
 numbers: the CRLB-driven planner with the paper's objective J1 + J2 (``planned``), the same
 planner with the J1-only objective (``planned_j1``: the ablation; J2 is range information an
-estimator using only the TDOA values cannot exploit, MATH.md), and the straight-line
-baseline (``straight``).
+estimator using only the TDOA values cannot exploit, MATH.md), the straight-line
+baseline (``straight``), and this suite's default planner (``planned_horizon``,
+:class:`tdoa.planner.PlannerConfig`: a 20-step look-ahead, co-rotation on R_l and range
+margins widened by the estimate's uncertainty), which gets closer to the physical limit.
 
 Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``distance_rule.rrd``.
@@ -18,12 +20,13 @@ import dataclasses
 import sys
 from collections.abc import Sequence
 
+from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
 from ._cli import Arm, build_parser, parse_args, run_study
 
 STUDY = "distance_rule"
-POLICIES = ("planned", "straight", "planned_j1")
+POLICIES = ("planned", "straight", "planned_j1", "planned_horizon")
 RUNS = 50
 STEPS = 150
 
@@ -33,7 +36,9 @@ DESCRIPTION = """# Distance rule and angle rule (paper §5.2, Fig 5)
 distance-dependent range noise (σ0 = 10 m at r ≤ r0 = 1 km, SNR0 = 30 dB, eq 6), every
 constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 m,
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
-`planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l);
+`planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
+`planned_horizon` (this suite's default planner: 20-step look-ahead, co-rotation on R_l,
+uncertainty-widened range margins);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
@@ -48,17 +53,19 @@ c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, t
 
 
 def scenario() -> Scenario:
-    """§5.2: the Table 1 scenario (distance-dependent noise, all constraints)."""
-    return paper_scenario()
+    """§5.2: the Table 1 scenario (distance-dependent noise, all constraints) with the paper's planner."""
+    return dataclasses.replace(paper_scenario(), planner=PlannerConfig.paper())
 
 
 def arms() -> list[Arm]:
-    """The paper's objective (planned, straight) and the J1-only objective (planned_j1)."""
+    """The paper's planner (planned, straight), its J1-only ablation (planned_j1), and this suite's
+    default planner (planned_horizon: 20-step horizon, co-rotation, robust range margins)."""
     base = scenario()
-    j1 = dataclasses.replace(base, planner=dataclasses.replace(base.planner, variance_term=False))
+    j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
     return [
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
+        Arm("horizon_planner", paper_scenario(), ("planned",), rename={"planned": "planned_horizon"}),
     ]
 
 

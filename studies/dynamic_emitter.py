@@ -11,9 +11,11 @@ Writes ``OUT/dynamic_emitter/``: ``results.parquet``, ``config.json``, ``manifes
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Sequence
 
+from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
 from ._cli import build_parser, parse_args, run_study
@@ -39,8 +41,8 @@ Policies: `planned` and `straight`; {runs} Monte Carlo runs × {steps} steps, se
 
 
 def scenario() -> Scenario:
-    """§5.4: the Table 1 scenario with the constant-velocity emitter and EKF."""
-    return paper_scenario(emitter="cv")
+    """§5.4: the Table 1 scenario with the constant-velocity emitter and EKF, the paper's planner."""
+    return dataclasses.replace(paper_scenario(emitter="cv"), planner=PlannerConfig.paper())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -12,9 +12,11 @@ apart; series are named ``planned_M3`` ... in the recording), ``config.json``,
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Sequence
 
+from tdoa.planner import PlannerConfig
 from tdoa.scenario import paper_scenario
 
 from ._cli import Arm, build_parser, parse_args, run_study
@@ -43,8 +45,9 @@ for every M.
 
 
 def arms() -> list[Arm]:
-    """One arm per swarm size."""
-    return [Arm(f"M{m}", paper_scenario(m), POLICIES) for m in SIZES]
+    """One arm per swarm size, the paper's planner."""
+    paper = PlannerConfig.paper()
+    return [Arm(f"M{m}", dataclasses.replace(paper_scenario(m), planner=paper), POLICIES) for m in SIZES]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

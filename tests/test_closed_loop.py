@@ -42,6 +42,14 @@ def test_range_violations_come_only_from_estimate_jumps(table1):
     assert n_checked >= 0.5 * N_RUNS * 150
 
 
+def test_range_violations_against_the_truth_are_bounded_by_the_estimate_error(table1):
+    """A step planned with status ok keeps its next waypoints at least R_l (plus the robust buffer) from the
+    estimate, so against the true (static) emitter a range margin can only be negative by the estimate's error."""
+    d = table1[(table1.policy == "planned") & (table1.plan_status == "ok")]
+    assert (d.margin_g2 >= 0).all()
+    assert (d.margin_g2_true >= -d.err - 1e-6).all()
+
+
 def test_planned_error_is_below_straight_line(table1):
     """§5.2: over steps 20-150 the planned policy's median error is below the straight-line policy's."""
     late = table1[table1.step >= 20]

@@ -19,12 +19,18 @@ from tdoa.planner import (
     PlanStatus,
     StraightLinePolicy,
     barrier_objective,
+    corotation_ok,
+    horizon_log_objective,
+    horizon_waypoints,
     log_objective,
     margins,
+    next_positions,
+    range_buffer,
     viability_margin,
 )
 
 CFG = PlannerConfig()
+PAPER = PlannerConfig.paper()
 NOISE = paper_noise()
 
 
@@ -37,17 +43,67 @@ def _state(k=1, positions=TABLE1_UAV_START, headings=None, estimate=(0.0, 0.0), 
 
 
 def test_objective_is_log_crlb_then_log_posterior_trace():
-    """Eq (51): ln tr J^-1 for k <= 3, ln tr (P^-1 + J)^-1 afterwards, at the estimate."""
+    """Eq (51), the paper's objective: ln tr J^-1 for k <= 3, ln tr (P^-1 + J)^-1 afterwards, at the estimate."""
     P = np.array([[4e4, 1e4], [1e4, 9e4]])
     X = TABLE1_UAV_START + 500.0
     est = np.array([100.0, -50.0])
-    early = log_objective(X, _state(k=3, estimate=est, P_pred=P), CFG)
-    late = log_objective(X, _state(k=4, estimate=est, P_pred=P), CFG)
+    early = log_objective(X, _state(k=3, estimate=est, P_pred=P), PAPER)
+    late = log_objective(X, _state(k=4, estimate=est, P_pred=P), PAPER)
     assert early == pytest.approx(np.log(crlb_trace(X, est, NOISE)), rel=1e-12)
     post = posterior_covariance(P, fim(X, est, NOISE))
     assert late == pytest.approx(np.log(np.trace(post)), rel=1e-12)
-    j1 = log_objective(X, _state(k=1, estimate=est), dataclasses.replace(CFG, variance_term=False))
+    j1 = log_objective(X, _state(k=1, estimate=est), dataclasses.replace(PAPER, variance_term=False))
     assert j1 == pytest.approx(np.log(crlb_trace(X, est, NOISE, variance_term=False)), rel=1e-12)
+    # objective="crlb" (the default) ignores P at every step
+    assert log_objective(X, _state(k=40, estimate=est, P_pred=P), CFG) == pytest.approx(early, rel=1e-12)
+
+
+def test_horizon_objective_is_the_bound_of_the_mean_information_along_the_held_headings():
+    """Far from R_l, the horizon objective is ln tr (mean_h J(x + h v0 T e))^-1 over the sampled steps
+    h = 1, 1 + stride, ... <= H; "posterior" adds P^-1 to (H / n) times their sum."""
+    X = TABLE1_UAV_START.copy()
+    st = _state(k=10, positions=X, estimate=(0.0, 0.0), P_pred=np.diag([4e4, 9e4]))
+    delta = np.array([0.1, -0.2, 0.0, 0.25])
+    psi = st.headings + delta
+    e = np.stack([np.cos(psi), np.sin(psi)], -1)
+    hs = np.arange(1, CFG.horizon + 1, CFG.horizon_stride)
+    W = horizon_waypoints(delta, st, CFG)
+    np.testing.assert_allclose(W, X + CFG.step_length * hs[:, None, None] * e, rtol=1e-12)
+    J = sum(fim(X + CFG.step_length * h * e, st.estimate, NOISE) for h in hs)
+    got = horizon_log_objective(W, st, CFG)
+    assert got == pytest.approx(np.log(np.trace(np.linalg.inv(J / len(hs)))), rel=1e-12)
+    post = dataclasses.replace(CFG, objective="posterior")
+    want = np.log(np.trace(np.linalg.inv(np.linalg.inv(st.P_pred) + (CFG.horizon / len(hs)) * J)))
+    assert horizon_log_objective(W, st, post) == pytest.approx(want, rel=1e-12)
+    # H = 1 is the paper's next waypoint
+    one = dataclasses.replace(CFG, horizon=1)
+    np.testing.assert_allclose(horizon_waypoints(delta, st, one)[0], next_positions(delta, st, one), rtol=1e-15)
+
+
+@pytest.mark.parametrize("orbit", ["ccw", "cw", None])
+def test_orbit_continuation_flies_along_r_l_from_the_entry_point(orbit):
+    """A horizon line that reaches R_l continues on the circle at v0 T per step, in the co-rotation sense
+    (without the rule: the sense of its velocity at entry); step 1 is always the true next waypoint."""
+    cfg = dataclasses.replace(CFG, horizon=12, horizon_stride=1, horizon_max=12, orbit=orbit)
+    X = np.array([[-3000.0, 400.0], [5000.0, 5000.0], [-6000.0, -6000.0]])
+    st = _state(positions=X, headings=[0.0, 0.0, np.pi / 4], estimate=(0.0, 0.0))
+    W = horizon_waypoints(np.zeros(3), st, cfg)
+    np.testing.assert_allclose(W[0], next_positions(np.zeros(3), st, cfg), rtol=1e-15)
+    # UAV 0 flies east, passing 400 m north of the estimate: it meets R_l after
+    # 3000 - sqrt(1000^2 - 400^2) = 2083.5 m, i.e. between steps 13 and 14 -> not within 12 steps
+    np.testing.assert_allclose(W[:, 0], X[0] + cfg.step_length * np.arange(1, 13)[:, None] * [1.0, 0.0])
+    # UAV 2 flies straight at the estimate: it reaches R_l after 8485 - 1000 m = 49.9 steps: straight too
+    # UAV 0 from closer: entry at t = 1500 - 916.5 m, between steps 3 and 4
+    X2 = X.copy()
+    X2[0] = [-1500.0, 400.0]
+    st2 = dataclasses.replace(st, positions=X2)
+    W2 = horizon_waypoints(np.zeros(3), st2, cfg)
+    r = np.hypot(*W2[:, 0].T)
+    np.testing.assert_allclose(r[:3], np.hypot(X2[0, 0] + 150.0 * np.arange(1, 4), 400.0))
+    np.testing.assert_allclose(r[3:], cfg.R_l, rtol=2e-9)  # (taken at R_l (1 + 1e-9))
+    theta = np.unwrap(np.arctan2(W2[3:, 0, 1], W2[3:, 0, 0]))
+    sense = {"ccw": 1.0, "cw": -1.0, None: -1.0}[orbit]  # flying east north of the estimate: clockwise
+    np.testing.assert_allclose(np.diff(theta), sense * cfg.step_length / cfg.R_l, rtol=2e-9)
 
 
 def test_margins_match_eq53_to_56():
@@ -108,6 +164,86 @@ def test_viability_of_a_rotating_uaa_on_r_l():
     assert float(viability_margin(head_on + [[0, 0], [-350, -300], [0, 0]], headings, np.zeros(2), CFG)) < 0
 
 
+@pytest.mark.parametrize("velocity", [None, (35.0, 35.0)])
+@pytest.mark.parametrize("continuation", ["orbit", "project"])
+@pytest.mark.parametrize("orbit", ["ccw", None])
+def test_fast_horizon_path_matches_the_general_one(continuation, orbit, velocity):
+    """The planner's complex-arithmetic horizon (real heading changes) equals the general (complex-step safe) form,
+    for a static emitter and one moving with a known velocity (the horizon then follows it)."""
+    from tdoa.planner.horizon import _horizon_relative, horizon_emitter
+
+    cfg = dataclasses.replace(CFG, continuation=continuation, orbit=orbit)
+    rng = np.random.default_rng(11)
+    X = np.array([[1300.0, 200.0], [-200.0, 1800.0], [-2000.0, -900.0], [600.0, -2400.0]])
+    st = _state(positions=X, headings=rng.uniform(-np.pi, np.pi, 4), estimate=(30.0, -20.0))
+    st = dataclasses.replace(st, velocity=None if velocity is None else np.array(velocity))
+    delta = rng.uniform(-cfg.u_max, cfg.u_max, (200, 4))
+    Z = _horizon_relative(delta, st, cfg)
+    W = horizon_waypoints(delta, st, cfg)
+    em = horizon_emitter(st, cfg)
+    np.testing.assert_allclose(np.stack([Z.real, Z.imag], -1) + (em[:, None, :] if em.ndim == 2 else em), W, atol=1e-8)
+    np.testing.assert_allclose(W[:, 0], next_positions(delta, st, cfg), atol=1e-8)  # step 1 is the next waypoint
+    G_fast = barrier_objective(delta, st, cfg, check_viability=False, corotation=False)[0]
+    G_slow = np.real(barrier_objective(delta + 0j, st, cfg, check_viability=False, corotation=False)[0])
+    finite = np.isfinite(G_fast)
+    assert finite.any()
+    np.testing.assert_allclose(G_fast[finite], G_slow[finite], rtol=1e-10)
+
+
+def test_corotation_rule():
+    """Near R_l a UAV must fly with a non-negative counter-clockwise component; one flying clockwise must
+    turn toward counter-clockwise at the full rate; outside R_l + orbit_zone, or with orbit=None, anything goes."""
+    u = CFG.u_max
+    X = np.array([[1100.0, 0.0], [0.0, 1100.0], [-5000.0, 0.0]])
+    # UAV 0: tangent counter-clockwise (north), UAV 1: tangent clockwise (east), UAV 2: far, flying west
+    st = _state(positions=X, headings=[np.pi / 2, 0.0, np.pi], estimate=(0.0, 0.0))
+    steps = np.array([-u, 0.0, u])
+    grid = np.array(np.meshgrid(steps, steps, steps, indexing="ij")).reshape(3, -1).T
+    ok = corotation_ok(grid, st, CFG)
+    # UAV 0 (bearing 0, flying north: counter-clockwise) may turn either way; UAV 1 (bearing 90 deg, flying
+    # east: clockwise, s sin(u - beta) = -1) must turn by u_max, either way (both give -cos u_max); UAV 2 is far
+    np.testing.assert_array_equal(ok, grid[:, 1] != 0.0)
+    np.testing.assert_array_equal(corotation_ok(grid, st, dataclasses.replace(CFG, orbit="cw")), grid[:, 0] != 0.0)
+    assert corotation_ok(grid, st, dataclasses.replace(CFG, orbit=None)).all()
+    assert corotation_ok(grid, st, dataclasses.replace(CFG, constraints=())).all()  # needs "range_low"
+
+
+def test_robust_range_margins_use_the_predicted_covariance_along_the_line_of_sight():
+    """range_sigma > 0: g2 = |x' - x_hat| - R_l - b_i, b_i = min(k sigma_i, cap), sigma_i along i's line of sight."""
+    cfg = dataclasses.replace(CFG, range_sigma=3.0, range_margin_cap=100.0)
+    X = np.array([[1200.0, 0.0], [0.0, 1200.0], [-3000.0, 0.0]])
+    P = np.diag([20.0**2, 5.0**2])
+    st = _state(positions=X, headings=[np.pi / 2, np.pi, -np.pi / 2], estimate=(0.0, 0.0), P_pred=P)
+    b, b_max = range_buffer(st, cfg)
+    np.testing.assert_allclose(b, [60.0, 15.0, 60.0], rtol=1e-12)
+    assert b_max == pytest.approx(60.0)
+    assert range_buffer(dataclasses.replace(st, P_pred=np.eye(2) * 1e8), cfg)[1] == 100.0  # capped
+    assert not range_buffer(st, PAPER)[0].any()  # off in the paper's planner
+    # a next waypoint 1040 m out is feasible nominally but not within a 60 m buffer
+    st2 = dataclasses.replace(st, positions=np.array([[1040.0, -150.0], [0.0, 3000.0], [-3000.0, 0.0]]))
+    zero = np.zeros(3)
+    assert np.isfinite(barrier_objective(zero, st2, PAPER, check_viability=False)[0])
+    assert not np.isfinite(barrier_objective(zero, st2, cfg, check_viability=False)[0])
+
+
+def test_viability_skip_keeps_the_sign_and_the_nonpositive_values():
+    """exact=False (the planner's fast path, complex arithmetic) skips limits no escape circle can reach:
+    same sign, same value where <= 0, and the same value everywhere when nothing is skipped."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        scale = rng.choice([800.0, 3000.0, 9000.0])
+        X = rng.uniform(-scale, scale, (4, 2))
+        psi = rng.uniform(-np.pi, np.pi, 4)
+        exact = float(viability_margin(X, psi, np.zeros(2), CFG))
+        fast = float(viability_margin(X, psi, np.zeros(2), CFG, exact=False))
+        assert (exact > 0) == (fast > 0)
+        if exact <= 0 or scale == 800.0:  # (at 800 m every limit is within reach: nothing is skipped)
+            assert fast == pytest.approx(exact, rel=1e-9, abs=1e-9)
+        j, p = viability_margin(X, psi, np.zeros(2), CFG, per_family=True, exact=False)
+        assert (float(j) > 0) == (exact > 0)
+        assert (float(p) > 0) == (float(viability_margin(X, psi, np.zeros(2), CFG, families=("pair",))) > 0)
+
+
 def test_planner_gradient_matches_complex_step():
     """The planner's central-difference gradient equals the exact complex-step derivative of G (batched FIM)."""
     planner = BarrierPlanner(CFG)
@@ -122,11 +258,11 @@ def test_planner_gradient_matches_complex_step():
     np.testing.assert_allclose(grad, exact, rtol=1e-6, atol=1e-8)  # central differences, h = 1e-6 rad
 
 
-def _rollout_states(M, seed, n=120, every=6):
+def _rollout_states(M, seed, n=120, every=6, cfg=CFG):
     """Planning states along a planned episode: a drifting estimate error, accumulated information, and
     headings perturbed by up to 3 deg in the sampled copies (off-trajectory states)."""
     rng = np.random.default_rng(seed)
-    planner = BarrierPlanner(CFG)
+    planner = BarrierPlanner(cfg)
     X = TABLE1_UAV_START[:M].copy()
     H = np.full(M, np.pi / 2)
     P = None
@@ -145,16 +281,19 @@ def _rollout_states(M, seed, n=120, every=6):
     return states
 
 
-@pytest.mark.parametrize(("M", "levels"), [(3, 21), (4, 11)])
-def test_barrier_planner_is_step_optimal(M, levels):
-    """On >= 95% of sampled states the barrier planner's objective is within 1% of the exhaustive grid optimum."""
-    states = _rollout_states(M, seed=M) + _rollout_states(M, seed=10 + M)
+@pytest.mark.parametrize(
+    ("M", "levels", "cfg"), [(3, 21, CFG), (4, 11, CFG), (4, 11, PAPER)], ids=["M3", "M4", "M4-paper"]
+)
+def test_barrier_planner_is_step_optimal(M, levels, cfg):
+    """On >= 95% of sampled states the barrier planner's objective is within 1% of the exhaustive grid optimum
+    (default: horizon objective; and the paper's one-step objective)."""
+    states = _rollout_states(M, seed=M, cfg=cfg) + _rollout_states(M, seed=10 + M, cfg=cfg)
     ratios = []
     for st in states:
-        g = GridPlanner(CFG, levels=levels).plan(st)
+        g = GridPlanner(cfg, levels=levels).plan(st)
         if g.status is not PlanStatus.OK:  # no feasible heading set: nothing to certify
             continue
-        b = BarrierPlanner(CFG).plan(st)
+        b = BarrierPlanner(cfg).plan(st)
         assert b.status is PlanStatus.OK
         ratios.append(np.exp(b.log_objective - g.log_objective))
     ratios = np.array(ratios)
@@ -179,11 +318,22 @@ def test_refinement_never_worsens_the_grid_point():
 
 
 def test_grid_reference_is_converged():
-    """The reference grid (11 levels, M = 4) is within 0.2% of a finer one (15 levels): fine enough to certify 1%."""
-    for st in _rollout_states(4, seed=99, n=90, every=30):
-        coarse = GridPlanner(CFG, levels=11).plan(st).log_objective
-        fine = GridPlanner(CFG, levels=15).plan(st).log_objective
+    """Paper objective: the reference grid (11 levels, M = 4) is within 0.2% of a finer one (15 levels).
+    Horizon objective (default): it is only piecewise smooth at the scale of a few degrees (the horizon lines
+    meet R_l, the optimum often sits on a wall), so an 11-level grid is itself > 1% above a 15-level one on
+    ~1 state in 6; the planner's own search (lines through its best point, and a finer local sweep) must be
+    within 1% of the 15-level grid on >= 90% of sampled states."""
+    for st in _rollout_states(4, seed=99, n=90, every=30, cfg=PAPER):
+        coarse = GridPlanner(PAPER, levels=11).plan(st).log_objective
+        fine = GridPlanner(PAPER, levels=15).plan(st).log_objective
         assert coarse - fine <= np.log(1.002)
+    ratios = []
+    for st in _rollout_states(4, seed=99, n=120, every=15) + _rollout_states(4, seed=7, n=120, every=15):
+        g = GridPlanner(CFG, levels=15).plan(st)
+        if g.status is PlanStatus.OK:
+            ratios.append(np.exp(BarrierPlanner(CFG).plan(st).log_objective - g.log_objective))
+    assert len(ratios) >= 12
+    assert np.mean(np.array(ratios) <= 1.01) >= 0.9
 
 
 def test_planner_respects_turn_rate_and_constraints():
@@ -254,6 +404,15 @@ def test_straight_line_policy_pursues_then_loiters():
         (dict(constraints=("range_low", "altitude")), "constraints must be a subset"),
         (dict(grid_levels=1), "grid_levels must be an integer >= 2"),
         (dict(crlb_steps=-1), "crlb_steps must be an integer >= 0"),
+        (dict(horizon=0), "horizon must be an integer >= 1"),
+        (dict(horizon_stride=0), "horizon_stride must be an integer >= 1"),
+        (dict(continuation="teleport"), "continuation must be 'orbit' or 'project'"),
+        (dict(objective="error"), "objective must be 'crlb' or 'posterior'"),
+        (dict(orbit="up"), "orbit must be 'ccw', 'cw' or None"),
+        (dict(orbit_zone=-1.0), "orbit_zone must be a finite number >= 0"),
+        (dict(range_sigma=float("nan")), "range_sigma must be a finite number >= 0"),
+        (dict(refine_levels=1), "refine_levels must be 0"),
+        (dict(refine_sweeps=0), "refine_sweeps must be an integer >= 1"),
     ],
 )
 def test_bad_planner_config(kwargs, match):

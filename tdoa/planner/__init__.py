@@ -3,7 +3,18 @@
 from .barrier import BarrierPlanner
 from .baselines import GridPlanner, StraightLinePolicy
 from .config import CONSTRAINTS, PlannerConfig
-from .objective import PlanningState, barrier_objective, log_objective, margins, next_positions, viability_margin
+from .objective import (
+    PlanningState,
+    barrier_objective,
+    corotation_ok,
+    horizon_log_objective,
+    horizon_waypoints,
+    log_objective,
+    margins,
+    next_positions,
+    range_buffer,
+    viability_margin,
+)
 from .policy import PlanResult, PlanStatus, Policy
 
 __all__ = [
@@ -17,8 +28,12 @@ __all__ = [
     "Policy",
     "StraightLinePolicy",
     "barrier_objective",
+    "corotation_ok",
+    "horizon_log_objective",
+    "horizon_waypoints",
     "log_objective",
     "margins",
     "next_positions",
+    "range_buffer",
     "viability_margin",
 ]

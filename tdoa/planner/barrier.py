@@ -2,20 +2,34 @@ r"""The paper's planner: log-barrier minimisation of the CRLB objective over the
 
 Each step (paper §4, Steps 1-5):
 
-1. Interior point. Evaluate the barrier objective ``G`` (eq 58) on a grid of
+1. Interior point. Evaluate the barrier objective ``G`` (eq 58; over the planning
+   horizon, see :func:`~tdoa.planner.objective.horizon_waypoints`) on a grid of
    ``grid_levels`` heading changes per UAV (all ``grid_levels^M`` combinations in
    one batched call; a fixed quasi-random subset of 4096 when that is more) and take
-   the best feasible one. If no candidate is feasible the state cannot be kept
-   feasible in one step: return the least-violating candidate (status RECOVERING).
-2. Refinement (when ``max_iter > 0``; off by default, see
-   :class:`~tdoa.planner.config.PlannerConfig`). L-BFGS-B (scipy) on ``G`` from that point, with the gradient by central
-   differences (the 2M + 1 perturbed geometries are one batched FIM call).
+   the best admissible one. The walls are checked lazily, best candidate first: the
+   viability margin (the costly part) only until the first viable candidate. The
+   co-rotation rule is dropped for the step if it leaves no admissible candidate.
+   If still none, a coordinate search on the total normalised violation (margins and
+   viability walls) starts from the grid's least-violating candidate; if it finds no
+   admissible candidate either, the state cannot be kept feasible in one step: return
+   its least-violating heading set (status RECOVERING).
+2. Coordinate refinement (``refine_levels > 0``, the default): per sweep, one batched
+   call evaluates every UAV's line through the current point (its heading change over
+   ``refine_levels`` values across the turn limit, the others held) and the combination
+   of every UAV's best value of the previous sweep; the best improving candidate that
+   passes the walls (viability checked lazily) becomes the current point.
+   ``refine_sweeps`` sweeps, then one at +/- 1/4 and 1/2 of the lattice spacing. Needed
+   with a horizon: holding the headings for H steps makes the objective sharper in the
+   headings than the 3-level grid resolves, and its optimum often sits on a wall.
+3. Continuous refinement (when ``max_iter > 0``; off by default, see
+   :class:`~tdoa.planner.config.PlannerConfig`): L-BFGS-B (scipy) on ``G`` without the
+   walls from that point, gradient by central differences (the 2M + 1 perturbed
+   geometries in one batched call), the result checked against the walls once.
    With ``turn_handling="bounds"`` the turn limit eq (52) is a box constraint of the
    optimiser; with ``"clip"`` the headings are optimised freely (the grid then spans
-   +/- 180 deg) and clipped afterwards, the paper's Step 4.
-   The refinement is skipped when the grid point already satisfies the first-order
-   (KKT) conditions of the box, typically a vertex where every UAV turns as hard as it may.
-3. The better of the grid point and the refined point is returned.
+   +/- 180 deg) and clipped afterwards, the paper's Step 4. Skipped when the point
+   already satisfies the first-order (KKT) conditions of the box.
+4. The better of the searched point and the refined point is returned.
 """
 
 from __future__ import annotations
@@ -29,14 +43,21 @@ from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from .config import PlannerConfig
-from .objective import PlanningState, barrier_objective
+from .objective import (
+    PlanningState,
+    _best_viable,
+    _context,
+    _corotation_mask,
+    _evaluate,
+    _total_violation,
+    barrier_objective,
+)
 from .policy import PlanResult, PlanStatus
 
 __all__ = ["BarrierPlanner"]
 
 MAX_CANDIDATES = 4096
-RECOVERY_LEVELS = 5
-VIABILITY_CHUNK = 8
+RECOVERY_LEVELS = 5  # lower bound on the per-UAV levels of the recovery search
 PGTOL = 1e-6  # projected-gradient tolerance on G = ln f + gamma B [1/rad]
 _FD = 1e-6  # central-difference step [rad]; truncation ~1e-12, rounding ~1e-10 on ln f
 
@@ -63,14 +84,18 @@ class BarrierPlanner:
         self.config = PlannerConfig() if config is None else config
 
     def _value_and_grad(self, delta: np.ndarray, state: PlanningState) -> tuple[float, np.ndarray]:
-        """G without the viability wall and its gradient by central differences, all 2M + 1
-        points in one batched call. The wall adds no term to G; the refined point is checked
-        against it once, at the end. (Complex step gives the same gradient to ~1e-9 but costs
+        """G without the walls and its gradient by central differences, all 2M + 1 points in
+        one batched call. The walls add no term to G; the refined point is checked against
+        them once, at the end. (Complex step gives the same gradient to ~1e-9 but costs
         ~4x more here: numpy's per-call overhead dominates these tiny arrays.)"""
         M = delta.size
         steps = _FD * np.eye(M)
         G, _, _ = barrier_objective(
-            np.vstack([delta, delta + steps, delta - steps]), state, self.config, check_viability=False
+            np.vstack([delta, delta + steps, delta - steps]),
+            state,
+            self.config,
+            check_viability=False,
+            corotation=False,
         )
         if not np.all(np.isfinite(G)):
             return 1e300, np.zeros(M)
@@ -93,24 +118,86 @@ class BarrierPlanner:
         projected = np.where(at_upper, np.minimum(grad, 0.0), np.where(at_lower, np.maximum(grad, 0.0), grad))
         return bool(np.abs(projected).max() <= PGTOL)
 
-    def _best_first_viable(self, cand: np.ndarray, state: PlanningState) -> np.ndarray:
-        """G on the candidates, +inf where not viable, with the (costly) viability margin
-        evaluated lazily: candidates are ranked by G without the wall and checked in chunks
-        until the first viable one, which is then the best viable candidate. Entries ranked
-        after it are set to +inf (they are never the argmin), so ``argmin`` is exact."""
-        G, _, _ = barrier_objective(cand, state, self.config, check_viability=False)
-        if not (self.config.viability and self.config.constraints):
-            return G
-        out = np.full(G.shape, np.inf)
-        order = np.argsort(G, kind="stable")
-        order = order[np.isfinite(G[order])]
-        for start in range(0, len(order), VIABILITY_CHUNK):
-            idx = order[start : start + VIABILITY_CHUNK]
-            G_v, _, _ = barrier_objective(cand[idx], state, self.config)
-            if np.isfinite(G_v).any():
-                out[idx] = G_v
-                return out
-        return out
+    def _recover(self, cand, e, ctx, span):
+        """No admissible candidate on the grid: a coordinate search on the total violation.
+
+        From the grid's least-violating candidate, each UAV's heading change is searched over
+        ``refine_levels`` values (at least ``RECOVERY_LEVELS``) with the others held, for up
+        to ``refine_sweeps + 1`` sweeps; the search stops at the first admissible candidate.
+        Returns (delta, admissible, n_evals)."""
+        cfg = self.config
+        M = cand.shape[1]
+        total = _total_violation(cand, e, ctx)
+        k = int(np.argmin(total))
+        delta, best = cand[k], float(total[k])
+        levels = np.linspace(-min(span, cfg.u_max), min(span, cfg.u_max), max(cfg.refine_levels, RECOVERY_LEVELS))
+        K = len(levels)
+        n_new = 0
+        for _ in range(cfg.refine_sweeps + 1):
+            lines = np.repeat(delta[None], M * K, axis=0)
+            for i in range(M):
+                lines[i * K : (i + 1) * K, i] = levels
+            e_l = _evaluate(lines, ctx, lazy=True)
+            n_new += len(lines)
+            t = _total_violation(lines, e_l, ctx)
+            admissible = (t == 0.0) & e_l.feasible
+            if admissible.any():
+                G = np.where(admissible, e_l.G, np.inf)
+                return lines[int(np.argmin(G))], True, n_new
+            j = int(np.argmin(t))
+            if not t[j] < best * (1.0 - 1e-12):
+                break
+            delta, best = lines[j], float(t[j])
+        return delta, False, n_new
+
+    def _refine(self, delta, g_best, log_f, ctx, span, corotation):
+        """Coordinate refinement from the admissible grid point ``delta`` (module docstring, step 2).
+
+        Per sweep, one batched call: every UAV's line through the current point (its heading
+        change over the ``refine_levels`` lattice across the turn limit, the others held),
+        plus the combination of every UAV's best value of the previous sweep; the improving
+        candidates are checked against the walls (viability lazily) and the best admissible
+        one becomes the current point. ``refine_sweeps`` sweeps on the lattice, then one at
+        +/- 1/4 and 1/2 of its spacing around the current point. Returns the point, its G and
+        ln f, and the number of evaluations."""
+        cfg = self.config
+        M = delta.size
+        lattice = np.linspace(-span, span, cfg.refine_levels)
+        local = (2.0 * span / (cfg.refine_levels - 1)) * np.array([-0.5, -0.25, 0.25, 0.5])
+        n_new = 0
+        comb = None
+        for sweep in range(cfg.refine_sweeps + 1):
+            if sweep < cfg.refine_sweeps:
+                levels = np.broadcast_to(lattice, (M, lattice.size))
+            else:
+                levels = np.clip(delta[:, None] + local, -span, span)
+            K = levels.shape[1]
+            lines = np.repeat(delta[None], M * K + (comb is not None), axis=0)
+            for i in range(M):
+                lines[i * K : (i + 1) * K, i] = levels[i]
+            if comb is not None:
+                lines[-1] = comb
+            e = _evaluate(lines, ctx)
+            ok = e.feasible & _corotation_mask(lines, ctx) if corotation else e.feasible
+            G = np.where(ok, e.G, np.inf)
+            n_new += len(lines)
+            per_uav = G[: M * K].reshape(M, K)
+            k = np.argmin(per_uav, axis=1)
+            gains = per_uav[np.arange(M), k] < g_best - 1e-12
+            comb = None
+            if gains.sum() > 1:  # every UAV's best value at once: a candidate of the next sweep
+                comb = delta.copy()
+                comb[gains] = levels[np.arange(M), k][gains]
+            better = np.flatnonzero(G < g_best - 1e-12)
+            j = _best_viable(lines[better], e.X[better], G[better], ctx) if len(better) else None
+            if j is None:
+                if sweep >= cfg.refine_sweeps:
+                    break
+                comb = None
+                continue
+            j = int(better[j])
+            delta, g_best, log_f = lines[j], float(G[j]), float(np.real(e.log_f[j]))
+        return delta, g_best, log_f, n_new
 
     def plan(self, state: PlanningState) -> PlanResult:
         """Headings u(k) for the step k -> k+1 (see the module docstring)."""
@@ -119,20 +206,28 @@ class BarrierPlanner:
         M = state.positions.shape[0]
         span = cfg.u_max if cfg.turn_handling == "bounds" else np.pi
         cand = span * _unit_grid(M, cfg.grid_levels)
-        G = self._best_first_viable(cand, state)
+        ctx = _context(state, cfg)
+        e = _evaluate(cand, ctx)
+        G = np.where(e.feasible, e.G, np.inf)
+        cor = _corotation_mask(cand, ctx)
+        corotation = True
+        best = _best_viable(cand, e.X, np.where(cor, G, np.inf), ctx)
+        if best is None and not cor.all():  # the co-rotation rule leaves nothing admissible: drop it
+            corotation = False  # (the candidates it allowed were all found not viable)
+            best = _best_viable(cand, e.X, np.where(cor, np.inf, G), ctx)
         n_evals = len(cand)
-        if not np.isfinite(G).any():
-            # No admissible candidate: search a finer grid (5 levels, within the turn limit)
-            # for the heading set of least total normalised violation.
-            fine = cfg.u_max * _unit_grid(M, RECOVERY_LEVELS)
-            G, _, violation = barrier_objective(fine, state, cfg)
-            n_evals += len(fine)
-            if not np.isfinite(G).any():
-                best = int(np.argmin(violation))
-                return self._result(fine[best], state, PlanStatus.RECOVERING, n_evals, t0)
-            cand = fine
-        best = int(np.argmin(G))
-        delta, g_best = cand[best], float(G[best])
+        if best is None:
+            corotation = False
+            delta, admissible, n = self._recover(cand, e, ctx, span)
+            n_evals += n
+            cand, e = delta[None], _evaluate(delta[None], ctx)
+            if not admissible:
+                return self._result(delta, state, PlanStatus.RECOVERING, n_evals, t0, float(np.real(e.log_f[0])))
+            G, best = e.G, 0
+        delta, g_best, log_f = cand[best], float(G[best]), float(np.real(e.log_f[best]))
+        if cfg.refine_levels > 0:
+            delta, g_best, log_f, n = self._refine(delta, g_best, log_f, ctx, span, corotation)
+            n_evals += n
         status = PlanStatus.OK
         if cfg.max_iter > 0 and not self._is_kkt_point(delta, state):
             bounds = [(-cfg.u_max, cfg.u_max)] * M if cfg.turn_handling == "bounds" else None
@@ -147,24 +242,26 @@ class BarrierPlanner:
             )
             n_evals += M * res.nfev + 1
             x = np.asarray(res.x)
-            G_x = float(barrier_objective(x, state, cfg)[0]) if np.isfinite(res.fun) else np.inf  # with the wall
+            G_x, log_f_x = np.inf, np.inf
+            if np.isfinite(res.fun):  # with the walls
+                G_x, log_f_x, _ = (float(np.real(a)) for a in barrier_objective(x, state, cfg, corotation=corotation))
             if G_x < g_best:
-                delta = x
+                delta, log_f = x, log_f_x
             elif not res.success:
                 status = PlanStatus.REFINEMENT_FAILED
         if cfg.turn_handling == "clip":
             delta = np.clip(delta, -cfg.u_max, cfg.u_max)
-            G_clip, _, _ = barrier_objective(delta, state, cfg)
+            G_clip, log_f_clip, _ = barrier_objective(delta, state, cfg, corotation=False)
+            log_f = float(np.real(log_f_clip))
             if not np.isfinite(G_clip):
                 status = PlanStatus.CLIPPED_INFEASIBLE
-        return self._result(delta, state, status, n_evals, t0)
+        return self._result(delta, state, status, n_evals, t0, log_f)
 
-    def _result(self, delta, state, status, n_evals, t0) -> PlanResult:
-        _, log_f, _ = barrier_objective(delta, state, self.config)
+    def _result(self, delta, state, status, n_evals, t0, log_f) -> PlanResult:
         return PlanResult(
             headings=state.headings + delta,
             status=status,
-            log_objective=float(np.real(log_f)),
-            n_evals=n_evals + 1,
+            log_objective=log_f,
+            n_evals=n_evals,
             solve_time_s=time.perf_counter() - t0,
         )

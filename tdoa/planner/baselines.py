@@ -9,7 +9,15 @@ import numpy as np
 
 from ..dynamics import wrap_angle
 from .config import PlannerConfig
-from .objective import PlanningState, barrier_objective
+from .objective import (
+    PlanningState,
+    _best_viable,
+    _context,
+    _corotation_mask,
+    _evaluate,
+    _total_violation,
+    barrier_objective,
+)
 from .policy import PlanResult, PlanStatus
 
 __all__ = ["StraightLinePolicy", "GridPlanner"]
@@ -44,11 +52,11 @@ class StraightLinePolicy:
         loiter = phi - (0.5 * np.pi - np.arctan((dist - cfg.R_l) / rho))
         desired = np.where(dist > cfg.R_l + 2.0 * rho, phi, loiter)
         delta = np.clip(wrap_angle(desired - state.headings), -cfg.u_max, cfg.u_max)
-        _, log_f, _ = barrier_objective(delta, state, cfg)
+        _, log_f, _ = barrier_objective(delta, state, cfg, check_viability=False, corotation=False)
         return PlanResult(
             headings=state.headings + delta,
             status=PlanStatus.OK,
-            log_objective=float(log_f),
+            log_objective=float(np.real(log_f)),
             n_evals=1,
             solve_time_s=time.perf_counter() - t0,
         )
@@ -58,10 +66,11 @@ class GridPlanner:
     """Exhaustive search over ``levels`` heading changes per UAV in [-u_max, u_max].
 
     Evaluates the barrier objective on all ``levels^M`` combinations (in chunks of
-    ``chunk`` candidates) and returns the best feasible one, or the least-violating
-    one when none is feasible (status RECOVERING). In the spirit of Stone Soup's
-    brute-force sensor manager; the reference that certifies the barrier planner's
-    step optimality in the tests.
+    ``chunk`` candidates) and returns the best admissible one, with the same rules as
+    :class:`~tdoa.planner.barrier.BarrierPlanner`: the co-rotation rule is dropped when it
+    leaves no admissible candidate, and the least-violating one is returned when none is
+    admissible (status RECOVERING). In the spirit of Stone Soup's brute-force sensor
+    manager; the reference that certifies the barrier planner's step optimality in the tests.
     """
 
     name = "grid"
@@ -79,26 +88,50 @@ class GridPlanner:
         cfg = self.config
         M = state.positions.shape[0]
         axis = np.linspace(-cfg.u_max, cfg.u_max, self.levels)
-        combos = itertools.product(axis, repeat=M)
-        best = (np.inf, np.inf, None)  # (violation, G, delta)
+        ctx = _context(state, cfg)
+        # best (G, delta, ln f) with the co-rotation rule and without it (walls checked lazily)
+        with_rule = (np.inf, None, np.inf)
+        without = (np.inf, None, np.inf)
         n = 0
-        while True:
-            block = np.array(list(itertools.islice(combos, self.chunk)))
-            if block.size == 0:
-                break
+        for block in self._blocks(axis, M):
             n += len(block)
-            G, _, violation = barrier_objective(block, state, cfg)
-            key = np.lexsort((G, violation))[0]
-            cand = (float(violation[key]), float(G[key]), block[key])
-            if (cand[0], cand[1]) < (best[0], best[1]):
-                best = cand
-        violation, _, delta = best
-        status = PlanStatus.OK if violation == 0.0 else PlanStatus.RECOVERING
-        _, log_f, _ = barrier_objective(delta, state, cfg)
+            e = _evaluate(block, ctx)
+            G = np.where(e.feasible, e.G, np.inf)
+            G_rule = np.where(_corotation_mask(block, ctx), G, np.inf)
+            for key, values in ((0, G_rule), (1, G)):
+                best = with_rule if key == 0 else without
+                k = _best_viable(block, e.X, np.where(values < best[0], values, np.inf), ctx)
+                if k is not None:
+                    cand = (float(values[k]), block[k], float(np.real(e.log_f[k])))
+                    with_rule, without = (cand, without) if key == 0 else (with_rule, cand)
+        status = PlanStatus.OK
+        if np.isfinite(with_rule[0]):
+            _, delta, log_f = with_rule
+        elif np.isfinite(without[0]):
+            _, delta, log_f = without
+        else:  # nothing admissible: the least total violation
+            least = (np.inf, None)
+            for block in self._blocks(axis, M):
+                e = _evaluate(block, ctx, lazy=True)
+                total = _total_violation(block, e, ctx)
+                k = int(np.argmin(total))
+                if total[k] < least[0]:
+                    least = (float(total[k]), block[k])
+            delta = least[1]
+            log_f = float(np.real(_evaluate(delta, ctx).log_f))
+            status = PlanStatus.RECOVERING
         return PlanResult(
             headings=state.headings + delta,
             status=status,
-            log_objective=float(log_f),
+            log_objective=log_f,
             n_evals=n,
             solve_time_s=time.perf_counter() - t0,
         )
+
+    def _blocks(self, axis, M):
+        combos = itertools.product(axis, repeat=M)
+        while True:
+            block = np.array(list(itertools.islice(combos, self.chunk)))
+            if block.size == 0:
+                return
+            yield block

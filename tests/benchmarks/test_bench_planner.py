@@ -41,14 +41,25 @@ def states():
 
 @pytest.mark.parametrize("kind", ["ok", "recovering"])
 def test_planner_step(benchmark, states, kind):
-    """One BarrierPlanner.plan call, M = 4, cycling through the states of a real episode where the planner
-    found admissible headings ("ok", ~85% of steps) or had to recover ("recovering")."""
+    """One BarrierPlanner.plan call, M = 4, default planner (horizon objective, coordinate refinement), cycling
+    through the states of a real episode where the planner found admissible headings ("ok") or had to recover
+    ("recovering": mostly the first ~40 steps, while the far-field estimate sits among the UAVs)."""
     planner = BarrierPlanner(PlannerConfig())
     pool = states[kind]
     it = iter(range(10**9))
     result = benchmark(lambda: planner.plan(pool[next(it) % len(pool)]))
     benchmark.extra_info["n_states"] = len(pool)
     benchmark.extra_info["last_status"] = result.status.code
+    benchmark.extra_info["n_evals_last"] = result.n_evals
+
+
+def test_planner_step_paper(benchmark, states):
+    """One BarrierPlanner.plan call with the paper's one-step planner (PlannerConfig.paper()), "ok" states."""
+    planner = BarrierPlanner(PlannerConfig.paper())
+    pool = states["ok"]
+    it = iter(range(10**9))
+    benchmark(lambda: planner.plan(pool[next(it) % len(pool)]))
+    benchmark.extra_info["n_states"] = len(pool)
 
 
 def test_straight_line_step(benchmark, states):
@@ -61,9 +72,14 @@ def test_closed_loop_step(benchmark):
     """One closed-loop step (TDOA draw, SDP fix, EKF, planner), as the per-step mean of a full 150-step episode."""
     sc = paper_scenario()
     ep = benchmark.pedantic(run_episode, args=(sc, "planned"), kwargs={"rng": np.random.default_rng(1)}, rounds=3)
-    benchmark.extra_info["per_step_s_median"] = benchmark.stats.stats.median / sc.n_steps
+    per_step = benchmark.stats.stats.median / sc.n_steps
+    benchmark.extra_info["per_step_s_median"] = per_step
     benchmark.extra_info["estimate_s_median"] = float(np.median(ep.t_estimate))
+    benchmark.extra_info["estimate_s_mean"] = float(np.mean(ep.t_estimate))
     benchmark.extra_info["plan_s_median"] = float(np.median(ep.t_plan))
+    benchmark.extra_info["plan_s_mean"] = float(np.mean(ep.t_plan))
+    benchmark.extra_info["target_s"] = 4e-3
+    benchmark.extra_info["meets_target"] = per_step <= 4e-3
 
 
 def test_monte_carlo_50x150x2(benchmark):
@@ -78,3 +94,7 @@ def test_monte_carlo_50x150x2(benchmark):
     df, wall = benchmark.pedantic(run, rounds=1, iterations=1)
     assert len(df) == 2 * 50 * 150
     benchmark.extra_info["wall_s"] = wall
+    benchmark.extra_info["target_s"] = 60.0
+    benchmark.extra_info["meets_target"] = wall <= 60.0
+    for policy, g in df.groupby("policy"):  # correctness travels with the timing
+        benchmark.extra_info[f"{policy}_median_err_steps_101_150_m"] = float(g[g.step > 100].err.median())

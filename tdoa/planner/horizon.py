@@ -1,0 +1,169 @@
+"""The planning horizon: the sampled future waypoints a heading set is scored on (an addition to eq 51).
+
+Each UAV holds its new heading; from where that line meets the circle R_l about the
+estimate it flies along the circle (``continuation="orbit"``) or its waypoints are pulled
+radially out onto it (``"project"``). See :class:`~tdoa.planner.config.PlannerConfig`.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .config import PlannerConfig
+
+if TYPE_CHECKING:
+    from .objective import PlanningState
+
+__all__ = ["horizon_schedule", "horizon_waypoints", "horizon_emitter"]
+
+
+@lru_cache(maxsize=256)
+def _schedule(H: int, stride: int, H_eff: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled steps and the number of steps each stands for: 1, 1 + s, ... <= H (weight s each),
+    then every 3 s steps up to ``H_eff`` (weight 3 s each)."""
+    dense = np.arange(1, H + 1, stride, dtype=float)
+    tail = np.arange(dense[-1] + 3 * stride, H_eff + 1, 3 * stride, dtype=float)
+    steps = np.concatenate([dense, tail])
+    weights = np.concatenate([np.full(dense.size, float(stride)), np.full(tail.size, 3.0 * stride)])
+    for a in (steps, weights):
+        a.flags.writeable = False
+    return steps, weights
+
+
+def horizon_schedule(state: PlanningState, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Steps h at which the horizon is sampled, and the number of steps each sample stands for.
+
+    Steps ``1, 1 + s, 1 + 2 s, ... <= H`` (``H = horizon``, ``s = horizon_stride``). With
+    ``horizon_max > H`` the horizon extends to the steps the farthest UAV needs to fly
+    straight to R_l of the estimate (at most ``horizon_max``), sampled every ``3 s`` steps,
+    so that a UAV far out sees the value of closing in.
+    """
+    H, s = config.horizon, config.horizon_stride
+    H_eff = H
+    if config.horizon_max > H and "range_low" in config.constraints:
+        d = state.positions - state.estimate
+        need = (float(np.sqrt((d * d).sum(axis=1)).max()) - config.R_l) / config.step_length
+        H_eff = int(min(config.horizon_max, max(H, np.ceil(need))))
+    return _schedule(H, s, H_eff)
+
+
+def _emitter_drift(state: PlanningState, config: PlannerConfig) -> np.ndarray | None:
+    """Emitter displacement per step, ``T v`` [m] (2,), or None for a static emitter (``state.velocity``)."""
+    v = getattr(state, "velocity", None)
+    if v is None:
+        return None
+    v = np.asarray(v, dtype=float)
+    return None if not v.any() else config.T * v
+
+
+def horizon_emitter(state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """Emitter position at the horizon's sampled steps: (n, 2) with a velocity estimate, else the estimate (2,)."""
+    drift = _emitter_drift(state, config)
+    if drift is None:
+        return state.estimate
+    return state.estimate + horizon_schedule(state, config)[0][:, None] * drift
+
+
+def horizon_waypoints(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """Waypoints (..., H, M, 2) of the planning horizon for heading changes ``delta (..., M)``.
+
+    Step h of UAV i is ``x_i(k) + h v0 T e(u_i(k-1) + delta_i)`` (the new heading held)
+    until, in the frame of the emitter (static at the estimate, or moving with
+    ``state.velocity``), its line reaches the circle R_l about it (with "range_low" active).
+    ``continuation="orbit"``: from the entry point the UAV flies along the circle at v0, in
+    the co-rotation sense (``orbit``) or, without the rule, the sense of its velocity at
+    entry. ``continuation="project"``: waypoints inside the circle are pulled radially out
+    onto it. Step 1 is the true next waypoint (eq 50), left as it is. (The circle is taken
+    at ``R_l (1 + 1e-9)``, so that with ``r0 = R_l`` its waypoints never straddle the noise
+    model's jump of the FIM at ``r0`` by rounding.) The emitter positions of the sampled
+    steps are :func:`horizon_emitter`.
+    """
+    psi = state.headings + delta
+    L = config.step_length
+    steps = horizon_schedule(state, config)[0][:, None]  # (n, 1)
+    drift = _emitter_drift(state, config)
+    c, s = np.cos(psi), np.sin(psi)  # (..., M)
+    dx, dy = L * c, L * s  # displacement per step relative to the emitter
+    if drift is not None:
+        dx, dy = dx - drift[0], dy - drift[1]
+    speed = np.sqrt(dx * dx + dy * dy)
+    x0, y0 = (state.positions - state.estimate).T  # (M,) relative to the emitter at step k
+    x = x0 + steps * dx[..., None, :]  # (..., n, M)
+    y = y0 + steps * dy[..., None, :]
+    if config.horizon > 1 and "range_low" in config.constraints:
+        R = config.R_l * (1.0 + 1e-9)  # just outside: off the noise model's jump at r0 (= R_l by default)
+        if config.continuation == "project":
+            r2 = np.real(x * x + y * y)
+            inside = r2 < R * R
+            inside[..., 0, :] = False
+            if inside.any():
+                scale = np.where(inside, R / np.sqrt(np.where(inside, r2, 1.0)), 1.0)
+                x, y = x * scale, y * scale
+        else:
+            wx, wy = dx / speed, dy / speed  # unit direction of the relative motion
+            b = x0 * wx + y0 * wy  # ray p0 + t w meets |p| = R at t^2 + 2 b t + (|p0|^2 - R^2) = 0
+            disc = b * b - (x0 * x0 + y0 * y0 - R * R)
+            hits = (np.real(disc) > 0) & (np.real(b) < 0)
+            t_in = -b - np.sqrt(np.where(hits, disc, 1.0))  # (..., M) distance to the circle
+            s_in = t_in / speed  # (fractional) step of entry; step 1 is flown as it is
+            s_in = np.where(hits, np.where(np.real(s_in) < 1.0, 1.0, s_in), np.inf)
+            on = np.real(steps) > np.real(s_in)[..., None, :]  # (..., n, M)
+            on[..., 0, :] = False
+            if on.any():
+                s_e = np.where(hits, s_in, 0.0)
+                qx, qy = x0 + s_e * dx, y0 + s_e * dy  # entry point
+                sign = config.orbit_sign
+                sense = np.where(np.real(qx * dy - qy * dx) >= 0, 1.0, -1.0) if sign == 0.0 else sign
+                sense = sense if np.ndim(sense) == 0 else sense[..., None, :]
+                phi = (sense * L / R) * (steps - s_e[..., None, :])  # angle flown along the circle
+                cp, sp = np.cos(phi), np.sin(phi)
+                qx, qy = qx[..., None, :], qy[..., None, :]
+                x, y = np.where(on, qx * cp - qy * sp, x), np.where(on, qx * sp + qy * cp, y)
+    em = horizon_emitter(state, config)
+    if em.ndim == 2:  # back to the ground frame: the emitter at each sampled step
+        return np.stack([x + em[:, 0, None], y + em[:, 1, None]], axis=-1)
+    return np.stack([x + em[0], y + em[1]], axis=-1)
+
+
+def _horizon_relative(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """:func:`horizon_waypoints` relative to the emitter at each sampled step, as complex numbers
+    ``x + i y`` (..., n, M): the same waypoints in complex arithmetic (fewer array operations),
+    for real ``delta``."""
+    L = config.step_length
+    d = L * np.exp(1j * (state.headings + delta))  # (..., M) displacement per step relative to the emitter
+    drift = _emitter_drift(state, config)
+    if drift is not None:
+        d = d - complex(drift[0], drift[1])
+    steps = horizon_schedule(state, config)[0][:, None]  # (n, 1)
+    d0 = state.positions - state.estimate
+    p0 = d0[:, 0] + 1j * d0[:, 1]  # (M,)
+    z = p0 + steps * d[..., None, :]  # (..., n, M)
+    if config.horizon > 1 and "range_low" in config.constraints:
+        R = config.R_l * (1.0 + 1e-9)  # just outside: off the noise model's jump at r0 (= R_l by default)
+        if config.continuation == "project":
+            r = np.abs(z)
+            inside = r < R
+            inside[..., 0, :] = False
+            if inside.any():
+                z = np.where(inside, z * (R / np.where(inside, r, 1.0)), z)
+        else:
+            speed = np.abs(d) if drift is not None else L
+            w = d / speed  # unit direction of the relative motion
+            b = p0.real * w.real + p0.imag * w.imag  # ray p0 + t w meets |p| = R: t^2 + 2 b t + |p0|^2 - R^2 = 0
+            disc = b * b - (np.abs(p0) ** 2 - R * R)
+            hits = (disc > 0) & (b < 0)
+            t_in = -b - np.sqrt(np.where(hits, disc, 1.0))  # distance to the circle
+            s_in = np.where(hits, np.maximum(t_in / speed, 1.0), np.inf)  # step of entry; step 1 is flown as it is
+            on = steps > s_in[..., None, :]
+            on[..., 0, :] = False
+            if on.any():
+                s_e = np.where(hits, s_in, 0.0)
+                q = p0 + s_e * d  # entry point, |q| = R
+                sign = config.orbit_sign
+                if sign == 0.0:
+                    sign = np.where((q.real * d.imag - q.imag * d.real) >= 0, 1.0, -1.0)[..., None, :]
+                z = np.where(on, q[..., None, :] * np.exp(1j * (sign * L / R) * (steps - s_e[..., None, :])), z)
+    return z
