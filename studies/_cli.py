@@ -41,6 +41,7 @@ __all__ = [
     "recording_id",
     "run_arms",
     "run_study",
+    "study_main",
     "write_recording",
 ]
 
@@ -208,6 +209,29 @@ def run_study(
     save_results(folder, df, config, meta)
     write_recording(study, df, config, args, description_md=description_md)
     return folder
+
+
+def study_main(
+    study: str,
+    doc: str,
+    arms: Callable[[], Sequence[Arm]],
+    description: str,
+    *,
+    runs: int,
+    steps: int,
+    argv: Sequence[str] | None,
+    **fmt: object,
+) -> int:
+    """The ``main`` of a Monte Carlo study: parse ``argv``, run ``arms()``, save, record; exit code 0.
+
+    ``description`` is formatted with ``runs``, ``steps``, ``seed`` and ``fmt``.
+    """
+    parser = build_parser(f"python -m studies.{study}", doc, runs=runs, steps=steps)
+    args = parse_args(parser, argv)
+    text = description.format(runs=args.runs, steps=args.steps, seed=args.seed, **fmt)
+    folder = run_study(study, arms(), args=args, description_md=text, progress=not args.smoke)
+    print(f"{study}: wrote {folder}")
+    return 0
 
 
 def write_recording(study: str, df: pd.DataFrame, config: dict, args: StudyArgs, *, description_md: str) -> Path:

@@ -18,7 +18,7 @@ from tdoa.noise import ConstantNoise
 from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
-from ._cli import build_parser, parse_args, run_study
+from ._cli import Arm, study_main
 
 STUDY = "angle_rule"
 POLICIES = ("planned", "straight")
@@ -50,14 +50,14 @@ def scenario() -> Scenario:
     return dataclasses.replace(base, planner=PlannerConfig.paper(constraints=()))
 
 
+def arms() -> list[Arm]:
+    """Planned and straight-line on the §5.1 scenario."""
+    return [Arm("default", scenario(), POLICIES)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (``python -m studies.angle_rule --help``)."""
-    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
-    args = parse_args(parser, argv)
-    text = DESCRIPTION.format(sigma0=SIGMA0, runs=args.runs, steps=args.steps, seed=args.seed)
-    folder = run_study(STUDY, scenario(), POLICIES, args, description_md=text, progress=not args.smoke)
-    print(f"{STUDY}: wrote {folder}")
-    return 0
+    return study_main(STUDY, __doc__, arms, DESCRIPTION, runs=RUNS, steps=STEPS, argv=argv, sigma0=SIGMA0)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
-from ._cli import Arm, build_parser, parse_args, run_study
+from ._cli import Arm, study_main
 
 STUDY = "distance_rule"
 POLICIES = ("planned", "straight", "planned_j1", "planned_horizon")
@@ -71,12 +71,7 @@ def arms() -> list[Arm]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (``python -m studies.distance_rule --help``)."""
-    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
-    args = parse_args(parser, argv)
-    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
-    folder = run_study(STUDY, arms(), args=args, description_md=text, progress=not args.smoke)
-    print(f"{STUDY}: wrote {folder}")
-    return 0
+    return study_main(STUDY, __doc__, arms, DESCRIPTION, runs=RUNS, steps=STEPS, argv=argv)
 
 
 if __name__ == "__main__":

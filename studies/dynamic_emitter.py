@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
-from ._cli import build_parser, parse_args, run_study
+from ._cli import Arm, study_main
 
 STUDY = "dynamic_emitter"
 POLICIES = ("planned", "straight")
@@ -45,14 +45,14 @@ def scenario() -> Scenario:
     return dataclasses.replace(paper_scenario(emitter="cv"), planner=PlannerConfig.paper())
 
 
+def arms() -> list[Arm]:
+    """Planned and straight-line on the §5.4 scenario."""
+    return [Arm("default", scenario(), POLICIES)]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (``python -m studies.dynamic_emitter --help``)."""
-    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
-    args = parse_args(parser, argv)
-    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
-    folder = run_study(STUDY, scenario(), POLICIES, args, description_md=text, progress=not args.smoke)
-    print(f"{STUDY}: wrote {folder}")
-    return 0
+    return study_main(STUDY, __doc__, arms, DESCRIPTION, runs=RUNS, steps=STEPS, argv=argv)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from tdoa.planner import PlannerConfig
 from tdoa.scenario import paper_scenario
 
-from ._cli import Arm, build_parser, parse_args, run_study
+from ._cli import Arm, study_main
 
 STUDY = "swarm_size"
 SIZES = (3, 4, 5)
@@ -52,12 +52,7 @@ def arms() -> list[Arm]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the study (``python -m studies.swarm_size --help``)."""
-    parser = build_parser(f"python -m studies.{STUDY}", __doc__, runs=RUNS, steps=STEPS)
-    args = parse_args(parser, argv)
-    text = DESCRIPTION.format(runs=args.runs, steps=args.steps, seed=args.seed)
-    folder = run_study(STUDY, arms(), args=args, description_md=text, progress=not args.smoke)
-    print(f"{STUDY}: wrote {folder}")
-    return 0
+    return study_main(STUDY, __doc__, arms, DESCRIPTION, runs=RUNS, steps=STEPS, argv=argv)
 
 
 if __name__ == "__main__":
