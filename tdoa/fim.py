@@ -39,8 +39,10 @@ SINGULAR_RTOL = 1e-13
 
 def _soa(a: np.ndarray, batch: tuple[int, ...]) -> np.ndarray:
     """Move the sensor axis of ``a (..., M)`` first and pad it to broadcast against ``batch``."""
-    a = np.moveaxis(a, -1, 0)
-    pad = len(batch) - (a.ndim - 1)
+    nd = a.ndim
+    if nd > 1:  # np.moveaxis(a, -1, 0) without its argument normalisation (hot in the planner)
+        a = a.transpose((nd - 1, *range(nd - 1)))
+    pad = len(batch) - (nd - 1)
     return np.ascontiguousarray(a).reshape(a.shape[:1] + (1,) * pad + a.shape[1:])
 
 
@@ -51,19 +53,22 @@ def _coincident_error(geometry: tuple[int, ...], sensor: int, r: float) -> Value
     )
 
 
-def _fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool) -> tuple[float, float, float]:
-    """(J11, J12, J22) of one geometry, ``s (M, 2)``, ``e (2,)``, in scalar arithmetic.
+def _fim_terms(
+    pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
+) -> tuple[float, float, float, tuple[float, float, float] | None]:
+    """(J1_11, J1_12, J1_22, J2 components or None) of one geometry, in scalar arithmetic.
 
-    Same formulas as :func:`_fim_batched`; for a single geometry plain floats are
-    several times faster than numpy calls on length-M arrays.
+    ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]``), ``(ex, ey)`` the emitter; the same
+    formulas as :func:`_fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
+    noise is constant. Raises ``ValueError`` for a sensor on the emitter.
     """
-    ex, ey = e.tolist()
     ux: list[float] = []
     uy: list[float] = []
     w: list[float] = []
     c: list[float] = []
+    variance = noise.variance
     slope = noise.dlog_variance if variance_term else None
-    for i, (sx, sy) in enumerate(s.tolist()):
+    for i, (sx, sy) in enumerate(pts):
         dx = ex - sx
         dy = ey - sy
         r = math.sqrt(dx * dx + dy * dy)
@@ -71,16 +76,28 @@ def _fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: boo
             raise _coincident_error((), i, r)
         ux.append(dx / r)
         uy.append(dy / r)
-        w.append(1.0 / noise.variance(r))
+        w.append(1.0 / variance(r))
         if slope is not None:
             ci = slope(r)
             if ci is None:
                 slope = None
             else:
                 c.append(ci)
+    return _fim_sums(ux, uy, w, c if slope is not None else None)
+
+
+def _fim_sums(
+    ux: list[float], uy: list[float], w: list[float], c: list[float] | None
+) -> tuple[float, float, float, tuple[float, float, float] | None]:
+    """The sums of :func:`_fim_terms` from unit vectors ``u_i``, weights ``w_i = 1/sigma_i^2`` and slopes
+    ``c_i = d ln sigma^2/dr (r_i)`` (None: no J2)."""
     total = math.fsum(w)
-    mx = sum(wi * x for wi, x in zip(w, ux, strict=True)) / total
-    my = sum(wi * y for wi, y in zip(w, uy, strict=True)) / total
+    mx = my = 0.0
+    for wi, x, y in zip(w, ux, uy, strict=True):
+        mx += wi * x
+        my += wi * y
+    mx /= total
+    my /= total
     j11 = j12 = j22 = 0.0
     for wi, x, y in zip(w, ux, uy, strict=True):
         cx = x - mx
@@ -88,22 +105,40 @@ def _fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: boo
         j11 += wi * cx * cx
         j12 += wi * cx * cy
         j22 += wi * cy * cy
-    if slope is not None:
-        a11 = a12 = a22 = bx = by = 0.0
-        for wi, x, y, ci in zip(w, ux, uy, c, strict=True):
-            pi = wi / total
-            gx = ci * x
-            gy = ci * y
-            q = 1.0 - 2.0 * pi
-            a11 += q * gx * gx
-            a12 += q * gx * gy
-            a22 += q * gy * gy
-            bx += pi * gx
-            by += pi * gy
-        j11 += 0.5 * (a11 + bx * bx)
-        j12 += 0.5 * (a12 + bx * by)
-        j22 += 0.5 * (a22 + by * by)
-    return j11, j12, j22
+    if c is None:
+        return j11, j12, j22, None
+    a11 = a12 = a22 = bx = by = 0.0
+    for wi, x, y, ci in zip(w, ux, uy, c, strict=True):
+        pi = wi / total
+        gx = ci * x
+        gy = ci * y
+        q = 1.0 - 2.0 * pi
+        a11 += q * gx * gx
+        a12 += q * gx * gy
+        a22 += q * gy * gy
+        bx += pi * gx
+        by += pi * gy
+    return j11, j12, j22, (0.5 * (a11 + bx * bx), 0.5 * (a12 + bx * by), 0.5 * (a22 + by * by))
+
+
+def _fim_pts(
+    pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
+) -> tuple[float, float, float]:
+    """(J11, J12, J22) = J1 + J2 of one geometry given as plain lists (see :func:`_fim_terms`)."""
+    j11, j12, j22, j2 = _fim_terms(pts, ex, ey, noise, variance_term)
+    if j2 is None:
+        return j11, j12, j22
+    return j11 + j2[0], j12 + j2[1], j22 + j2[2]
+
+
+def _fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool) -> tuple[float, float, float]:
+    """(J11, J12, J22) of one geometry, ``s (M, 2)``, ``e (2,)``, in scalar arithmetic.
+
+    Same formulas as :func:`_fim_batched`; for a single geometry plain floats are
+    several times faster than numpy calls on length-M arrays.
+    """
+    ex, ey = e.tolist()
+    return _fim_pts(s.tolist(), ex, ey, noise, variance_term)
 
 
 def _fim_batched(

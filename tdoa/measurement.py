@@ -16,7 +16,7 @@ from ._validate import as_index
 from .geometry import ranges, validate_geometry
 from .noise import NoiseModel
 
-__all__ = ["check_noise", "difference_matrix", "simulate_tdoa", "tdoa_covariance", "tdoa_mean"]
+__all__ = ["check_noise", "difference_matrix", "draw_tdoa", "simulate_tdoa", "tdoa_covariance", "tdoa_mean"]
 
 
 def check_noise(noise: object) -> NoiseModel:
@@ -107,10 +107,22 @@ def simulate_tdoa(
         raise ValueError(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got {rng!r}")
     s, e = validate_geometry(sensors, emitter)
     check_noise(noise)
-    M = s.shape[-2]
-    ref = as_index(ref, "ref", M)
-    r = ranges(s, e)
+    ref = as_index(ref, "ref", s.shape[-2])
     lead = () if size is None else ((size,) if np.isscalar(size) else tuple(size))
+    return draw_tdoa(s, e, noise, ref, rng, lead)
+
+
+def draw_tdoa(
+    s: np.ndarray, e: np.ndarray, noise: NoiseModel, ref: int, rng: np.random.Generator, lead: tuple[int, ...] = ()
+) -> np.ndarray:
+    """:func:`simulate_tdoa` on validated inputs (float ``s (..., M, 2)``, ``e (..., 2)``, ``ref`` in range).
+
+    The closed loop's per-step draw: the same arithmetic and the same use of ``rng``.
+    """
+    M = s.shape[-2]
+    r = ranges(s, e)
     v = rng.standard_normal(lead + r.shape) * np.sqrt(noise.variance(r))
     toa = r + v
+    if toa.ndim == 1:  # one snapshot: basic indexing, same values
+        return np.delete(toa, ref) - toa[ref]
     return toa[..., _others(M, ref)] - toa[..., ref : ref + 1]

@@ -90,6 +90,11 @@ class DistanceDependentNoise:
             raise ValueError(f"snr0_db must be a finite number (dB); got {self.snr0_db!r}")
         object.__setattr__(self, "snr0_db", snr)
         object.__setattr__(self, "r0", as_positive(self.r0, "r0", " m"))
+        # Derived constants, computed once (not fields: they follow from a, snr0_db, r0). The
+        # scalar variance() runs several times per sensor in every estimator call.
+        snr0 = 10.0 ** (snr / 10.0)
+        object.__setattr__(self, "_var0", self.a / snr0)
+        object.__setattr__(self, "_beta", self.a / (snr0 * self.r0**2))
 
     @classmethod
     def from_sigma0(cls, sigma0: float, r0: float, snr0_db: float = 30.0) -> DistanceDependentNoise:
@@ -110,18 +115,18 @@ class DistanceDependentNoise:
     @property
     def beta(self) -> float:
         """beta = a / (SNR0 r0^2) (dimensionless): sigma^2 = beta r^2 beyond r0."""
-        return self.a / (self.snr0 * self.r0**2)
+        return self._beta
 
     def variance(self, r: np.ndarray | float) -> np.ndarray | float:
         """sigma^2(r) of eq (6) [m^2] (a float for a float)."""
         if type(r) is float:
-            return self.beta * r * r if r > self.r0 else self.a / self.snr0
+            return self._beta * r * r if r > self.r0 else self._var0
         r = np.asarray(r)
         if r.dtype.kind == "c":
-            return np.where(np.real(r) > self.r0, self.beta * r * r, self.a / self.snr0)
+            return np.where(np.real(r) > self.r0, self._beta * r * r, self._var0)
         v = np.maximum(r, self.r0)
         v *= v
-        v *= self.beta
+        v *= self._beta
         return v
 
     def dlog_variance(self, r: np.ndarray | float) -> np.ndarray | float:

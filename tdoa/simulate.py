@@ -13,10 +13,19 @@ One step k of :func:`run_episode` (1-based, as in the paper):
 
 Everything at step k is recorded: margins are those of the planned waypoints
 ``x(k+1)`` against ``x_hat(k)`` (eq 53-56 as the planner sees them).
+
+A study runs ~10^5 steps, so the loop avoids repeated work without changing what it computes:
+the arrays it builds itself (waypoints from eq 50, its own TDOA draw, the EKF's states) are
+checked by construction, so it calls the validated-input entry points of the estimators and the
+filter (``sdp_fix``, ``closed_form_fix``, ``predict_state``, ``update_state``, ``draw_tdoa``),
+which the public functions call after their checks; the prediction ``P_{k+1|k}`` made for the
+planner at step k is the filter's prediction at step k+1; the three bounds come from the scalar
+FIM kernel and both sets of margins from one batched call.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 import sys
@@ -30,9 +39,10 @@ import pandas as pd
 
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.ekf import ekf_init, ekf_predict, ekf_update
-from .fim import _fim_batched, _inverse_components
-from .measurement import simulate_tdoa
+from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
+from .estimators.result import screen_geometry
+from .fim import _fim_pts, _fim_terms, _inverse_components
+from .measurement import draw_tdoa
 from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
 from .scenario import Scenario
 
@@ -78,38 +88,71 @@ def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
     return table[policy](scenario.planner)
 
 
-def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarray | None):
-    """The estimator's fix (result object with position, covariance, status)."""
+def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarray | None, t0: float):
+    """The estimator's fix (result object with position, covariance, status).
+
+    ``z`` and ``sensors`` come from the loop itself (finite float arrays of the right shapes), so
+    the estimators' validated-input entry points are called; their public wrappers check the same
+    arrays again and would compute the same result.
+    """
+    kind = screen_geometry(sensors, 1.0)
     if scenario.estimator == "closed_form":
-        return closed_form.localize_closed_form(z, sensors, scenario.noise, ref=scenario.ref, hint=hint)
-    res = sdp.localize_sdp(z, sensors, scenario.noise, ref=scenario.ref, reweight=scenario.sdp_reweight, hint=hint)
+        return closed_form.closed_form_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0)
+    res = sdp.sdp_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0, reweight=scenario.sdp_reweight)
     if scenario.estimator == "sdp+ml" and res.ok:
         res = ml.localize_ml(z, sensors, scenario.noise, ref=scenario.ref, x0=res.position)
     return res
 
 
-def _gate(pred, fix_position: np.ndarray, sensors: np.ndarray, scenario: Scenario) -> bool:
+def _gate(pred, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario) -> bool:
     """Chi-square innovation gate of a fix against the predicted track (2 dof, ``scenario.gate``).
 
     The innovation covariance is ``P_pred + R`` with the same ``R`` the fix update uses
     (``J^-1`` where ``scenario.ekf.fix_r_at`` says); an infinite R always passes (the update
     is then skipped). Only the fix update is gated; the direct TDOA update takes every snapshot.
+    ``pts`` is ``sensors.tolist()``.
     """
-    pos = pred.position
-    at = pos if scenario.ekf.fix_r_at == "prediction" else np.asarray(fix_position, dtype=float)
-    J = _fim_batched(sensors[None], at[None], scenario.noise, scenario.ekf.variance_term, strict=False)
-    r11, r12, r22 = (float(np.real(c[0])) for c in _inverse_components(*(np.asarray(c, dtype=float) for c in J)))
-    if not np.isfinite([r11, r12, r22]).all():
+    px, py = pred.position.tolist()
+    fx, fy = fix_position.tolist()
+    ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
+    try:
+        r11, r12, r22 = _inverse_components(*_fim_pts(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
+    except ValueError:  # a sensor on the point: no information there, R infinite
         return True
-    S = pred.position_covariance + np.array([[r11, r12], [r12, r22]])
-    nu = np.asarray(fix_position, dtype=float) - pos
-    return float(nu @ np.linalg.solve(S, nu)) <= scenario.gate
+    if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
+        return True
+    (p11, p12), (_, p22) = pred.position_covariance.tolist()
+    s11, s12, s22 = p11 + r11, p12 + r12, p22 + r22
+    n1, n2 = fx - px, fy - py
+    det = s11 * s22 - s12 * s12
+    return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det <= scenario.gate
 
 
-def _bound(sensors: np.ndarray, point: np.ndarray, noise, variance_term=True):
-    J = _fim_batched(sensors[None], point[None], noise, variance_term, strict=False)
-    i11, _, i22 = _inverse_components(*(np.asarray(c, dtype=float) for c in J))
-    return float(np.real(i11 + i22)[0]), np.array([c[0] for c in J])
+def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):
+    """(tr CRLB J1+J2 at the truth, tr CRLB J1 at the truth, tr CRLB at the estimate, (J11, J12, J22) at the truth).
+
+    A sensor on the point gives an infinite bound and a NaN J (the model is singular there).
+    """
+    try:
+        j11, j12, j22, j2 = _fim_terms(pts, *x_true.tolist(), noise, True)
+    except ValueError:
+        crlb_true = crlb_j1 = math.inf
+        J = (math.nan, math.nan, math.nan)
+    else:
+        i11, _, i22 = _inverse_components(j11, j12, j22)
+        crlb_j1 = i11 + i22
+        if j2 is not None:
+            j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
+        i11, _, i22 = _inverse_components(j11, j12, j22)
+        crlb_true, J = i11 + i22, (j11, j12, j22)
+    crlb_est = math.nan
+    if estimate is not None:
+        try:
+            i11, _, i22 = _inverse_components(*_fim_pts(pts, *estimate.tolist(), noise, True))
+            crlb_est = i11 + i22
+        except ValueError:
+            crlb_est = math.inf
+    return crlb_true, crlb_j1, crlb_est, J
 
 
 def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Generator) -> Episode:
@@ -118,6 +161,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         raise ValueError(f"rng must be a numpy.random.Generator; got {rng!r}")
     policy = make_policy(policy, scenario)
     n, M, cfg = scenario.n_steps, scenario.M, scenario.planner
+    noise, ref, ekf = scenario.noise, scenario.ref, scenario.ekf
     truth = emitter_trajectory(
         np.array(scenario.emitter_start), n, cfg.T, accel_std=scenario.emitter_accel_std, rng=rng
     )
@@ -126,42 +170,43 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
     H = np.full(M, scenario.heading_start)
     rec = {key: [] for key in Episode.__dataclass_fields__}
     track = None
+    pred_next = None  # ekf_predict(track): P_{k+1|k} for the planner at step k, the prediction at step k+1
     estimate = None
     rejected = 0
     for k in range(1, n + 1):
         x_true = truth[k - 1]
-        z = simulate_tdoa(X, x_true, scenario.noise, ref=scenario.ref, rng=rng)
+        z = draw_tdoa(X, x_true, noise, ref, rng)
         t0 = time.perf_counter()
-        fix = _fix(scenario, z, X, estimate)
+        pts = X.tolist()
+        fix = _fix(scenario, z, X, estimate, t0)
+        fx, fy = fix.position.tolist()
+        cx, cy = X.mean(axis=0).tolist()
         fix_ok = (
             fix.status.code in USABLE_FIX
-            and bool(np.isfinite(fix.position).all())
-            and float(np.hypot(*(fix.position - X.mean(axis=0)))) <= scenario.max_fix_range
+            and math.isfinite(fx)
+            and math.isfinite(fy)
+            and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range
         )
         if track is None:
             if fix_ok:
-                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), scenario.ekf)
+                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), ekf)
                 ekf_status = "initialised"
             else:
                 ekf_status = "no_track"
         else:
-            pred = ekf_predict(track, scenario.ekf)
-            use = fix_ok and (scenario.ekf.update == "tdoa" or _gate(pred, fix.position, X, scenario))
+            pred = pred_next
+            use = fix_ok and (ekf.update == "tdoa" or _gate(pred, fix.position, pts, scenario))
             if fix_ok and not use:
                 rejected += 1
             if rejected >= scenario.reinit_after:  # the track has lost the emitter: start again
-                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), scenario.ekf)
+                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), ekf)
                 ekf_status, rejected = "reinitialised", 0
             else:
-                step = ekf_update(
-                    pred,
-                    scenario.ekf,
-                    sensors=X,
-                    noise=scenario.noise,
-                    ref=scenario.ref,
-                    z=z if scenario.ekf.update == "tdoa" else None,
-                    fix=fix.position if (scenario.ekf.update == "fix" and use) else None,
-                )
+                meas = z if ekf.update == "tdoa" else (fix.position if use else None)
+                if meas is None:
+                    step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
+                else:
+                    step = update_state(pred, ekf, X, noise, ref, meas, pts)
                 track = step.state
                 ekf_status = "gated" if (fix_ok and not use) else step.status.name.lower()
                 if step.applied:
@@ -170,7 +215,8 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
                     rejected += 1
         if track is not None:
             estimate, P_est = track.position, track.position_covariance
-            P_pred = ekf_predict(track, scenario.ekf).position_covariance
+            pred_next = predict_state(track, ekf)
+            P_pred = pred_next.position_covariance
         else:  # no track yet: plan against the latest usable fix (or keep the last estimate)
             P_est = np.full((2, 2), np.nan)
             P_pred = None
@@ -181,19 +227,17 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
             headings, plan_status, log_f = H.copy(), "no_estimate", np.nan
             est_for_margins = x_true * np.nan
         else:
-            state = PlanningState(k=k, positions=X, headings=H, estimate=estimate, P_pred=P_pred, noise=scenario.noise)
+            state = PlanningState(k=k, positions=X, headings=H, estimate=estimate, P_pred=P_pred, noise=noise)
             plan = policy.plan(state)
             headings, plan_status, log_f = plan.headings, plan.status.code, plan.log_objective
             est_for_margins = estimate
         t2 = time.perf_counter()
         X_next = step_uavs(X, headings, cfg.v0, cfg.T)
-        g = margins(X_next, est_for_margins, cfg)
-        g_true = margins(X_next, truth[min(k, n - 1)], cfg)
-        crlb_true, J = _bound(X, x_true, scenario.noise)
-        crlb_j1, _ = _bound(X, x_true, scenario.noise, variance_term=False)
-        crlb_est = _bound(X, estimate, scenario.noise)[0] if estimate is not None else np.nan
+        # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
+        g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, truth[min(k, n - 1)]])[:, None, :], cfg)
+        crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, noise)
         tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
-        disc = np.sqrt(max(0.25 * tr * tr - det, 0.0))
+        disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
         rec["t"].append((k - 1) * cfg.T)
         rec["truth"].append(x_true)
         rec["uav"].append(X)
@@ -207,8 +251,10 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         rec["crlb_true_j1"].append(crlb_j1)
         rec["crlb_est"].append(crlb_est)
         rec["fim_eig"].append((0.5 * tr - disc, 0.5 * tr + disc))
-        rec["margins"].append([g["range_high"].min(), g["range_low"].min(), g["comm"].min(), g["collision"].min()])
-        rec["margins_true"].append([g_true["range_high"].min(), g_true["range_low"].min()])
+        rec["margins"].append(
+            [g["range_high"][0].min(), g["range_low"][0].min(), g["comm"][0].min(), g["collision"][0].min()]
+        )
+        rec["margins_true"].append([g["range_high"][1].min(), g["range_low"][1].min()])
         rec["turn"].append(float(np.abs(wrap_angle(headings - H)).max()))
         rec["plan_status"].append(plan_status)
         rec["log_objective"].append(log_f)

@@ -533,3 +533,28 @@ def test_fix_update_with_r_at_the_fix(variance_term):
     assert not np.allclose(at_pred.state.P, out.state.P, rtol=1e-3)
     with pytest.raises(ValueError, match="fix_r_at must be"):
         EKFConfig(fix_r_at="truth")
+
+
+@pytest.mark.parametrize("motion", ["static", "cv"])
+@pytest.mark.parametrize("mode", ["fix", "tdoa"])
+@pytest.mark.parametrize("fix_r_at", ["prediction", "fix"])
+def test_checked_entry_points_equal_the_public_functions(motion, mode, fix_r_at):
+    """predict_state / update_state (the closed loop's entries, inputs checked once per episode) give exactly
+    the states of ekf_predict / ekf_update."""
+    from tdoa.estimators.ekf import predict_state, update_state
+
+    cfg = EKFConfig(motion=motion, update=mode, fix_r_at=fix_r_at, position_var=4.0)
+    rng = np.random.default_rng(9)
+    for s, p, std in GEOMETRIES:
+        state = ekf_init(p, std**2 * np.eye(2), cfg)
+        pred, own = ekf_predict(state, cfg), predict_state(state, cfg)
+        np.testing.assert_array_equal(own.x, pred.x)
+        np.testing.assert_array_equal(own.P, pred.P)
+        assert own.k == pred.k and not own.P.flags.writeable
+        truth = p + rng.normal(0.0, std, 2)
+        meas = simulate_tdoa(s, truth, NOISE, rng=rng) if mode == "tdoa" else truth + rng.normal(0.0, 10.0, 2)
+        a = ekf_update(pred, cfg, sensors=s, noise=NOISE, z=meas, fix=meas)
+        b = update_state(pred, cfg, s, NOISE, 0, meas)
+        assert a.status is b.status
+        np.testing.assert_array_equal(a.state.x, b.state.x)
+        np.testing.assert_array_equal(a.state.P, b.state.P)

@@ -89,12 +89,39 @@ def test_inaccurate_solves_are_reported(backend):
 
 @pytest.mark.parametrize("reweight", [0, 1, 3])
 def test_reweighting_rounds_count_iterations(reweight):
-    """Each reweighting round is a Clarabel solve: iterations grow with reweight; the fix stays within 1 m."""
+    """resolve="always": each reweighting round is a Clarabel solve, iterations grow with reweight; the fix
+    stays within 1 m. resolve="auto": after a converged rounding a round re-runs only the rounding (one
+    solve in all) and lands on the same fix as the re-solve (1e-6 m)."""
     z = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(4))
     base = localize_sdp(z, S4, NOISE, reweight=0)
-    res = localize_sdp(z, S4, NOISE, reweight=reweight)
+    res = localize_sdp(z, S4, NOISE, reweight=reweight, resolve="always")
     assert res.ok and res.iterations >= (reweight + 1) * 5
     assert np.linalg.norm(res.position - base.position) <= 1.0
+    auto = localize_sdp(z, S4, NOISE, reweight=reweight)
+    assert auto.ok and auto.iterations == base.iterations
+    assert ("by rounding only" in auto.detail) == (reweight > 0)
+    assert np.linalg.norm(auto.position - res.position) <= 1e-6
+
+
+def test_reweighting_re_solves_where_the_rounding_did_not_converge():
+    """Far field (paper cluster, emitter 11 km away): the rounding leaves its disc, so "auto" re-solves
+    exactly as "always" does: the same position, bit for bit, and the same iterations."""
+    n_solved = 0
+    for z in simulate_tdoa(TABLE1_UAV_START, TABLE1_EMITTER, NOISE, rng=np.random.default_rng(8), size=10):
+        auto = localize_sdp(z, TABLE1_UAV_START, NOISE)
+        full = localize_sdp(z, TABLE1_UAV_START, NOISE, resolve="always")
+        if "by rounding only" not in auto.detail:
+            n_solved += 1
+            np.testing.assert_array_equal(auto.position, full.position)
+            assert auto.iterations == full.iterations and auto.status is full.status
+    assert n_solved >= 5
+
+
+def test_resolve_is_validated():
+    """resolve must name a mode."""
+    z = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(4))
+    with pytest.raises(ValueError, match="resolve"):
+        localize_sdp(z, S4, NOISE, resolve="never")
 
 
 def test_far_field_cluster_never_raises():
@@ -116,3 +143,76 @@ def test_m3_ambiguous_roots_follow_the_hint():
         assert res.status is Status.AMBIGUOUS
         np.testing.assert_allclose(res.position, c, atol=1e-6)
         np.testing.assert_allclose(np.sort(res.candidates, axis=0), np.sort(cf.candidates, axis=0), atol=1e-6)
+
+
+def test_validated_entry_point_equals_the_public_function():
+    """sdp_fix (validated inputs, for the closed loop) returns exactly localize_sdp's fix."""
+    from tdoa.estimators.result import screen_geometry
+    from tdoa.estimators.sdp import sdp_fix
+
+    for s, e in ((S4, E_OFF), (TABLE1_UAV_START, TABLE1_EMITTER)):
+        for z in simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(21), size=4):
+            a = localize_sdp(z, s, NOISE, hint=e)
+            b = sdp_fix(z, s, NOISE, 0, e, screen_geometry(s, 1.0), 0.0)
+            assert a.status is b.status and a.detail == b.detail and a.iterations == b.iterations
+            np.testing.assert_array_equal(a.position, b.position)
+            np.testing.assert_array_equal(a.covariance, b.covariance)
+
+
+def test_solves_do_not_depend_on_what_was_solved_before():
+    """The per-thread persistent solver is built on fixed reference data: a solve gives the same bits after any
+    other solves, and in a new thread (hence the same Monte Carlo frame for any executor)."""
+    import threading
+
+    model = sdp_model(4)
+    zs = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(22), size=3)
+    far = simulate_tdoa(TABLE1_UAV_START, TABLE1_EMITTER, NOISE, rng=np.random.default_rng(23), size=3)
+    first = [localize_sdp(z, S4, NOISE) for z in zs]
+    for z in far:
+        localize_sdp(z, TABLE1_UAV_START, NOISE)
+    again = [localize_sdp(z, S4, NOISE) for z in zs[::-1]][::-1]
+    out = []
+    thread = threading.Thread(target=lambda: out.extend(localize_sdp(z, S4, NOISE) for z in zs))
+    thread.start()
+    thread.join()
+    assert len(out) == len(zs)
+    for a, b, c in zip(first, again, out, strict=True):
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.position, c.position)
+        assert a.iterations == b.iterations == c.iterations
+    assert len(model._local.solvers) >= 1
+
+
+def test_persistent_solver_agrees_with_a_fresh_solver():
+    """Updating the persistent solver's data and building a fresh solver per call (presolve on, which disables
+    updates) solve the same problem: the rounded fixes agree to 1e-6 m."""
+    for z in simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(24), size=5):
+        a = localize_sdp(z, S4, NOISE)
+        b = localize_sdp(z, S4, NOISE, solver_options={"presolve_enable": True})
+        assert a.ok and b.ok, (a.detail, b.detail)
+        assert np.linalg.norm(a.position - b.position) <= 1e-6
+
+
+def test_failed_update_solve_is_retried_with_a_fresh_solver(monkeypatch):
+    """A persistent-solver solve that fails (e.g. InsufficientProgress) is solved again by a solver built on the
+    problem's own data; the iterations of both count, and detail says so."""
+    from types import SimpleNamespace
+
+    from tdoa.estimators.sdp import SOLVER_DEFAULTS
+
+    class Failing:
+        def update(self, **kw):
+            pass
+
+        def solve(self):
+            return SimpleNamespace(status="SolverStatus.InsufficientProgress", x=np.zeros(50), iterations=7)
+
+    model = sdp_model(4)
+    z = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(25))
+    good = localize_sdp(z, S4, NOISE, reweight=0, solver_options={"presolve_enable": True})
+    monkeypatch.setattr(model, "_persistent", lambda settings: (Failing(), model.A.copy()))
+    res = localize_sdp(z, S4, NOISE, reweight=0)
+    assert res.ok and res.detail.startswith("clarabel: Solved (after InsufficientProgress with updated data)")
+    assert res.iterations == good.iterations + 7
+    np.testing.assert_array_equal(res.position, good.position)
+    assert SOLVER_DEFAULTS["presolve_enable"] is False  # the default path is the persistent one

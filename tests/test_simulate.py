@@ -76,3 +76,32 @@ def test_monte_carlo_bad_input(kwargs, match):
     args = dict(policies=("planned",), n_runs=1, seed=0, progress=False) | kwargs
     with pytest.raises(ValueError, match=match):
         run_monte_carlo(SHORT, args.pop("policies"), **args)
+
+
+def test_episode_bounds_equal_the_public_crlb():
+    """The per-step bounds recorded by run_episode are tdoa.crlb_trace at the truth (J1 + J2, and J1 alone) and at
+    the estimate, and fim_eig the eigenvalues of tdoa.fim at the truth (rel 1e-9)."""
+    # The loop's scalar kernel and the batched one sum in different orders; J1 alone at the far-field
+    # start has a condition number of ~1e6, which turns rounding into ~1e-12 relative differences.
+    from tdoa import crlb_trace, fim
+
+    ep = run_episode(SHORT, "straight", rng=np.random.default_rng(4))
+    noise = SHORT.noise
+    np.testing.assert_allclose(ep.crlb_true, crlb_trace(ep.uav, ep.truth, noise), rtol=1e-9)
+    np.testing.assert_allclose(ep.crlb_true_j1, crlb_trace(ep.uav, ep.truth, noise, variance_term=False), rtol=1e-9)
+    est = ep.ekf_mean
+    ok = np.isfinite(est).all(axis=1)
+    assert ok.sum() >= 6
+    np.testing.assert_allclose(ep.crlb_est[ok], crlb_trace(ep.uav[ok], est[ok], noise), rtol=1e-9)
+    np.testing.assert_allclose(ep.fim_eig, np.linalg.eigvalsh(fim(ep.uav, ep.truth, noise)), rtol=1e-9)
+
+
+def test_loop_draw_equals_simulate_tdoa():
+    """draw_tdoa (the loop's per-step draw on checked inputs) consumes the generator exactly as simulate_tdoa."""
+    from tdoa.measurement import draw_tdoa, simulate_tdoa
+
+    s = np.random.default_rng(3).uniform(-1e4, 1e4, (5, 2))
+    for ref in range(5):
+        a = simulate_tdoa(s, np.array([10.0, -20.0]), SHORT.noise, ref=ref, rng=np.random.default_rng(ref))
+        b = draw_tdoa(s, np.array([10.0, -20.0]), SHORT.noise, ref, np.random.default_rng(ref))
+        np.testing.assert_array_equal(a, b)

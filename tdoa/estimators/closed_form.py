@@ -50,7 +50,7 @@ from .result import (
     Status,
     as_hint,
     finish,
-    fit_stats,
+    fit_and_crlb,
     line_frame,
     pick,
     screen_geometry,
@@ -101,23 +101,27 @@ def localize_closed_form(
     t0 = time.perf_counter()
     zz, s, ref = validate_inputs(z, sensors, noise, ref)
     h = as_hint(hint)
-    kind = screen_geometry(s, min_aperture)
+    return closed_form_fix(zz, s, noise, ref, h, screen_geometry(s, min_aperture), t0, throw=throw)
+
+
+def closed_form_fix(zz, s, noise, ref, h, kind, t0, *, throw=False, pts=None, zl=None) -> EstimateResult:
+    """:func:`localize_closed_form` on validated inputs (``kind`` from :func:`screen_geometry`).
+
+    For the SDP and the closed loop, which have validated and screened already; ``pts`` and
+    ``zl`` are ``s.tolist()`` and ``zz.tolist()`` if the caller has them.
+    """
     if kind == "coincident":
         return finish("closed_form", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
     if kind == "collinear":
         pos, status, cands, detail = line_solution(zz, s, noise, ref, h)
         return finish("closed_form", pos, status, t0, s, noise, throw=throw, candidates=cands, detail=detail)
-    pts = s.tolist()
-    zl = zz.tolist()
-    if len(pts) == 3:
-        pos, status, cands, detail = _three_sensors(zl, pts, noise, ref, h)
-        it, w = 0, None
-    else:
-        pos, status, it, cands, detail, w = _chan_ho(zl, pts, noise, ref, h)
+    pts = s.tolist() if pts is None else pts
+    zl = zz.tolist() if zl is None else zl
+    pos, status, it, cands, detail, w = closed_form_solution(zl, pts, noise, ref, h)
     if pos is None:
-        cost, j1_singular = math.nan, False
+        cost, j1_singular, crlb = math.nan, False, None
     else:
-        cost, j1_singular = fit_stats(zl, pts, ref, pos, w or weights_at(pts, noise, *pos.tolist()))
+        cost, j1_singular, crlb = fit_and_crlb(zl, pts, ref, pos, w or weights_at(pts, noise, *pos.tolist()), noise)
     return finish(
         "closed_form",
         pos,
@@ -131,7 +135,21 @@ def localize_closed_form(
         cost=cost,
         detail=detail,
         info_singular=j1_singular,
+        pts=pts,
+        crlb=crlb,
     )
+
+
+def closed_form_solution(zl, pts, noise, ref, h):
+    """The fix alone (no CRLB) for sensors neither coincident nor collinear: the SDP's starting guess.
+
+    ``zl``, ``pts`` plain lists. Returns ``(position or None, status, steps, candidates, detail, w)``;
+    ``candidates`` None means the position alone, ``w`` the weights Chan-Ho used (None for M = 3).
+    """
+    if len(pts) == 3:
+        pos, status, cands, detail = _three_sensors(zl, pts, noise, ref, h)
+        return pos, status, 0, cands, detail, None
+    return _chan_ho(zl, pts, noise, ref, h)
 
 
 def _solve3(n, b):
@@ -158,43 +176,68 @@ def _solve3(n, b):
 
 
 def _step1(rows, w, wtot):
-    """WLS of (CH1): rows ``(a0, a1, a2, h)`` already divided by ``r_j``; return (theta, N, rhs) or None."""
+    """WLS of (CH1): rows ``(a0, a1, a2, h)`` already divided by ``r_j``, weights ``w`` (None: all 1).
+
+    Returns ``(theta, family, N, g)`` (see :func:`_solve3`; ``N`` the normal matrix's upper
+    triangle, ``g = sum_j w_j a_j``, which step 2 reuses).
+    """
     n00 = n01 = n02 = n11 = n12 = n22 = b0 = b1 = b2 = g0 = g1 = g2 = gh = 0.0
-    for (a0, a1, a2, hj), wj in zip(rows, w, strict=True):
-        wa0, wa1, wa2 = wj * a0, wj * a1, wj * a2
-        n00 += wa0 * a0
-        n01 += wa0 * a1
-        n02 += wa0 * a2
-        n11 += wa1 * a1
-        n12 += wa1 * a2
-        n22 += wa2 * a2
-        b0 += wa0 * hj
-        b1 += wa1 * hj
-        b2 += wa2 * hj
-        g0 += wa0
-        g1 += wa1
-        g2 += wa2
-        gh += wj * hj
+    if w is None:  # unit weights: the same sums without the (exact) products by 1
+        for a0, a1, a2, hj in rows:
+            n00 += a0 * a0
+            n01 += a0 * a1
+            n02 += a0 * a2
+            n11 += a1 * a1
+            n12 += a1 * a2
+            n22 += a2 * a2
+            b0 += a0 * hj
+            b1 += a1 * hj
+            b2 += a2 * hj
+            g0 += a0
+            g1 += a1
+            g2 += a2
+            gh += hj
+    else:
+        for (a0, a1, a2, hj), wj in zip(rows, w, strict=True):
+            wa0, wa1, wa2 = wj * a0, wj * a1, wj * a2
+            n00 += wa0 * a0
+            n01 += wa0 * a1
+            n02 += wa0 * a2
+            n11 += wa1 * a1
+            n12 += wa1 * a2
+            n22 += wa2 * a2
+            b0 += wa0 * hj
+            b1 += wa1 * hj
+            b2 += wa2 * hj
+            g0 += wa0
+            g1 += wa1
+            g2 += wa2
+            gh += wj * hj
     k = 1.0 / wtot
     N = (n00 - g0 * g0 * k, n01 - g0 * g1 * k, n02 - g0 * g2 * k)
     N += (n11 - g1 * g1 * k, n12 - g1 * g2 * k, n22 - g2 * g2 * k)
     rhs = (b0 - g0 * gh * k, b1 - g1 * gh * k, b2 - g2 * gh * k)
     theta, family = _solve3(N, rhs)
-    return theta, family, N
+    return theta, family, N, (g0, g1, g2)
 
 
 def _chan_ho(zl, pts, noise, ref, hint):
     """Chan-Ho two-step WLS for M >= 4: (position, status, GN steps, candidates, detail, weights used)."""
     xr, yr = pts[ref]
     raw = []
+    scale = 0.0
+    j = 0
     for i, (px, py) in enumerate(pts):
         if i != ref:
-            zj = zl[len(raw)]
+            zj = zl[j]
+            j += 1
             ax, ay = px - xr, py - yr
             raw.append((ax, ay, zj, 0.5 * (ax * ax + ay * ay - zj * zj)))
+            d = math.hypot(ax, ay)
+            if d > scale:
+                scale = d
     M = len(pts)
-    scale = max(math.hypot(a0, a1) for a0, a1, _, _ in raw)
-    theta, family, _ = _step1(raw, [1.0] * (M - 1), float(M))
+    theta, family, _, _ = _step1(raw, None, float(M))
     if theta is None and family is not None:
         roots, _ = _on_line(*family, zl, scale)
         theta = roots[0] if roots else None
@@ -202,15 +245,21 @@ def _chan_ho(zl, pts, noise, ref, hint):
         return None, Status.ILL_CONDITIONED, 0, None, "step-1 normal equations singular", None
     x1, y1, _ = theta
     # Weights at the first estimate: rows / r_j (the B of B Sigma B), w = 1 / sigma^2(r).
-    r = [max(math.hypot(x1 + xr - px, y1 + yr - py), 1e-9 * scale) for px, py in pts]
-    w = [1.0 / noise.variance(ri) for ri in r]
-    rows, wj = [], []
-    for i, (ri, wi) in enumerate(zip(r, w, strict=True)):
+    ex, ey, floor = x1 + xr, y1 + yr, 1e-9 * scale
+    variance = noise.variance
+    w, rows, wj = [], [], []
+    j = 0
+    for i, (px, py) in enumerate(pts):
+        ri = max(math.hypot(ex - px, ey - py), floor)
+        wi = 1.0 / variance(ri)
+        w.append(wi)
         if i != ref:
-            a0, a1, a2, hj = raw[len(rows)]
+            a0, a1, a2, hj = raw[j]
+            j += 1
             rows.append((a0 / ri, a1 / ri, a2 / ri, hj / ri))
             wj.append(wi)
-    theta, family, N = _step1(rows, wj, math.fsum(w))
+    wtot = math.fsum(w)
+    theta, family, N, g = _step1(rows, wj, wtot)
     if theta is None and family is None:
         return None, Status.ILL_CONDITIONED, 0, None, "weighted step-1 normal equations singular", w
     if theta is None:  # rho unidentified by (CH1): rho = |x'| on the line of solutions decides
@@ -220,29 +269,29 @@ def _chan_ho(zl, pts, noise, ref, hint):
             return cands[0], status, 0, cands[:1], "rank-deficient step 1 solved on its line of solutions", w
         k = pick(cands, hint, default=_likelier(pts, noise, cands))
         return cands[k], Status.AMBIGUOUS, 0, cands, "rank-deficient step 1: two valid roots", w
-    x, y, steps, detail = _step2(theta[0], theta[1], N, rows, wj, math.fsum(w), scale)
+    x, y, steps, detail = _step2(theta[0], theta[1], N, g, rows, wj, wtot, scale)
     return np.array([x + xr, y + yr]), Status.OK, steps, None, detail, w
 
 
-def _step2_residual(x, y, rows, w, wtot):
-    """Step-1 cost ``psi^T W psi`` and ``A^T W psi`` at ``theta = (x, y, |x|)``, from the residuals ``psi``."""
-    t2 = math.hypot(x, y)
-    s = s2 = sa0 = sa1 = sa2 = g0 = g1 = g2 = 0.0
+def _step2_residual(x, y, t2, rows, w, g, wtot):
+    """Step-1 cost ``psi^T W psi`` and ``A^T W psi`` at ``theta = (x, y, t2 = |x|)``, from the residuals ``psi``.
+
+    ``g = sum_j w_j a_j`` (from :func:`_step1`).
+    """
+    s = s2 = sa0 = sa1 = sa2 = 0.0
     for (a0, a1, a2, hj), wj in zip(rows, w, strict=True):
-        wp = wj * (a0 * x + a1 * y + a2 * t2 - hj)
+        psi = a0 * x + a1 * y + a2 * t2 - hj
+        wp = wj * psi
         s += wp
-        s2 += wp * (a0 * x + a1 * y + a2 * t2 - hj)
+        s2 += wp * psi
         sa0 += wp * a0
         sa1 += wp * a1
         sa2 += wp * a2
-        g0 += wj * a0
-        g1 += wj * a1
-        g2 += wj * a2
     k = s / wtot
-    return s2 - s * k, (sa0 - g0 * k, sa1 - g1 * k, sa2 - g2 * k)
+    return s2 - s * k, (sa0 - g[0] * k, sa1 - g[1] * k, sa2 - g[2] * k)
 
 
-def _step2(x1, y1, N, rows, w, wtot, scale, max_steps=2):
+def _step2(x1, y1, N, g, rows, w, wtot, scale, max_steps=2):
     """Gauss-Newton on the step-1 cost with ``rho = |x'|`` imposed, from the step-1 estimate.
 
     The gradient ``H^T A^T W psi`` is formed from the residuals ``psi`` (no cancellation at the
@@ -256,7 +305,7 @@ def _step2(x1, y1, N, rows, w, wtot, scale, max_steps=2):
         if not rn > 0.0:
             return x1, y1, k, "step 2 invalid (estimate at the reference sensor): step-1 estimate returned"
         ux, uy = x / rn, y / rn
-        fx, (q0, q1, q2) = _step2_residual(x, y, rows, w, wtot)
+        fx, (q0, q1, q2) = _step2_residual(x, y, rn, rows, w, g, wtot)
         f0 = fx if f0 is None else f0
         # H = [[1, 0], [0, 1], [ux, uy]]: normal matrix H^T N H, gradient H^T A^T W psi
         h00 = a + 2.0 * c * ux + f * ux * ux
@@ -270,7 +319,7 @@ def _step2(x1, y1, N, rows, w, wtot, scale, max_steps=2):
         x, y = x + dx, y + dy
         if math.hypot(dx, dy) <= 1e-9 * (rn + scale):  # um at km scales; quadratic when noiseless
             break
-    fx = _step2_residual(x, y, rows, w, wtot)[0]
+    fx = _step2_residual(x, y, math.hypot(x, y), rows, w, g, wtot)[0]
     if not (math.isfinite(fx) and fx <= f0 * (1.0 + 1e-9) + 1e-300):
         return x1, y1, k + 1, "step 2 invalid (cost increased): step-1 estimate returned"
     return x, y, k + 1, ""

@@ -27,7 +27,9 @@ default 100 m/s puts the paper's 50 m/s emitter within 0.5 sigma per axis;
 ``init_inflation > 1`` suits fixes in the threshold region, whose errors exceed the CRLB.
 
 The updates are filterpy's module-level ``predict`` and ``update`` (Joseph form).
-Every function returns new objects; states hold read-only arrays.
+Every function returns new objects; states hold read-only arrays. :func:`predict_state`
+and :func:`update_state` are the same steps on inputs checked already (the closed loop
+validates once per episode): ``ekf_predict`` and ``ekf_update`` check, then call them.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from filterpy.kalman import predict as _kf_predict
 from filterpy.kalman import update as _kf_update
 
 from .._validate import as_index, as_points, as_positive, check_sensor_count
-from ..fim import crlb
+from ..fim import _fim_pts, _inverse_components
 from ..geometry import ranges
 from ..measurement import check_noise, difference_matrix
 from ..noise import NoiseModel
@@ -287,7 +289,11 @@ def ekf_init(fix_position: object, fix_covariance: object, config: EKFConfig) ->
 
 def ekf_predict(state: TrackState, config: EKFConfig) -> TrackState:
     """Predict: ``x_{k+1|k} = F x_{k|k}`` (eq 38), ``P_{k+1|k} = F P_{k|k} F^T + Q`` (eq 39)."""
-    _check_state(state, config)
+    return predict_state(_check_state(state, config), config)
+
+
+def predict_state(state: TrackState, config: EKFConfig) -> TrackState:
+    """:func:`ekf_predict` for a state and config already checked (the closed loop)."""
     x, P = _kf_predict(state.x, state.P, config.F, config.Q)
     return _new_state(x, P, state.k + 1)
 
@@ -338,21 +344,51 @@ def ekf_update(
         meas = _as_vector(fix, "fix", 2, "a position [m]")
     else:
         meas = _as_vector(z, "z", M - 1, f"range differences r_i - r_ref, ref = {ref}")
+    return update_state(state, config, s, noise, ref, meas)
+
+
+def _min_range(pts: list[list[float]], x: float, y: float) -> float:
+    return min([math.hypot(x - sx, y - sy) for sx, sy in pts])
+
+
+def update_state(
+    state: TrackState,
+    config: EKFConfig,
+    s: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    meas: np.ndarray,
+    pts: list[list[float]] | None = None,
+) -> EKFStep:
+    """:func:`ekf_update` on checked inputs: ``s (M, 2)`` float, ``meas`` the fix (2,) or z (M-1,) float.
+
+    For the closed loop, which validates once per episode; ``pts`` is ``s.tolist()`` if the caller has it.
+    """
     p = state.position
-    r = ranges(s, p)
-    if not min(r.tolist()) > 0.0:
-        return EKFStep(state, UpdateStatus.SENSOR_AT_PREDICTION)
     if config.update == "fix":
-        at = p if config.fix_r_at == "prediction" else meas
-        if config.fix_r_at == "fix" and not min(ranges(s, meas).tolist()) > 0.0:
+        pts = s.tolist() if pts is None else pts
+        px, py = p.tolist()
+        if not _min_range(pts, px, py) > 0.0:
+            return EKFStep(state, UpdateStatus.SENSOR_AT_PREDICTION)
+        if config.fix_r_at == "prediction":
+            ax, ay = px, py
+        else:
+            ax, ay = meas.tolist()
+            if not _min_range(pts, ax, ay) > 0.0:
+                return EKFStep(state, UpdateStatus.SINGULAR_FIM)
+        # eq (40): R = J^-1, as tdoa.fim.crlb computes it (+inf diagonal where J is singular)
+        r11, r12, r22 = _inverse_components(*_fim_pts(pts, ax, ay, noise, config.variance_term))
+        if not math.isfinite(r11):
             return EKFStep(state, UpdateStatus.SINGULAR_FIM)
-        R = crlb(s, at, noise, variance_term=config.variance_term)  # eq (40): J^-1
-        if not math.isfinite(R[0, 0]):  # crlb marks a singular J with +inf on the diagonal
-            return EKFStep(state, UpdateStatus.SINGULAR_FIM)
+        R = np.array([[r11, r12], [r12, r22]])
         H = config.H_position
     else:
+        r = ranges(s, p)
+        if not min(r.tolist()) > 0.0:
+            return EKFStep(state, UpdateStatus.SENSOR_AT_PREDICTION)
         # h = T r (eq 1), H = T U, R = T diag(sigma^2(r)) T^T (eq 3), all at the prediction;
         # filterpy's residual (z - h + H x_pred) - H x_pred is then z - h(x_pred).
+        M = s.shape[0]
         T = _difference_matrix(M, ref)
         H = np.zeros((M - 1, config.dim))
         H[:, _position_index(config.dim)] = T @ ((p - s) / r[:, None])

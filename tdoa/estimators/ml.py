@@ -114,14 +114,18 @@ def polish(zl, pts, ref, w, x, y, *, max_iter=30, tol=1e-12, reach=0.5):
     wl = w.tolist()
     wt = math.fsum(wl)
     wo = wl[:ref] + wl[ref + 1 :]
+    wref = wl[ref]
+    others = [i for i in range(len(pts)) if i != ref]
+    hypot = math.hypot
 
     def terms(x, y):
-        r = [math.hypot(x - sx, y - sy) for sx, sy in pts]
-        e = [zj - (ri - r[ref]) for zj, ri in zip(zl, r[:ref] + r[ref + 1 :], strict=True)]
-        swe = math.fsum(wi * ei for wi, ei in zip(wo, e, strict=True))
+        r = [hypot(x - sx, y - sy) for sx, sy in pts]
+        rref = r[ref]
+        e = [zj - (r[i] - rref) for zj, i in zip(zl, others, strict=True)]
+        swe = math.fsum([wi * ei for wi, ei in zip(wo, e, strict=True)])
         lam = [wi * ei - wi * swe / wt for wi, ei in zip(wo, e, strict=True)]
-        lam.insert(ref, -swe * wl[ref] / wt)
-        return math.fsum(wi * ei * ei for wi, ei in zip(wo, e, strict=True)) - swe * swe / wt, r, lam
+        lam.insert(ref, -swe * wref / wt)
+        return math.fsum([wi * ei * ei for wi, ei in zip(wo, e, strict=True)]) - swe * swe / wt, r, lam
 
     x0, y0 = x, y
     f, r, lam = terms(x, y)
@@ -129,13 +133,19 @@ def polish(zl, pts, ref, w, x, y, *, max_iter=30, tol=1e-12, reach=0.5):
     for k in range(max_iter):
         ux = [(x - sx) / ri for (sx, _), ri in zip(pts, r, strict=True)]
         uy = [(y - sy) / ri for (_, sy), ri in zip(pts, r, strict=True)]
-        mx = sum(wi * a for wi, a in zip(wl, ux, strict=True)) / wt
-        my = sum(wi * a for wi, a in zip(wl, uy, strict=True)) / wt
-        a11 = sum(wi * (a - mx) ** 2 for wi, a in zip(wl, ux, strict=True))
-        a22 = sum(wi * (a - my) ** 2 for wi, a in zip(wl, uy, strict=True))
-        a12 = sum(wi * (a - mx) * (b - my) for wi, a, b in zip(wl, ux, uy, strict=True))
-        g1 = sum(li * a for li, a in zip(lam, ux, strict=True))
-        g2 = sum(li * a for li, a in zip(lam, uy, strict=True))
+        mx = my = 0.0
+        for wi, a, b in zip(wl, ux, uy, strict=True):
+            mx += wi * a
+            my += wi * b
+        mx /= wt
+        my /= wt
+        a11 = a22 = a12 = g1 = g2 = 0.0
+        for wi, a, b, li in zip(wl, ux, uy, lam, strict=True):
+            a11 += wi * (a - mx) ** 2
+            a22 += wi * (b - my) ** 2
+            a12 += wi * (a - mx) * (b - my)
+            g1 += li * a
+            g2 += li * b
         det = a11 * a22 - a12 * a12
         if not det > 1e-13 * (a11 + a22) ** 2:
             return x, y, k, "singular"
@@ -148,9 +158,9 @@ def polish(zl, pts, ref, w, x, y, *, max_iter=30, tol=1e-12, reach=0.5):
         else:
             return x0, y0, k, "stalled"
         x, y, f, r, lam = x + dx, y + dy, fn, rn, ln
-        if math.hypot(x - x0, y - y0) > radius:
+        if hypot(x - x0, y - y0) > radius:
             return x0, y0, k + 1, "left"
-        if math.hypot(dx, dy) <= tol * radius:
+        if hypot(dx, dy) <= tol * radius:
             return x, y, k + 1, "converged"
     return x0, y0, max_iter, "max_iter"
 

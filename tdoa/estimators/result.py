@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validate import as_index, as_points, check_sensor_count
-from ..fim import SINGULAR_RTOL, _fim_one, _inverse_components
+from ..fim import SINGULAR_RTOL, _fim_pts, _fim_sums, _inverse_components
 from ..measurement import check_noise
 from ..noise import NoiseModel
 
@@ -211,17 +211,22 @@ def mirror(point: np.ndarray, sensors: np.ndarray) -> np.ndarray:
     return point - 2.0 * float((point - mean) @ n) * n
 
 
-def crlb_at(sensors: np.ndarray, x: np.ndarray, noise: NoiseModel) -> tuple[np.ndarray, bool]:
+def crlb_at(
+    sensors: np.ndarray, x: np.ndarray, noise: NoiseModel, pts: list[list[float]] | None = None
+) -> tuple[np.ndarray, bool]:
     """(CRLB ``J^-1`` (2, 2) at ``x``, J singular?); inf diagonal where singular or undefined.
 
-    Uses the engine's validated-input kernel (inputs were validated at entry).
+    Uses the engine's validated-input kernel (inputs were validated at entry); ``pts`` is
+    ``sensors.tolist()`` when the caller already has it.
     """
-    if not (math.isfinite(x[0]) and math.isfinite(x[1])):
+    ex, ey = x.tolist()
+    if not (math.isfinite(ex) and math.isfinite(ey)):
         return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
     try:
-        c11, c12, c22 = _inverse_components(*_fim_one(sensors, x, noise, True))
+        J = _fim_pts(sensors.tolist() if pts is None else pts, ex, ey, noise, True)
     except ValueError:  # estimate exactly on a sensor: the model is singular there
         return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
+    c11, c12, c22 = _inverse_components(*J)
     return np.array([[c11, c12], [c12, c22]]), c11 == math.inf
 
 
@@ -239,7 +244,7 @@ def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, 
     closed form and the SDP use), is exactly singular iff the bearings ``u_i`` take at most two
     values, whatever the positive weights.
     """
-    ex, ey = float(x[0]), float(x[1])
+    ex, ey = x.tolist()
     r, ux, uy = [], [], []
     for sx, sy in pts:
         dx, dy = ex - sx, ey - sy
@@ -249,9 +254,18 @@ def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, 
         r.append(ri)
         ux.append(dx / ri)
         uy.append(dy / ri)
+    return _fit_sums(zl, ref, r, ux, uy, w)
+
+
+def _fit_sums(zl, ref, r, ux, uy, w):
+    """The sums of :func:`fit_stats` from the ranges ``r_i`` and unit vectors ``u_i`` at the point."""
     wtot = math.fsum(w)
-    mx = sum(wi * a for wi, a in zip(w, ux, strict=True)) / wtot
-    my = sum(wi * a for wi, a in zip(w, uy, strict=True)) / wtot
+    mx = my = 0.0
+    for wi, a, b in zip(w, ux, uy, strict=True):
+        mx += wi * a
+        my += wi * b
+    mx /= wtot
+    my /= wtot
     j11 = j12 = j22 = swe = swe2 = 0.0
     rref = r[ref]
     j = 0
@@ -269,6 +283,40 @@ def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, 
     return swe2 - swe * swe / wtot, not (j11 * j22 - j12 * j12 > SINGULAR_RTOL * tr * tr)
 
 
+def fit_and_crlb(
+    zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, w: list[float] | None, noise: NoiseModel
+) -> tuple[float, bool, tuple[np.ndarray, bool]]:
+    """:func:`fit_stats` (weights ``w``, or ``None``: ``1/sigma^2`` at ``x``) and :func:`crlb_at` in one pass.
+
+    The ranges and unit vectors at ``x`` are computed once; each result is the one the two
+    functions give. Returns ``(cost, J1 singular, (CRLB (2, 2), J singular))``, for :func:`finish`.
+    """
+    ex, ey = x.tolist()
+    r, ux, uy, wx, c = [], [], [], [], []
+    variance, slope = noise.variance, noise.dlog_variance
+    for sx, sy in pts:
+        dx, dy = ex - sx, ey - sy
+        ri = math.sqrt(dx * dx + dy * dy)
+        if not ri > 0.0:  # on a sensor, or no finite position: the model is singular there
+            return math.nan, True, (np.array([[math.inf, 0.0], [0.0, math.inf]]), True)
+        r.append(ri)
+        ux.append(dx / ri)
+        uy.append(dy / ri)
+        wx.append(1.0 / variance(ri))
+        if slope is not None:
+            ci = slope(ri)
+            if ci is None:
+                slope = None
+            else:
+                c.append(ci)
+    cost, j1_singular = _fit_sums(zl, ref, r, ux, uy, wx if w is None else w)
+    j11, j12, j22, j2 = _fim_sums(ux, uy, wx, c if slope is not None else None)
+    if j2 is not None:
+        j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
+    c11, c12, c22 = _inverse_components(j11, j12, j22)
+    return cost, j1_singular, (np.array([[c11, c12], [c12, c22]]), c11 == math.inf)
+
+
 def finish(
     estimator: str,
     position: np.ndarray | None,
@@ -283,16 +331,21 @@ def finish(
     cost: float = math.nan,
     detail: str = "",
     info_singular: bool = False,
+    pts: list[list[float]] | None = None,
+    crlb: tuple[np.ndarray, bool] | None = None,
 ) -> EstimateResult:
     """Attach the CRLB at the estimate, enforce the status contract, and raise if ``throw``.
 
     A non-finite position never carries OK (it becomes SOLVER_FAILED). An OK estimate at which
     J, or the information the estimator uses (``info_singular``: J1 for the TDOA-only estimators,
-    from :func:`fit_stats`), is singular becomes ILL_CONDITIONED.
+    from :func:`fit_stats`), is singular becomes ILL_CONDITIONED. ``pts`` is ``sensors.tolist()``
+    if the caller has it; ``crlb`` is :func:`crlb_at` at ``position`` if the caller has it (from
+    :func:`fit_and_crlb`).
     """
     pos = np.full(2, math.nan) if position is None else np.array(position, dtype=np.float64)
-    cov, singular = crlb_at(sensors, pos, noise)
-    finite = math.isfinite(pos[0]) and math.isfinite(pos[1])
+    cov, singular = crlb_at(sensors, pos, noise, pts) if crlb is None else crlb
+    px, py = pos.tolist()
+    finite = math.isfinite(px) and math.isfinite(py)
     if status is Status.OK and not finite:
         status, detail = Status.SOLVER_FAILED, (detail + "; " if detail else "") + "no finite position"
     elif status is Status.OK and (singular or info_singular):
@@ -302,8 +355,9 @@ def finish(
         candidates = pos[None, :] if finite else np.empty((0, 2))
     else:
         candidates = np.array(candidates, dtype=np.float64).reshape(-1, 2)
-    for a in (pos, cov, candidates):
-        a.flags.writeable = False
+    pos.flags.writeable = False
+    cov.flags.writeable = False
+    candidates.flags.writeable = False
     result = EstimateResult(
         pos, cov, status, time.perf_counter() - t0, estimator, int(iterations), candidates, float(cost), detail
     )

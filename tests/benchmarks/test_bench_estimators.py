@@ -56,7 +56,8 @@ def _resolve_inputs():
 
 @pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
 def test_sdp_resolve(benchmark, backend):
-    """One re-solve of the cached M = 4 relaxation at new weights: parameters, cone data, solve, x back."""
+    """One re-solve of the cached M = 4 relaxation at new weights: parameters, cone data, solve, x back (clarabel:
+    the thread's persistent solver with its data updated; cvxpy: Problem.solve on the DPP problem)."""
     model, centre, L, w, geometry, x0 = _resolve_inputs()
 
     def resolve():
@@ -76,11 +77,14 @@ def test_sdp_resolve(benchmark, backend):
     assert status.code == "ok"
 
 
-@pytest.mark.parametrize("reweight", [0, 1])
-def test_sdp_full_call(benchmark, reweight):
-    """localize_sdp end to end (no issue target): closed-form guess, 1 + reweight solves, rounding, CRLB."""
-    localize_sdp(Z, SENSORS, NOISE, reweight=reweight)
-    res = benchmark(localize_sdp, Z, SENSORS, NOISE, reweight=reweight)
+@pytest.mark.parametrize(("reweight", "resolve"), [(0, "auto"), (1, "auto"), (1, "always")], ids=["0", "1", "1-always"])
+def test_sdp_full_call(benchmark, reweight, resolve):
+    """localize_sdp end to end (no issue target): closed-form guess, solve, rounding, ``reweight`` reweighting rounds
+    (``"auto"``: by rounding only after a converged rounding; ``"always"``: each a solve), CRLB."""
+    localize_sdp(Z, SENSORS, NOISE, reweight=reweight, resolve=resolve)
+    res = benchmark(localize_sdp, Z, SENSORS, NOISE, reweight=reweight, resolve=resolve)
+    benchmark.extra_info["iterations"] = res.iterations
+    benchmark.extra_info["detail"] = res.detail
     _record(benchmark, res)
 
 
