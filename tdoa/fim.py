@@ -53,15 +53,16 @@ def _coincident_error(geometry: tuple[int, ...], sensor: int, r: float) -> Value
     )
 
 
-def _fim_terms(
+def _unit_terms(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
-) -> tuple[float, float, float, tuple[float, float, float] | None]:
-    """(J1_11, J1_12, J1_22, J2 components or None) of one geometry, in scalar arithmetic.
+) -> tuple[list[float], list[float], list[float], list[float], list[float] | None, int | None]:
+    """Per-sensor ``(r_i, u_x, u_y, w_i = 1/sigma_i^2, c_i = d ln sigma^2/dr)`` at the emitter ``(ex, ey)``.
 
-    ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]``), ``(ex, ey)`` the emitter; the same
-    formulas as :func:`_fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
-    noise is constant. Raises ``ValueError`` for a sensor on the emitter.
+    ``c`` is None when ``variance_term`` is False or the noise is constant. The last item is the
+    index of the first sensor on the emitter (range 0 or not finite; the lists are then partial),
+    else None.
     """
+    r: list[float] = []
     ux: list[float] = []
     uy: list[float] = []
     w: list[float] = []
@@ -71,19 +72,44 @@ def _fim_terms(
     for i, (sx, sy) in enumerate(pts):
         dx = ex - sx
         dy = ey - sy
-        r = math.sqrt(dx * dx + dy * dy)
-        if not r > 0.0:
-            raise _coincident_error((), i, r)
-        ux.append(dx / r)
-        uy.append(dy / r)
-        w.append(1.0 / variance(r))
+        ri = math.sqrt(dx * dx + dy * dy)
+        if not ri > 0.0:
+            return r, ux, uy, w, None, i
+        r.append(ri)
+        ux.append(dx / ri)
+        uy.append(dy / ri)
+        w.append(1.0 / variance(ri))
         if slope is not None:
-            ci = slope(r)
+            ci = slope(ri)
             if ci is None:
                 slope = None
             else:
                 c.append(ci)
-    return _fim_sums(ux, uy, w, c if slope is not None else None)
+    return r, ux, uy, w, (c if slope is not None else None), None
+
+
+def _weighted_mean(w: list[float], ux: list[float], uy: list[float], total: float) -> tuple[float, float]:
+    """``sum_i w_i u_i / total`` of the unit vectors."""
+    mx = my = 0.0
+    for wi, x, y in zip(w, ux, uy, strict=True):
+        mx += wi * x
+        my += wi * y
+    return mx / total, my / total
+
+
+def _fim_terms(
+    pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
+) -> tuple[float, float, float, tuple[float, float, float] | None]:
+    """(J1_11, J1_12, J1_22, J2 components or None) of one geometry, in scalar arithmetic.
+
+    ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]``), ``(ex, ey)`` the emitter; the same
+    formulas as :func:`_fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
+    noise is constant. Raises ``ValueError`` for a sensor on the emitter.
+    """
+    _, ux, uy, w, c, bad = _unit_terms(pts, ex, ey, noise, variance_term)
+    if bad is not None:
+        raise _coincident_error((), bad, math.hypot(ex - pts[bad][0], ey - pts[bad][1]))
+    return _fim_sums(ux, uy, w, c)
 
 
 def _fim_sums(
@@ -92,12 +118,7 @@ def _fim_sums(
     """The sums of :func:`_fim_terms` from unit vectors ``u_i``, weights ``w_i = 1/sigma_i^2`` and slopes
     ``c_i = d ln sigma^2/dr (r_i)`` (None: no J2)."""
     total = math.fsum(w)
-    mx = my = 0.0
-    for wi, x, y in zip(w, ux, uy, strict=True):
-        mx += wi * x
-        my += wi * y
-    mx /= total
-    my /= total
+    mx, my = _weighted_mean(w, ux, uy, total)
     j11 = j12 = j22 = 0.0
     for wi, x, y in zip(w, ux, uy, strict=True):
         cx = x - mx

@@ -182,37 +182,21 @@ def _step1(rows, w, wtot):
     triangle, ``g = sum_j w_j a_j``, which step 2 reuses).
     """
     n00 = n01 = n02 = n11 = n12 = n22 = b0 = b1 = b2 = g0 = g1 = g2 = gh = 0.0
-    if w is None:  # unit weights: the same sums without the (exact) products by 1
-        for a0, a1, a2, hj in rows:
-            n00 += a0 * a0
-            n01 += a0 * a1
-            n02 += a0 * a2
-            n11 += a1 * a1
-            n12 += a1 * a2
-            n22 += a2 * a2
-            b0 += a0 * hj
-            b1 += a1 * hj
-            b2 += a2 * hj
-            g0 += a0
-            g1 += a1
-            g2 += a2
-            gh += hj
-    else:
-        for (a0, a1, a2, hj), wj in zip(rows, w, strict=True):
-            wa0, wa1, wa2 = wj * a0, wj * a1, wj * a2
-            n00 += wa0 * a0
-            n01 += wa0 * a1
-            n02 += wa0 * a2
-            n11 += wa1 * a1
-            n12 += wa1 * a2
-            n22 += wa2 * a2
-            b0 += wa0 * hj
-            b1 += wa1 * hj
-            b2 += wa2 * hj
-            g0 += wa0
-            g1 += wa1
-            g2 += wa2
-            gh += wj * hj
+    for (a0, a1, a2, hj), wj in zip(rows, [1.0] * len(rows) if w is None else w, strict=True):
+        wa0, wa1, wa2 = wj * a0, wj * a1, wj * a2
+        n00 += wa0 * a0
+        n01 += wa0 * a1
+        n02 += wa0 * a2
+        n11 += wa1 * a1
+        n12 += wa1 * a2
+        n22 += wa2 * a2
+        b0 += wa0 * hj
+        b1 += wa1 * hj
+        b2 += wa2 * hj
+        g0 += wa0
+        g1 += wa1
+        g2 += wa2
+        gh += wj * hj
     k = 1.0 / wtot
     N = (n00 - g0 * g0 * k, n01 - g0 * g1 * k, n02 - g0 * g2 * k)
     N += (n11 - g1 * g1 * k, n12 - g1 * g2 * k, n22 - g2 * g2 * k)

@@ -49,7 +49,7 @@ import warnings
 import numpy as np
 import scipy.optimize
 
-from ..fim import _fim_one
+from ..fim import _fim_one, _weighted_mean
 from ..noise import NoiseModel
 from .closed_form import line_solution, localize_closed_form
 from .result import COINCIDENT, EstimateResult, Status, as_hint, finish, mirror, screen_geometry, validate_inputs
@@ -133,12 +133,7 @@ def polish(zl, pts, ref, w, x, y, *, max_iter=30, tol=1e-12, reach=0.5):
     for k in range(max_iter):
         ux = [(x - sx) / ri for (sx, _), ri in zip(pts, r, strict=True)]
         uy = [(y - sy) / ri for (_, sy), ri in zip(pts, r, strict=True)]
-        mx = my = 0.0
-        for wi, a, b in zip(wl, ux, uy, strict=True):
-            mx += wi * a
-            my += wi * b
-        mx /= wt
-        my /= wt
+        mx, my = _weighted_mean(wl, ux, uy, wt)
         a11 = a22 = a12 = g1 = g2 = 0.0
         for wi, a, b, li in zip(wl, ux, uy, lam, strict=True):
             a11 += wi * (a - mx) ** 2

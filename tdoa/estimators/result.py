@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validate import as_index, as_points, check_sensor_count
-from ..fim import SINGULAR_RTOL, _fim_pts, _fim_sums, _inverse_components
+from ..fim import SINGULAR_RTOL, _fim_pts, _fim_sums, _inverse_components, _unit_terms, _weighted_mean
 from ..measurement import check_noise
 from ..noise import NoiseModel
 
@@ -260,12 +260,7 @@ def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, 
 def _fit_sums(zl, ref, r, ux, uy, w):
     """The sums of :func:`fit_stats` from the ranges ``r_i`` and unit vectors ``u_i`` at the point."""
     wtot = math.fsum(w)
-    mx = my = 0.0
-    for wi, a, b in zip(w, ux, uy, strict=True):
-        mx += wi * a
-        my += wi * b
-    mx /= wtot
-    my /= wtot
+    mx, my = _weighted_mean(w, ux, uy, wtot)
     j11 = j12 = j22 = swe = swe2 = 0.0
     rref = r[ref]
     j = 0
@@ -292,25 +287,11 @@ def fit_and_crlb(
     functions give. Returns ``(cost, J1 singular, (CRLB (2, 2), J singular))``, for :func:`finish`.
     """
     ex, ey = x.tolist()
-    r, ux, uy, wx, c = [], [], [], [], []
-    variance, slope = noise.variance, noise.dlog_variance
-    for sx, sy in pts:
-        dx, dy = ex - sx, ey - sy
-        ri = math.sqrt(dx * dx + dy * dy)
-        if not ri > 0.0:  # on a sensor, or no finite position: the model is singular there
-            return math.nan, True, (np.array([[math.inf, 0.0], [0.0, math.inf]]), True)
-        r.append(ri)
-        ux.append(dx / ri)
-        uy.append(dy / ri)
-        wx.append(1.0 / variance(ri))
-        if slope is not None:
-            ci = slope(ri)
-            if ci is None:
-                slope = None
-            else:
-                c.append(ci)
+    r, ux, uy, wx, c, bad = _unit_terms(pts, ex, ey, noise, True)
+    if bad is not None:  # on a sensor, or no finite position: the model is singular there
+        return math.nan, True, (np.array([[math.inf, 0.0], [0.0, math.inf]]), True)
     cost, j1_singular = _fit_sums(zl, ref, r, ux, uy, wx if w is None else w)
-    j11, j12, j22, j2 = _fim_sums(ux, uy, wx, c if slope is not None else None)
+    j11, j12, j22, j2 = _fim_sums(ux, uy, wx, c)
     if j2 is not None:
         j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
     c11, c12, c22 = _inverse_components(j11, j12, j22)
