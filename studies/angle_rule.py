@@ -46,7 +46,7 @@ CRLB-driven planner (`planned`) and the straight-line baseline (`straight`);
 
 def scenario() -> Scenario:
     """§5.1: the Table 1 scenario with constant noise and the turn-rate constraint only (the paper's planner)."""
-    base = paper_scenario(noise=ConstantNoise(SIGMA0))
+    base = paper_scenario(noise=ConstantNoise(SIGMA0), preset="paper")
     return dataclasses.replace(base, planner=PlannerConfig.paper(constraints=()))
 
 

@@ -6,9 +6,10 @@ communication and collision limits of eq (53)-(56). Three policies on common ran
 numbers: the CRLB-driven planner with the paper's objective J1 + J2 (``planned``), the same
 planner with the J1-only objective (``planned_j1``: the ablation; J2 is range information an
 estimator using only the TDOA values cannot exploit, MATH.md), the straight-line
-baseline (``straight``), and this suite's default planner (``planned_horizon``,
-:class:`tdoa.planner.PlannerConfig`: a 20-step look-ahead, co-rotation on R_l and range
-margins widened by the estimate's uncertainty), which gets closer to the physical limit.
+baseline (``straight``), and this suite's default method (``planned_horizon``,
+``paper_scenario()``: the planner of :class:`tdoa.planner.PlannerConfig` with a 20-step
+look-ahead, co-rotation on R_l and range margins widened by the estimate's uncertainty, fed
+by the SDP fix refined by ML), which gets closer to the physical limit.
 
 Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``distance_rule.rrd``.
@@ -37,8 +38,8 @@ distance-dependent range noise (σ0 = 10 m at r ≤ r0 = 1 km, SNR0 = 30 dB, eq 
 constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 m,
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
 `planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
-`planned_horizon` (this suite's default planner: 20-step look-ahead, co-rotation on R_l,
-uncertainty-widened range margins);
+`planned_horizon` (this suite's default method: 20-step look-ahead, co-rotation on R_l,
+uncertainty-widened range margins, SDP + ML fixes);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
@@ -54,12 +55,12 @@ uncertainty-widened range margins);
 
 def scenario() -> Scenario:
     """§5.2: the Table 1 scenario (distance-dependent noise, all constraints) with the paper's planner."""
-    return dataclasses.replace(paper_scenario(), planner=PlannerConfig.paper())
+    return paper_scenario(preset="paper")
 
 
 def arms() -> list[Arm]:
     """The paper's planner (planned, straight), its J1-only ablation (planned_j1), and this suite's
-    default planner (planned_horizon: 20-step horizon, co-rotation, robust range margins)."""
+    default method (planned_horizon: 20-step horizon, co-rotation, robust range margins, SDP + ML)."""
     base = scenario()
     j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
     return [

@@ -11,11 +11,9 @@ Writes ``OUT/dynamic_emitter/``: ``results.parquet``, ``config.json``, ``manifes
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections.abc import Sequence
 
-from tdoa.planner import PlannerConfig
 from tdoa.scenario import Scenario, paper_scenario
 
 from ._cli import Arm, study_main
@@ -42,7 +40,7 @@ Policies: `planned` and `straight`; {runs} Monte Carlo runs × {steps} steps, se
 
 def scenario() -> Scenario:
     """§5.4: the Table 1 scenario with the constant-velocity emitter and EKF, the paper's planner."""
-    return dataclasses.replace(paper_scenario(emitter="cv"), planner=PlannerConfig.paper())
+    return paper_scenario(emitter="cv", preset="paper")
 
 
 def arms() -> list[Arm]:

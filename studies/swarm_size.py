@@ -12,11 +12,9 @@ apart; series are named ``planned_M3`` ... in the recording), ``config.json``,
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections.abc import Sequence
 
-from tdoa.planner import PlannerConfig
 from tdoa.scenario import paper_scenario
 
 from ._cli import Arm, study_main
@@ -46,8 +44,7 @@ for every M.
 
 def arms() -> list[Arm]:
     """One arm per swarm size, the paper's planner."""
-    paper = PlannerConfig.paper()
-    return [Arm(f"M{m}", dataclasses.replace(paper_scenario(m), planner=paper), POLICIES) for m in SIZES]
+    return [Arm(f"M{m}", paper_scenario(m, preset="paper"), POLICIES) for m in SIZES]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

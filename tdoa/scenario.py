@@ -14,7 +14,8 @@ from .planner.config import PlannerConfig
 
 __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
 
-ESTIMATORS = ("sdp", "sdp+ml", "closed_form")
+ESTIMATORS = ("sdp+ml", "sdp", "closed_form")
+PRESETS = ("suite", "paper")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -57,8 +58,12 @@ class Scenario:
         Range noise of the TOA measurements (and the model the estimators and planner assume).
     planner : PlannerConfig
     ekf : EKFConfig
-    estimator : {"sdp", "sdp+ml", "closed_form"}
-        Source of the per-step fix: the paper's SDP, SDP refined by ML, or Chan-Ho.
+    estimator : {"sdp+ml", "sdp", "closed_form"}
+        Source of the per-step fix: the SDP refined by ML scoring on the full likelihood (this
+        suite's default), the paper's SDP alone (``paper_scenario(preset="paper")``), or Chan-Ho.
+        In closed loop the ML step matters: on the §5.2 scenario (default planner, 50 runs, seed 0)
+        the median error over steps 20-150 falls from 23 m (SDP) to 7 m, and the median tr CRLB at
+        the truth after 150 steps from 157 m^2 to 133 m^2, because the planner steers by the estimate.
     sdp_reweight : int
         Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``).
     n_steps : int
@@ -94,7 +99,7 @@ class Scenario:
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
-    estimator: str = "sdp"
+    estimator: str = "sdp+ml"
     sdp_reweight: int = 1
     n_steps: int = 150
     ref: int = 0
@@ -155,21 +160,30 @@ class Scenario:
         return "static" if self.emitter_start[1] == 0.0 and self.emitter_start[3] == 0.0 else "cv"
 
 
-def paper_scenario(M: int = 4, *, noise: NoiseModel | None = None, emitter: str = "static") -> Scenario:
+def paper_scenario(
+    M: int = 4, *, noise: NoiseModel | None = None, emitter: str = "static", preset: str = "suite"
+) -> Scenario:
     """The paper's Table 1 scenario for M UAVs (§5.2 by default: distance-dependent noise, all constraints).
 
     ``emitter="cv"`` gives §5.4: ``x_t(1) = [0, 50/sqrt 2, 0, 50/sqrt 2]`` with a
-    constant-velocity EKF. Vary anything else with ``dataclasses.replace``.
+    constant-velocity EKF. ``preset="suite"`` (default) uses this suite's method (the default
+    :class:`~tdoa.planner.PlannerConfig` and the SDP + ML fix); ``preset="paper"`` the paper's
+    (:meth:`PlannerConfig.paper`, the one-step eq 51 planner, and the SDP fix alone). Vary
+    anything else with ``dataclasses.replace``.
     """
     if emitter not in ("static", "cv"):
         raise ValueError(f"emitter must be 'static' or 'cv'; got {emitter!r}")
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {PRESETS}; got {preset!r}")
     v = 50.0 / np.sqrt(2.0)
+    method = {"planner": PlannerConfig.paper(), "estimator": "sdp"} if preset == "paper" else {}
     return Scenario(
         name=f"table1_M{M}_{emitter}",
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
         ekf=EKFConfig(motion="cv", variance_term=False) if emitter == "cv" else EKFConfig(variance_term=False),
+        **method,
     )
 
 

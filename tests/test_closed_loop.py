@@ -1,20 +1,29 @@
-"""Closed-loop claims on the Table 1 scenario (small Monte Carlo; full scale is measured by the studies)."""
+"""Closed-loop targets of issue 4 on the Table 1 scenario at the issue's scale: 50 runs x 150 steps, seed 0.
+
+The suite's default method (``paper_scenario()``: horizon planner, SDP + ML fixes) against the
+straight-line baseline, on common random numbers. Measured with this code (median tr CRLB at the
+truth after 150 steps, planned): 133 m^2 at seed 0, 148 at seed 1, 140 at seed 2; the bound of the
+best feasible layout (a UAA on R_l, M = 4) is 100 m^2.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from tdoa import crlb_trace, paper_noise, uaa
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_monte_carlo
 
-N_RUNS = 6
+N_RUNS = 50
+# tr CRLB [m^2] of the best feasible layout: a uniform angular array on R_l = 1 km, M = 4 (100 m^2)
+UAA_BOUND = float(crlb_trace(uaa(4, paper_scenario().planner.R_l), np.zeros(2), paper_noise()))
 
 
 @pytest.fixture(scope="module")
 def table1():
-    """6 runs x 150 steps of the planned and straight-line policies, seed 2026."""
-    return run_monte_carlo(paper_scenario(), ("planned", "straight"), n_runs=N_RUNS, seed=2026, progress=False)
+    """50 runs x 150 steps of the planned and straight-line policies, seed 0 (local processes)."""
+    return run_monte_carlo(paper_scenario(), ("planned", "straight"), n_runs=N_RUNS, seed=0, progress=False)
 
 
 def test_planner_never_breaks_uav_constraints_or_the_turn_rate(table1):
@@ -55,6 +64,14 @@ def test_planned_error_is_below_straight_line(table1):
     late = table1[table1.step >= 20]
     med = late.groupby("policy").err.median()
     assert med["planned"] < med["straight"]
+
+
+def test_planned_geometry_ends_near_the_physical_limit(table1):
+    """Issue 4: after 150 steps the median over runs of tr CRLB at the true emitter is within 1.5x of the best
+    feasible configuration (UAA on R_l); the straight-line swarm, bunched on one side, is far from it."""
+    last = table1[table1.step == 150].groupby("policy").crlb_trace.median()
+    assert last["planned"] <= 1.5 * UAA_BOUND
+    assert last["straight"] > 10 * UAA_BOUND
 
 
 def test_filter_converges(table1):
