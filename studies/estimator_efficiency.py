@@ -4,7 +4,8 @@ Runs :func:`tdoa.estimators.estimator_efficiency` (SDP, Chan-Ho closed form, ML 
 for σ0 ∈ {1, 3, 10, 30, 100} m in two geometries, the paper's initial cluster (emitter 11 km
 away: the threshold region, where the fixes break away from the bound) and a UAA of M = 4 at
 3 km (the asymptotic regime). ``--runs`` is the number of TDOA snapshots per (geometry, σ0)
-cell (default 1000); ``--steps`` does not apply. It runs serially in one process.
+cell (default 1000); ``--steps`` does not apply. The 10 cells run in local processes, one per
+core (``--executor serial``, or ``--smoke``, runs them in this process); the frame is the same.
 
 Writes ``OUT/estimator_efficiency/``: ``results.parquet`` (the estimator_efficiency frame),
 ``config.json``, ``manifest.json`` and ``estimator_efficiency.rrd``.
@@ -50,7 +51,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(parser, argv)
     trials = args.runs if (not args.smoke or args.rerun.runs is not None) else SMOKE_TRIALS
     t0 = time.perf_counter()
-    df = estimator_efficiency(sigma0s=SIGMA0S, n_trials=trials, seed=args.seed, estimators=ESTIMATORS)
+    executor = "serial" if args.executor == "serial" else None  # None: local processes, one per core
+    df = estimator_efficiency(
+        sigma0s=SIGMA0S, n_trials=trials, seed=args.seed, estimators=ESTIMATORS, executor=executor
+    )
     wall = time.perf_counter() - t0
     config = {"study": STUDY, "sigma0s": list(SIGMA0S), "estimators": list(ESTIMATORS), "n_trials": trials}
     folder = args.out / STUDY

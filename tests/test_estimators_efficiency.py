@@ -27,10 +27,11 @@ def test_asymptotic_efficiency_uaa_3km_sigma0_10():
 
 
 def test_schema_counts_and_determinism():
-    """Tidy schema, counts summing to n_trials, same seed -> same frame (timing aside), new seed -> new RMSE."""
+    """Tidy schema, counts summing to n_trials, same seed -> same frame (timing aside) serial or in processes,
+    new seed -> new RMSE."""
     kw = {"sigma0s": (10.0, 100.0), "n_trials": 6, "estimators": ("sdp", "closed_form", "ml")}
     a = estimator_efficiency(seed=3, **kw)
-    b = estimator_efficiency(seed=3, **kw)
+    b = estimator_efficiency(seed=3, executor="processes", **kw)  # the cells in 2 worker processes
     c = estimator_efficiency(seed=4, **kw)
     assert len(a) == len(default_geometries()) * 2 * 3
     counts = [f"n_{s.code}" for s in Status if s is not Status.OK]
@@ -61,6 +62,7 @@ def test_options_reach_the_estimators():
         ({"geometries": {"bad": (np.zeros((4, 3)), np.zeros(2))}}, "sensors"),
         ({"geometries": {"bad": np.zeros(3)}}, r"geometries\['bad'\]"),
         ({"options": {"kalman": {}}}, "options"),
+        ({"executor": "threads"}, "executor"),
     ],
 )
 def test_bad_arguments_raise_naming_the_parameter(kwargs, param):

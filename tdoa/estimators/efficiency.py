@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from ..executors import make_executor
 from ..fim import crlb_trace
 from ..geometry import uaa, validate_geometry
 from ..measurement import simulate_tdoa
@@ -79,6 +80,7 @@ def estimator_efficiency(
     snr0_db: float = 30.0,
     ref: int = 0,
     options: Mapping[str, Mapping[str, object]] | None = None,
+    executor: object = "serial",
 ) -> pd.DataFrame:
     """RMSE of each estimator against ``sqrt(tr CRLB)`` over Monte Carlo TDOA snapshots.
 
@@ -112,6 +114,9 @@ def estimator_efficiency(
         Reference sensor of the simulated TDOAs.
     options : mapping, optional
         Extra keyword arguments per estimator, e.g. ``{"sdp": {"reweight": 0}}``.
+    executor : {"serial", "processes", "dask"}, None or Executor
+        Where the cells run (:func:`tdoa.executors.make_executor`; None: local processes, one
+        per core). The cells carry their own seeds, so the frame does not depend on it.
 
     Returns
     -------
@@ -121,29 +126,40 @@ def estimator_efficiency(
         median_solve_time_s`` and ``n_<status code>`` for every non-OK :class:`Status`; metres and seconds.
     """
     sig, geoms, n, est, opts = _check(sigma0s, geometries, n_trials, estimators, options)
+    pool = make_executor(executor)
     children = np.random.SeedSequence(seed).spawn(len(geoms) * len(sig))
-    rows = []
-    for g, (name, (s, e)) in enumerate(geoms.items()):
-        for k, sigma0 in enumerate(sig):
-            noise = DistanceDependentNoise.from_sigma0(sigma0, r0, snr0_db)
-            rng = np.random.default_rng(children[g * len(sig) + k])
-            Z = simulate_tdoa(s, e, noise, ref=ref, rng=rng, size=n)
-            bound = math.sqrt(float(crlb_trace(s, e, noise, ref=ref)))
-            bound_j1 = math.sqrt(float(crlb_trace(s, e, noise, ref=ref, variance_term=False)))
-            runs = {name_: [] for name_ in est}
-            for z in Z:
-                sdp_fix = None
-                for est_name in sorted(est, key=["closed_form", "sdp", "ml"].index):
-                    kw = dict(opts.get(est_name, {}))
-                    if est_name == "ml" and sdp_fix is not None and "x0" not in kw:
-                        kw["x0"] = sdp_fix
-                    res = ESTIMATORS[est_name](z, s, noise, ref=ref, **kw)
-                    if est_name == "sdp" and np.isfinite(res.position).all():
-                        sdp_fix = res.position
-                    runs[est_name].append(res)
-            for est_name in est:
-                rows.append(_summarise(name, s.shape[0], sigma0, est_name, runs[est_name], e, bound, bound_j1))
+    cells = [
+        (name, s, e, sigma0, children[g * len(sig) + k], n, tuple(est), opts, r0, snr0_db, ref)
+        for g, (name, (s, e)) in enumerate(geoms.items())
+        for k, sigma0 in enumerate(sig)
+    ]
+    try:
+        rows = [row for cell_rows in pool.map(_cell, cells) for row in cell_rows]
+    finally:
+        if pool is not executor:
+            pool.close()
     return pd.DataFrame(rows)
+
+
+def _cell(task) -> list[dict]:
+    """One (geometry, sigma0) cell: its own generator, one vectorised draw, every estimator on each snapshot."""
+    name, s, e, sigma0, child, n, est, opts, r0, snr0_db, ref = task
+    noise = DistanceDependentNoise.from_sigma0(sigma0, r0, snr0_db)
+    Z = simulate_tdoa(s, e, noise, ref=ref, rng=np.random.default_rng(child), size=n)
+    bound = math.sqrt(float(crlb_trace(s, e, noise, ref=ref)))
+    bound_j1 = math.sqrt(float(crlb_trace(s, e, noise, ref=ref, variance_term=False)))
+    runs = {name_: [] for name_ in est}
+    for z in Z:
+        sdp_fix = None
+        for est_name in sorted(est, key=["closed_form", "sdp", "ml"].index):
+            kw = dict(opts.get(est_name, {}))
+            if est_name == "ml" and sdp_fix is not None and "x0" not in kw:
+                kw["x0"] = sdp_fix
+            res = ESTIMATORS[est_name](z, s, noise, ref=ref, **kw)
+            if est_name == "sdp" and np.isfinite(res.position).all():
+                sdp_fix = res.position
+            runs[est_name].append(res)
+    return [_summarise(name, s.shape[0], sigma0, est_name, runs[est_name], e, bound, bound_j1) for est_name in est]
 
 
 def _summarise(geometry, M, sigma0, estimator, results, emitter, bound, bound_j1):
