@@ -24,6 +24,7 @@ Dask is an optional dependency (``pip install "tdoa[dask]"``), imported only whe
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -259,6 +260,11 @@ def _ignore_sigint_plugin(dist):
     return IgnoreSigint()
 
 
+def _quiet_distributed_logs() -> None:
+    """Only CRITICAL records from the ``distributed`` loggers of this process (a cluster's shutdown)."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
 class DaskExecutor(_Base):
     """Tasks on a Dask cluster: ``distributed.Client(scheduler)``, or a local cluster.
 
@@ -330,13 +336,28 @@ class DaskExecutor(_Base):
                 client.cancel(futures)
 
     def close(self) -> None:
-        """Close the client, and the local cluster if this executor started one."""
+        """Close the client, and the local cluster if this executor started one.
+
+        A local cluster's shutdown is silenced first (its workers and this process log at
+        CRITICAL only from then on): a worker stopped in the middle of a heartbeat would
+        otherwise log an ERROR with a traceback (``Failed to communicate with scheduler
+        during heartbeat``), which after Ctrl-C buries the resume command.
+        """
         client, cluster = self._client, self._cluster
         self._client = self._cluster = None
+        if cluster is not None and client is not None:
+            with contextlib.suppress(Exception):  # a broken cluster is closed all the same
+                client.run(_quiet_distributed_logs, on_error="ignore")
         if client is not None:
             client.close()
         if cluster is not None:
-            cluster.close()
+            logger = logging.getLogger("distributed")  # the scheduler and nannies run in this process
+            level = logger.level
+            _quiet_distributed_logs()
+            try:
+                cluster.close()
+            finally:
+                logger.setLevel(level)
 
     def __repr__(self) -> str:
         where = self.scheduler or f"LocalCluster({self.workers} workers)"

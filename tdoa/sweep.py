@@ -4,8 +4,8 @@ A :class:`SweepSpec` (:mod:`tdoa.sweep_config`: the keys, TOML loading and valid
 a base scenario (:data:`BASES`), the policies, the Monte Carlo size and seed, and the
 parameter points: the cartesian product of ``grid`` (first key slowest), or the explicit
 ``points``, each merged over the ``fixed`` overrides. Keys are dotted (:data:`KEYS`: ``M``,
-``start_distance``, ``noise.sigma0``, ``planner.u_max_deg``, ...), SI units, degrees only in
-``planner.u_max_deg``. ``tdoa sweep CONFIG.toml`` is :func:`sweep_main`.
+``start_distance``, ``noise.sigma0``, and every PlannerConfig field as ``planner.<field>``), SI
+units, degrees only in ``planner.u_max_deg``. ``tdoa sweep CONFIG.toml`` is :func:`sweep_main`.
 
 **Tasks and seeds.** One episode = one (point, policy, run); run r of every point and
 policy uses child r of ``SeedSequence(seed).spawn(runs)``, so a point's rows are exactly
@@ -88,6 +88,8 @@ __all__ = [
     "point_scenario",
     "run_sweep",
     "fault_counts",
+    "FAULT_COLUMNS",
+    "FAULT_KINDS",
     "sweep_main",
     "sweep_from_args",
     "add_sweep_arguments",
@@ -111,16 +113,9 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 def fault_counts(frame: pd.DataFrame) -> dict[str, int]:
-    """Per-episode fault counts (steps) from one episode's frame.
-
-    ``fix_failed``: fix status other than ok/inaccurate (solver failure, ill-conditioned,
-    ambiguous, ...); ``fix_inaccurate``; ``ekf_singular``: update skipped for a singular
-    FIM or a sensor at the prediction; ``track_restarts``; ``plan_failed``: refinement
-    failed or Step 4 clipped into a violation; ``plan_recovering``: no admissible headings;
-    ``crlb_nonfinite``: singular FIM at the truth; ``err_nonfinite``: NaN/inf error while a
-    track exists. ``n_faults`` sums the numerical ones (fix_failed, ekf_singular,
-    plan_failed, crlb_nonfinite, err_nonfinite).
-    """
+    """Per-episode fault counts from one episode's frame (``fix_status``, ``ekf_status``,
+    ``plan_status``, ``crlb_trace``, ``err``): ``n_steps`` and, per kind of :data:`FAULT_KINDS`,
+    the number of steps with that fault; ``n_faults`` sums the numerical ones."""
     fix, ekf, plan = frame["fix_status"], frame["ekf_status"], frame["plan_status"]
     tracked = ekf != "no_track"
     out = {
@@ -143,6 +138,20 @@ FAULT_COLUMNS = (
     "n_steps fix_failed fix_inaccurate ekf_singular track_restarts plan_failed plan_recovering "
     "crlb_nonfinite err_nonfinite n_faults"
 ).split()
+
+#: What each fault kind of :func:`fault_counts` counts (steps of an episode); the report's explanations.
+FAULT_KINDS = {
+    "fix_failed": "no usable per-step fix: fix_status other than ok/inaccurate (solver_failed, ill_conditioned, "
+    "not_converged, ambiguous, inconsistent)",
+    "fix_inaccurate": "the fix solver met only its reduced tolerances (fix_status inaccurate; the fix is still used)",
+    "ekf_singular": "EKF update skipped: singular FIM, or a sensor at the predicted position",
+    "track_restarts": "EKF track re-initialised from a fix (ekf_status reinitialised)",
+    "plan_failed": "planner refinement failed, or the paper's Step 4 clip left a constraint violated",
+    "plan_recovering": "no admissible heading set: the planner flew its least-violating one (recovering)",
+    "crlb_nonfinite": "tr CRLB at the true emitter not finite (singular FIM for the UAV geometry)",
+    "err_nonfinite": "NaN/inf position error while a track exists",
+    "n_faults": "sum of the numerical faults (fix_failed, ekf_singular, plan_failed, crlb_nonfinite, err_nonfinite)",
+}
 
 
 # ---------------------------------------------------------------- chunks and the worker
@@ -227,10 +236,17 @@ def _episodes(spec: SweepSpec) -> list[_Episode]:
     base = point_scenario(spec, fixed)
     for i, ov in enumerate(spec.overrides()):
         sc = point_scenario(spec, {**fixed, **ov})
-        params = tuple((k, _coerce(k, ov[k]) if k in ov else _current(k, base)) for k in swept)
+        params = tuple((k, _column(_coerce(k, ov[k]) if k in ov else _current(k, base))) for k in swept)
         for policy in spec.policies:
             out += [_Episode(i, params, sc, policy, r, seeds[r], spec.name) for r in range(spec.n_runs)]
     return out
+
+
+def _column(value: Any) -> Any:
+    """A swept value as a result cell: name lists joined by commas (``planner.constraints``), None as "none"."""
+    if isinstance(value, (list, tuple)):
+        return ",".join(value)
+    return "none" if value is None else value
 
 
 def _current(key: str, sc: Scenario) -> Any:

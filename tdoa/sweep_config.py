@@ -16,7 +16,7 @@ A sweep's TOML file (``studies/sweeps/example.toml``)::
     # [[points]]                # ... or explicit points (keys may differ between points)
     # M = 3
     # [fixed]                   # overrides for every point (not result columns)
-    # planner.u_max_deg = 20.0
+    # planner.u_max_deg = 20.0  # every PlannerConfig field is a key: planner.horizon, planner.orbit, ...
 
 :func:`validate_sweep` checks everything before any work and reports every problem, one
 line each, naming the key, the value and the allowed range (:class:`SweepConfigError`).
@@ -29,6 +29,7 @@ import itertools
 import math
 import re
 import tomllib
+import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from .noise import ConstantNoise, DistanceDependentNoise
-from .planner import PlannerConfig
+from .planner import CONSTRAINTS, PlannerConfig
 from .scenario import ESTIMATORS, Scenario, paper_scenario, scenario_problems
 
 __all__ = [
@@ -75,17 +76,20 @@ BASES = {
 class Key:
     """One sweepable setting: its type, unit, allowed range and meaning."""
 
-    kind: type
+    kind: type  # int, float, bool, str, or list (a list of names from ``choices``)
     unit: str = ""
     low: float | None = None  # inclusive unless low_open
     high: float | None = None
     low_open: bool = False
     choices: tuple = ()
     doc: str = ""
+    optional: bool = False  # the string "none" stands for None (TOML has no null)
 
     def allowed(self, name: str) -> str:
         """The allowed range as text, e.g. ``0 < planner.u_max_deg <= 180 [deg]``."""
         unit = f" [{self.unit}]" if self.unit else ""
+        if self.kind is list:
+            return f"a list of distinct names from {list(self.choices)}"
         if self.choices:
             return f"one of {list(self.choices)}"
         kind = {int: "integer", float: "finite number", bool: "true or false", str: "string"}[self.kind]
@@ -97,8 +101,14 @@ class Key:
         """The problem with ``value``, or None."""
         if self.kind is bool:
             return None if isinstance(value, bool) else "not true/false"
+        if self.kind is list:
+            if not (isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)):
+                return "not a list of names"
+            return None if set(value) <= set(self.choices) and len(set(value)) == len(value) else "not allowed names"
         if self.kind is str:
-            return None if value in self.choices else "not an allowed choice"
+            if not isinstance(value, str):
+                return "not a string"
+            return None if value in self.choices or not self.choices else "not an allowed choice"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return "not a number"
         if self.kind is int and not isinstance(value, int):
@@ -112,7 +122,55 @@ class Key:
         return None
 
 
-#: The sweepable keys (TOML ``[grid]``, ``[[points]]`` and ``[fixed]``).
+#: Ranges, choices, units and meanings of the PlannerConfig fields as ``planner.<field>`` keys
+#: (``u_max`` as ``planner.u_max_deg``). A field missing here is still a key (:func:`_planner_keys`),
+#: checked for its type here and for its range by PlannerConfig itself.
+_PLANNER_LIMITS: dict[str, dict[str, Any]] = {
+    "v0": dict(unit="m/s", low=0, low_open=True, doc="flight speed"),
+    "T": dict(unit="s", low=0, low_open=True, doc="waypoint interval (the EKF's dt follows it)"),
+    "u_max_deg": dict(unit="deg", low=0, high=180, low_open=True, doc="turn limit per step, eq (52)"),
+    "R_h": dict(unit="m", low=0, low_open=True, doc="maximum UAV-emitter distance, eq (53)"),
+    "R_l": dict(unit="m", low=0, low_open=True, doc="minimum UAV-emitter distance, eq (54)"),
+    "c_h": dict(unit="m", low=0, low_open=True, doc="communication range, eq (55)"),
+    "c_l": dict(unit="m", low=0, low_open=True, doc="minimum UAV-UAV separation, eq (56)"),
+    "gamma": dict(low=0, doc="log-barrier weight, eq (58)"),
+    "crlb_steps": dict(low=0, doc="objective 'posterior': tr J^-1 up to this step, eq (51)"),
+    "variance_term": dict(doc="objective with J1 + J2 (true) or J1 only"),
+    "turn_handling": dict(choices=("bounds", "clip"), doc="turn limit as bounds, or the paper's clip"),
+    "constraints": dict(choices=CONSTRAINTS, doc="which of eq (53)-(56) enter the barrier"),
+    "viability": dict(doc="escape-turn wall: the next waypoint must leave a way to stay in [R_l, R_h]"),
+    "grid_levels": dict(low=2, doc="heading changes per UAV in the initial grid search"),
+    "max_iter": dict(low=0, doc="L-BFGS-B refinement iterations (0: off)"),
+    "refine_levels": dict(low=0, doc="coordinate refinement levels (0: off, else >= 2)"),
+    "refine_sweeps": dict(low=1, doc="coordinate refinement sweeps"),
+    "horizon": dict(low=1, doc="steps over which a heading set is scored (paper: 1)"),
+    "horizon_stride": dict(low=1, doc="horizon sampled every this many steps"),
+    "horizon_max": dict(low=1, doc="extended horizon up to the steps to reach R_l (> horizon: on)"),
+    "continuation": dict(choices=("orbit", "project"), doc="horizon path beyond the circle R_l"),
+    "objective": dict(choices=("crlb", "posterior"), doc="tr (mean J)^-1, or the paper's posterior, eq (51)"),
+    "orbit": dict(choices=("ccw", "cw", "none"), doc="co-rotation rule about the estimate ('none': off, the paper)"),
+    "orbit_zone": dict(unit="m", low=0, doc="band outside R_l where the co-rotation rule applies (2 rho)"),
+    "range_sigma": dict(low=0, doc="robust range margins in predicted std. devs. (0: off)"),
+    "range_margin_cap": dict(unit="m", low=0, doc="upper bound of the robust range margin"),
+}
+
+
+def _planner_keys() -> dict[str, Key]:
+    """One ``planner.<field>`` key per :class:`~tdoa.planner.PlannerConfig` field, its kind from the field's type."""
+    hints = typing.get_type_hints(PlannerConfig)
+    keys = {}
+    for f in dataclasses.fields(PlannerConfig):
+        hint, name = hints[f.name], "u_max_deg" if f.name == "u_max" else f.name
+        args = typing.get_args(hint)
+        if typing.get_origin(hint) is tuple:
+            kind = list
+        else:
+            kind = next(a for a in args if a is not type(None)) if args else hint
+        keys[f"planner.{name}"] = Key(kind, optional=type(None) in args, **_PLANNER_LIMITS.get(name, {}))
+    return keys
+
+
+#: The sweepable keys (TOML ``[grid]``, ``[[points]]`` and ``[fixed]``): every PlannerConfig field among them.
 KEYS: dict[str, Key] = {
     "M": Key(int, "", 3, 8, doc="number of UAVs (initial_positions has start layouts for 3..8)"),
     "start_distance": Key(
@@ -121,16 +179,7 @@ KEYS: dict[str, Key] = {
     "noise.sigma0": Key(float, "m", 0, None, True, doc="range std. dev. at r <= r0 (constant noise: sigma)"),
     "noise.snr0_db": Key(float, "dB", doc="SNR0 at fixed a (eq 5-6), so sigma0 = sqrt(a/SNR0) moves with it"),
     "noise.r0": Key(float, "m", 0, None, True, doc="noise knee r0 of eq (6)"),
-    "planner.v0": Key(float, "m/s", 0, None, True, doc="flight speed"),
-    "planner.T": Key(float, "s", 0, None, True, doc="waypoint interval (the EKF's dt follows it)"),
-    "planner.u_max_deg": Key(float, "deg", 0, 180, True, doc="turn limit per step, eq (52)"),
-    "planner.R_l": Key(float, "m", 0, None, True, doc="minimum UAV-emitter distance, eq (54)"),
-    "planner.R_h": Key(float, "m", 0, None, True, doc="maximum UAV-emitter distance, eq (53)"),
-    "planner.c_l": Key(float, "m", 0, None, True, doc="minimum UAV-UAV separation, eq (56)"),
-    "planner.c_h": Key(float, "m", 0, None, True, doc="communication range, eq (55)"),
-    "planner.gamma": Key(float, "", 0, None, doc="log-barrier weight, eq (58)"),
-    "planner.variance_term": Key(bool, doc="objective with J1 + J2 (true) or J1 only"),
-    "planner.turn_handling": Key(str, choices=("bounds", "clip"), doc="turn limit as bounds, or the paper's clip"),
+    **_planner_keys(),
     "estimator": Key(str, choices=ESTIMATORS, doc="source of the per-step fix"),
 }
 
@@ -228,8 +277,13 @@ class SweepSpec:
 
 
 def _coerce(key: str, value: Any) -> Any:
+    """``value`` in its key's JSON-stable form: floats as float, name lists as list."""
     spec = KEYS.get(key)
-    return float(value) if spec is not None and spec.kind is float and not isinstance(value, bool) else value
+    if spec is not None and spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if spec is not None and spec.kind is list and isinstance(value, tuple):
+        return list(value)
+    return value
 
 
 def _flatten(table: Any, prefix: str = "") -> Any:
@@ -348,7 +402,11 @@ def _point_problems(spec: SweepSpec, ov: dict[str, Any]) -> list[str]:
     try:
         sc = point_scenario(spec, ov)
     except ValueError as exc:
-        return [" ".join(str(exc).split())]
+        msg = " ".join(str(exc).split())
+        m = re.fullmatch(r"PlannerConfig\.(\w+) must be (.+); got (.+)", msg)
+        if m and f"planner.{m[1]}" in KEYS:  # a range PlannerConfig checks itself (e.g. refine_levels 0 or >= 2)
+            return [f"planner.{m[1]} = {m[3]}: rejected by PlannerConfig; allowed: {m[2]}"]
+        return [msg]
     return scenario_problems(sc)
 
 
@@ -402,7 +460,8 @@ def validate_sweep(spec: SweepSpec) -> SweepSpec:
 
     The rules: top-level types (``runs`` >= 1, ``seed`` >= 0, ``steps`` >= 1, known study and
     policies); every key in :data:`KEYS` with the type and range stated there (non-finite
-    rejected); grid lists non-empty and distinct; a key in ``fixed`` or the points, not both;
+    rejected; a planner value PlannerConfig itself refuses, e.g. ``refine_levels = 1``, too);
+    grid lists non-empty and distinct; a key in ``fixed`` or the points, not both;
     ``noise.snr0_db``/``noise.r0`` only with distance-dependent noise and ``noise.snr0_db``
     not with ``noise.sigma0``; each point's scenario must construct (R_l < R_h, c_l < c_h)
     and pass :func:`tdoa.scenario.scenario_problems` (start within the active constraints,
@@ -426,9 +485,12 @@ def point_scenario(spec: SweepSpec, overrides: Mapping[str, Any]) -> Scenario:
         r0 = ov.get("noise.r0", noise.r0)
         a = ov["noise.sigma0"] ** 2 * 10.0 ** (snr / 10.0) if "noise.sigma0" in ov else noise.a
         noise = DistanceDependentNoise(a=a, snr0_db=snr, r0=r0)
-    fields = {k.split(".", 1)[1]: v for k, v in ov.items() if k.startswith("planner.")}
+    fields = {k.split(".", 1)[1]: _planner_value(k, v) for k, v in ov.items() if k.startswith("planner.")}
     if "u_max_deg" in fields:
         fields["u_max"] = float(np.deg2rad(fields.pop("u_max_deg")))
+    if fields.keys() & {"v0", "T", "u_max"} and "orbit_zone" not in fields:
+        if np.isclose(sc.planner.orbit_zone, 2.0 * sc.planner.turn_radius):  # the default 2 rho: follow the turn
+            fields["orbit_zone"] = None
     planner = dataclasses.replace(sc.planner, **fields) if fields else sc.planner
     ekf = dataclasses.replace(sc.ekf, dt=planner.T) if "T" in fields else sc.ekf
     changes: dict[str, Any] = {"noise": noise, "planner": planner, "ekf": ekf}
@@ -443,3 +505,10 @@ def point_scenario(spec: SweepSpec, overrides: Mapping[str, Any]) -> Scenario:
         shift = (ov["start_distance"] / float(np.hypot(*c)) - 1.0) * c
         changes["uav_start"] = tuple(map(tuple, X + shift))
     return dataclasses.replace(sc, **changes)
+
+
+def _planner_value(key: str, value: Any) -> Any:
+    """A ``planner.*`` override as PlannerConfig takes it: name lists as tuples, ``"none"`` as None."""
+    if KEYS[key].kind is list:
+        return tuple(value)
+    return None if KEYS[key].optional and value == "none" else value

@@ -5,6 +5,7 @@ and missing studies give "not run" instead of a crash."""
 from __future__ import annotations
 
 import base64
+import html
 import json
 import re
 from html.parser import HTMLParser
@@ -22,9 +23,11 @@ from tdoa.report import VERDICTS, build_report, load_studies
 from tdoa.report.__main__ import main as report_main
 from tdoa.report.claims import build_claims
 from tdoa.report.data import scenarios_of
+from tdoa.report.faults import fault_table, sweep_faults
 from tdoa.report.provenance import bench_table
 from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
 from tdoa.simulate import COLUMNS
+from tdoa.sweep import FAULT_COLUMNS, FAULT_KINDS
 
 R_L, V0 = 1000.0, 150.0
 
@@ -206,7 +209,7 @@ def test_html_parses_with_balanced_tags(built):
     assert p.errors == []
     assert p.stack == []
     assert len(p.ids) == len(set(p.ids)), "duplicate element ids"
-    for section in ("claims", "figures", "errata", "provenance", "performance", "definitions"):
+    for section in ("claims", "figures", "faults", "errata", "provenance", "performance", "definitions"):
         assert section in p.ids
 
 
@@ -271,6 +274,52 @@ def test_missing_studies_give_not_run(results, tmp_path):
     assert sorted(p.files) == sorted(f"figures/{f.name}" for f in (out / "figures").glob("*.png"))
     expected = {"fig1_trj_surface", "fig2_optimal_geometry", "static_crlb_maps", "distance_rule_bounds"}
     assert {"distance_rule_rmse", "distance_rule_ablation"} | expected == {Path(f).stem for f in p.files}
+
+
+def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
+    """Injected faults (3 solver_failed fixes in planned run 1, one singular EKF update in straight run 0) give
+    exactly those counts in the report's fault table, 0 for every other kind; a sweep's faults.parquet adds its
+    rows; studies not run say so; both the Markdown and the HTML page show the rows and each kind's meaning."""
+    root = tmp_path / "results"
+    _save_mc(root, "distance_rule", {"default": (4, ("planned", "straight"))}, steps=20)
+    path = root / "distance_rule" / "results.parquet"
+    df = pd.read_parquet(path)
+    planned1 = df.index[(df.policy == "planned") & (df.run == 1)]
+    df.loc[planned1[[2, 5, 9]], "fix_status"] = "solver_failed"
+    df.loc[df.index[(df.policy == "straight") & (df.run == 0)][4], "ekf_status"] = "singular_fim"
+    df.to_parquet(path, index=False)
+    zero = dict.fromkeys(FAULT_COLUMNS, 0)
+    sweep = pd.DataFrame([{"policy": "planned", "status": s, **zero} for s in ("ok", "failed")])
+    sweep.loc[0, ["n_steps", "fix_failed", "n_faults"]] = [5, 2, 2]  # one episode with 2 failed fixes, one that raised
+    (root / "sweeps" / "s1").mkdir(parents=True)
+    sweep.to_parquet(root / "sweeps" / "s1" / "faults.parquet")
+    table = fault_table(load_studies(root), sweep_faults(root))
+    rows = {r[:2]: dict(zip(table.columns, r, strict=True)) for r in table.rows}
+    planned, straight = rows["distance_rule", "planned"], rows["distance_rule", "straight"]
+    assert (planned["runs"], planned["runs with a fault"], planned["steps"]) == (2, 1, 40)
+    assert {k: planned[k] for k in FAULT_KINDS if planned[k]} == {"fix_failed": 3, "n_faults": 3}
+    assert (straight["runs"], straight["runs with a fault"]) == (2, 1)
+    assert {k: straight[k] for k in FAULT_KINDS if straight[k]} == {"ekf_singular": 1, "n_faults": 1}
+    assert table.rows[-1] == ("sweep s1", "planned", 2, 2, 5, 2, 0, 0, 0, 0, 0, 0, 0, 2)
+    not_run = [r[:2] for r in table.rows if r[0] not in ("distance_rule", "sweep s1")]
+    assert not_run == [(s, "not run (no results folder)") for s in ("angle_rule", "swarm_size", "dynamic_emitter")]
+
+    out = tmp_path / "out"
+    build_report(root, out, bench_json=tmp_path / "absent.json")
+    md = (out / "report.md").read_text(encoding="utf-8")
+    html_text = (out / "index.html").read_text(encoding="utf-8")
+    assert "## Numerical faults" in md and '<section id="faults"><h2>Numerical faults</h2>' in html_text
+    # policy, runs, runs with a fault, steps, then the kinds in FAULT_KINDS order (fix_failed first, n_faults last)
+    for cells in (["planned", 2, 1, 40, 3, 0, 0, 0, 0, 0, 0, 0, 3], ["straight", 2, 1, 40, 0, 0, 1, 0, 0, 0, 0, 0, 1]):
+        assert "| distance_rule | " + " | ".join(map(str, cells)) + " |" in md
+        assert "<td>distance_rule</td>" + "".join(f"<td>{c}</td>" for c in cells) in html_text
+    assert "| sweep s1 | planned | 2 | 2 | 5 | 2 |" in md
+    for study in ("angle_rule", "swarm_size", "dynamic_emitter"):
+        assert f"| {study} | not run (no results folder) |" in md
+        assert f"<td>{study}</td><td>not run (no results folder)</td>" in html_text
+    for kind, what in FAULT_KINDS.items():
+        assert f"- `{kind}`: {what}" in md and f"<li><code>{kind}</code>: {html.escape(what)}</li>" in html_text
+    assert _parse(out / "index.html").errors == []
 
 
 def test_cli_help_and_build(results, tmp_path, capsys):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
+import json
 import os
 import signal
 import subprocess
@@ -16,6 +18,7 @@ import pandas as pd
 import pytest
 
 from tdoa import simulate
+from tdoa.planner import PlannerConfig
 from tdoa.scenario import paper_scenario, scenario_problems, validate_scenario
 from tdoa.sweep import (
     KEYS,
@@ -32,6 +35,13 @@ from tdoa.sweep import (
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-c", "from tdoa.sweep import sweep_main; raise SystemExit(sweep_main())"]
+#: The same as run from a terminal's foreground: Ctrl-C raises KeyboardInterrupt even when this test process
+#: inherited SIGINT ignored (a background job of a non-interactive shell), which Python passes on.
+FOREGROUND = [
+    sys.executable,
+    "-c",
+    "import signal; signal.signal(signal.SIGINT, signal.default_int_handler); " + CLI[2],
+]
 
 
 def _toml(top: dict | None = None, body: str = "") -> str:
@@ -66,6 +76,7 @@ BAD = [
     ("sigma0-negative", {}, G + "noise.sigma0 = [-1.0]\n", [], ["grid.noise.sigma0 = -1.0", "0 < noise.sigma0"]),
     ("sigma0-nan", {}, G + "noise.sigma0 = [nan]\n", [], ["grid.noise.sigma0 = nan", "not finite"]),
     ("sigma0-inf", {}, "[fixed]\nnoise.sigma0 = inf\n", [], ["fixed.noise.sigma0 = inf", "not finite"]),
+    ("sigma0-string", {}, G + 'noise.sigma0 = ["x", 1.0]\n', [], ["grid.noise.sigma0 = 'x'", "not a number"]),
     (
         "u_max-zero",
         {},
@@ -135,6 +146,38 @@ BAD = [
         [],
         ["snr0_db = 20.0", "one of the"],
     ),
+    ("horizon-zero", {}, G + "planner.horizon = [0, 5]\n", [], ["grid.planner.horizon = 0", "1 <= planner.horizon"]),
+    ("horizon-float", {}, "[fixed]\nplanner.horizon = 2.5\n", [], ["planner.horizon = 2.5", "not an integer"]),
+    (
+        "refine_levels-one",
+        {},
+        "[fixed]\nplanner.refine_levels = 1\n",
+        [],
+        ["planner.refine_levels = 1", "rejected by PlannerConfig", "0 (off) or an integer >= 2"],
+    ),
+    ("grid_levels-one", {}, G + "planner.grid_levels = [1]\n", [], ["grid_levels = 1", "2 <= planner.grid_levels"]),
+    ("objective-unknown", {}, G + 'planner.objective = ["mse"]\n', [], ["'mse'", "one of ['crlb', 'posterior']"]),
+    ("orbit-unknown", {}, '[fixed]\nplanner.orbit = "up"\n', [], ["planner.orbit = 'up'", "'ccw', 'cw', 'none'"]),
+    ("orbit-not-string", {}, "[fixed]\nplanner.orbit = 1\n", [], ["planner.orbit = 1", "not a string"]),
+    ("continuation-unknown", {}, G + 'planner.continuation = ["stop"]\n', [], ["'stop'", "'orbit', 'project'"]),
+    (
+        "constraints-unknown",
+        {},
+        G + 'planner.constraints = [["comm", "walls"]]\n',
+        [],
+        ["planner.constraints = ['comm', 'walls']", "not allowed names", "distinct names from ['range_high'"],
+    ),
+    (
+        "constraints-not-list",
+        {},
+        '[fixed]\nplanner.constraints = "comm"\n',
+        [],
+        ["planner.constraints = 'comm'", "not a list of names"],
+    ),
+    ("range_sigma-negative", {}, G + "planner.range_sigma = [-1.0]\n", [], ["-1.0", "0 <= planner.range_sigma"]),
+    ("orbit_zone-string", {}, '[fixed]\nplanner.orbit_zone = "wide"\n', [], ["orbit_zone = 'wide'", "not a number"]),
+    ("viability-int", {}, G + "planner.viability = [1]\n", [], ["planner.viability = 1", "true or false"]),
+    ("max_iter-negative", {}, "[[points]]\nplanner.max_iter = -3\n", [], ["points[0].planner.max_iter = -3", "0 <="]),
     ("invalid-toml", {}, "[grid\nM = [3]\n", [], ["bad.toml", "not valid TOML"]),
     ("missing-config", None, "", [], ["no such file"]),
     ("scheduler-without-dask", {}, "", ["--scheduler", "tcp://127.0.0.1:8786"], ["--scheduler", "--executor dask"]),
@@ -217,6 +260,38 @@ def test_point_scenario_overrides():
     assert np.hypot(*sc.start_positions.mean(axis=0)) == pytest.approx(5000.0)
     base = point_scenario(spec, {"noise.snr0_db": 20.0})
     assert base.noise.sigma0 == pytest.approx(np.sqrt(1e5 / 100.0))  # a fixed, sigma0 = sqrt(a / SNR0)
+
+
+def test_every_planner_config_field_is_a_sweep_key():
+    """The planner.* keys are the PlannerConfig fields (u_max in degrees), so a new field is sweepable at once."""
+    fields = {f.name for f in dataclasses.fields(PlannerConfig)}
+    assert {k[8:] for k in KEYS if k.startswith("planner.")} == fields - {"u_max"} | {"u_max_deg"}
+
+
+def test_swept_planner_keys_reach_the_scenario(tmp_path):
+    """A swept horizon and fixed orbit/constraints/objective land in each point's PlannerConfig, in config.json
+    and in the result columns; a changed speed moves the default orbit zone 2 rho with it."""
+    cfg = tmp_path / "p.toml"
+    body = G + "planner.horizon = [1, 3]\nplanner.constraints = [['comm', 'collision'], []]\n"
+    body += '[fixed]\nplanner.orbit = "none"\nplanner.objective = "posterior"\nplanner.refine_levels = 0\n'
+    cfg.write_text(_toml({"steps": "2"}, body))
+    spec = load_sweep_toml(cfg)
+    planners = [point_scenario(spec, {**dict(spec.fixed), **ov}).planner for ov in spec.overrides()]
+    assert [(p.horizon, p.constraints) for p in planners] == [
+        (1, ("comm", "collision")),
+        (1, ()),
+        (3, ("comm", "collision")),
+        (3, ()),
+    ]
+    assert {(p.orbit, p.objective, p.refine_levels) for p in planners} == {(None, "posterior", 0)}
+    out = run_sweep(spec, tmp_path / "out", executor="serial", progress=False)
+    saved = json.loads((tmp_path / "out" / "config.json").read_text())["points"]
+    assert [pt["scenario"]["planner"]["horizon"] for pt in saved] == [1, 1, 3, 3]
+    assert [pt["scenario"]["planner"]["constraints"] for pt in saved] == [["comm", "collision"], []] * 2
+    cols = out.results.groupby("point")[["planner.horizon", "planner.constraints"]].first()
+    assert cols.values.tolist() == [[1, "comm,collision"], [1, ""], [3, "comm,collision"], [3, ""]]
+    fast = point_scenario(SweepSpec(), {"planner.v0": 300.0}).planner
+    assert fast.orbit_zone == pytest.approx(2 * fast.turn_radius) and fast.orbit_zone > 2000.0
 
 
 def test_points_rows_equal_run_monte_carlo_and_ignore_chunking(tmp_path):
@@ -333,7 +408,7 @@ N_LONG = 12
 
 
 def _start(cfg: Path, out: Path, *extra: str) -> subprocess.Popen:
-    args = [*CLI, str(cfg), "--out", str(out), "--chunk-size", "1", "--workers", "2", "--no-progress", *extra]
+    args = [*FOREGROUND, str(cfg), "--out", str(out), "--chunk-size", "1", "--workers", "2", "--no-progress", *extra]
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -407,23 +482,49 @@ def test_sigkill_then_resume_loses_nothing_and_matches_an_uninterrupted_run(tmp_
     pd.testing.assert_frame_equal(pd.read_parquet(out / "faults.parquet"), ref.faults)
 
 
-def test_sigint_stops_cleanly_keeps_chunks_and_prints_how_to_resume(tmp_path):
+HAVE_DASK = importlib.util.find_spec("distributed") is not None
+EXECUTOR_ARGS = {
+    "processes": [],
+    "dask": pytest.param(
+        ["--executor", "dask"],
+        marks=pytest.mark.skipif(not HAVE_DASK, reason='dask.distributed not installed (pip install "tdoa[dask]")'),
+    ),
+}
+
+
+@pytest.mark.parametrize("executor", list(EXECUTOR_ARGS.values()), ids=list(EXECUTOR_ARGS))
+def test_sigint_stops_cleanly_keeps_chunks_and_resume_matches_an_uninterrupted_run(tmp_path, executor):
+    """Ctrl-C (SIGINT to the process group) mid-sweep, with local processes or a 2-worker Dask LocalCluster:
+    exit 130, no traceback, one line with the resume command, only whole chunk files; the printed command
+    then finishes the sweep and its results equal an uninterrupted serial run's."""
     cfg = tmp_path / "kr.toml"
     cfg.write_text(LONG)
     out = tmp_path / "out"
-    proc = _start(cfg, out, "--seed", "5")
+    proc = _start(cfg, out, "--seed", "5", *executor)
     try:
         _wait_for_chunks(proc, out, 1)
         os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
         stdout, stderr = proc.communicate(timeout=30)
     finally:
         _cleanup(proc)
-    assert proc.returncode == 130, stderr
-    _wait_for_session_to_end(proc.pid)  # workers, forkserver and resource tracker gone too
+    assert proc.returncode == 130, (stdout, stderr)
+    _wait_for_session_to_end(proc.pid)  # workers, forkserver / nanny and scheduler gone too
     assert "Traceback" not in stderr and stdout == ""
     (line,) = stderr.splitlines()
     assert line.startswith("tdoa sweep: interrupted: ") and f"chunks saved in {out / 'chunks'}" in line
-    assert line.endswith(f"resume with: tdoa sweep {cfg} --out {out} --seed 5 --chunk-size 1 --resume")
+    hint = f"tdoa sweep {cfg} --out {out} --seed 5 --chunk-size 1 {' '.join([*executor, '--resume'])}"
+    assert line.endswith(f"resume with: {hint}")
     chunks = sorted((out / "chunks").glob("chunk-*.parquet"))
-    assert chunks and not (out / "results.parquet").exists()
+    assert 1 <= len(chunks) < N_LONG and not (out / "results.parquet").exists()
     assert not list((out / "chunks").glob(".*.tmp"))
+    for path in chunks:  # whole files only: each reads, with its chunk's rows (10 steps of one episode)
+        assert len(pd.read_parquet(path)) == 10, path.name
+
+    resumed = subprocess.run(
+        [*CLI, *hint.split()[2:], "--workers", "2", "--no-progress"], capture_output=True, text=True, timeout=120
+    )
+    assert resumed.returncode == 0, resumed.stderr
+    assert f"{N_LONG - len(chunks)} of {N_LONG} chunks computed" in resumed.stdout
+    ref = run_sweep(load_sweep_toml(cfg), tmp_path / "ref", executor="serial", chunk_size=1, progress=False)
+    pd.testing.assert_frame_equal(_drop_timing(pd.read_parquet(out / "results.parquet")), _drop_timing(ref.results))
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "faults.parquet"), ref.faults)

@@ -1,4 +1,4 @@
-"""The reproduction report (issue 6): figures, claims, errata, provenance and performance from saved results.
+"""The reproduction report (issue 6): figures, claims, faults, errata, provenance and performance from saved results.
 
 ``build_report(results_dir, out_dir)`` reads ``results_dir/<study>/`` (``results.parquet``,
 ``config.json``, ``manifest.json``; written by the study scripts through :mod:`tdoa.io`) and
@@ -10,7 +10,8 @@ a study without results shows "not run" in its figures and claims. Command line:
 Modules: :mod:`.data` (loading), :mod:`.metrics` (RMSE, bearings, orbit onset),
 :mod:`.figures_mc` / :mod:`.figures_static` (matplotlib on Agg canvases), :mod:`.claims`,
 :mod:`.claims_sim`, :mod:`.theory` (the claims table), :mod:`.provenance` (parameters,
-manifests, benchmarks), :mod:`.render_html` / :mod:`.render_md`, :mod:`.build`.
+manifests, benchmarks), :mod:`.faults` (numerical faults per study and policy),
+:mod:`.render_html` / :mod:`.render_md`, :mod:`.build`.
 """
 
 from .build import build_report

@@ -12,6 +12,7 @@ from . import figures_mc as mc
 from . import figures_static as st
 from .claims import build_claims
 from .data import StudyData, load_studies
+from .faults import FAULT_NOTES, fault_table, sweep_faults
 from .model import Report, Section
 from .provenance import bench_table, parameter_table, settings_table, study_table, versions_table
 from .render_html import render_html
@@ -208,6 +209,8 @@ def build_report(
         performance=perf,
         performance_note=perf_note,
         definitions=DEFINITIONS,
+        faults=fault_table(studies, sweep_faults(results_dir)),
+        fault_notes=FAULT_NOTES,
     )
     index = out / "index.html"
     atomic_write_bytes(index, render_html(report, out, root).encode("utf-8"))

@@ -74,3 +74,5 @@ class Report:
     performance: Table | None
     performance_note: str
     definitions: tuple[str, ...] = field(default_factory=tuple)
+    faults: Table | None = None  # the "Numerical faults" table (tdoa.report.faults)
+    fault_notes: tuple[tuple[str, str], ...] = ()  # (fault kind, what it counts)

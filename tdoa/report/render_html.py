@@ -165,7 +165,9 @@ def _figure(f: FigureItem, out_dir: Path) -> str:
 def render_html(report: Report, out_dir: Path, repo_root: Path | None) -> str:
     """The whole page as a string."""
     e = html.escape
-    nav = [("claims", "Claims"), ("figures", "Figures"), ("errata", "Errata"), ("provenance", "Provenance")]
+    nav = [("claims", "Claims"), ("figures", "Figures")]
+    nav += [("faults", "Numerical faults")] if report.faults is not None else []
+    nav += [("errata", "Errata"), ("provenance", "Provenance")]
     nav += [("performance", "Performance"), ("definitions", "Definitions")]
     parts = [
         "<!DOCTYPE html>",
@@ -188,6 +190,10 @@ def render_html(report: Report, out_dir: Path, repo_root: Path | None) -> str:
         parts.append(f'<h3 id="sec-{e(sec.key)}">{e(sec.title)}</h3><p>{e(sec.intro)}</p>')
         parts.extend(_figure(f, out_dir) for f in sec.figures)
     parts.append("</section>")
+    if report.faults is not None:
+        notes = "".join(f"<li><code>{e(kind)}</code>: {e(what)}</li>" for kind, what in report.fault_notes)
+        parts.append(f'<section id="faults"><h2>Numerical faults</h2>{_table(report.faults, out_dir, repo_root)}')
+        parts.append(f"<ul>{notes}</ul></section>")
     parts.append(
         f'<section id="errata"><h2>Errata</h2>{markdown_to_html(report.errata_md, heading_offset=2)}</section>'
     )

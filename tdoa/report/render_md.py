@@ -73,6 +73,9 @@ def render_markdown(report: Report, out_dir: Path, repo_root: Path | None) -> st
         lines += [f"### {sec.title}", "", sec.intro, ""]
         for f in sec.figures:
             lines += _figure(f)
+    if report.faults is not None:
+        lines += ["## Numerical faults", ""] + _table(report.faults, out_dir, repo_root, figs)
+        lines += [f"- `{kind}`: {what}" for kind, what in report.fault_notes] + [""]
     errata = re.sub(r"^(#{1,4}) ", lambda m: "#" * (len(m.group(1)) + 2) + " ", report.errata_md, flags=re.M)
     lines += ["## Errata", "", errata.strip(), ""]
     lines += ["## Provenance", ""]
