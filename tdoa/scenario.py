@@ -62,10 +62,15 @@ class Scenario:
         Source of the per-step fix: the SDP refined by ML scoring on the full likelihood (this
         suite's default), the paper's SDP alone (``paper_scenario(preset="paper")``), or Chan-Ho.
         In closed loop the ML step matters: on the §5.2 scenario (default planner, 50 runs, seed 0)
-        the median error over steps 20-150 falls from 23 m (SDP) to 7 m, and the median tr CRLB at
-        the truth after 150 steps from 157 m^2 to 133 m^2, because the planner steers by the estimate.
+        the median error over steps 20-150 falls from 23 m (SDP with one reweighting round) to 8.5 m,
+        and the median tr CRLB at the truth after 150 steps from 157 m^2 to 132 m^2, because the
+        planner steers by the estimate.
     sdp_reweight : int
-        Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``).
+        Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``):
+        0 with the ML step (it maximises the full likelihood, so a reweighted SDP start changes
+        nothing: median tr CRLB at step 150 131.8 vs 132.8 m^2, §5.2, 50 runs, seed 0), 1 in
+        ``preset="paper"`` (the SDP alone; there the round halves the median tr CRLB at step 150,
+        373 vs 657 m^2).
     n_steps : int
         Episode length (the paper does not state it; 150).
     ref : int
@@ -100,7 +105,7 @@ class Scenario:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
     estimator: str = "sdp+ml"
-    sdp_reweight: int = 1
+    sdp_reweight: int = 0
     n_steps: int = 150
     ref: int = 0
     init_std: float = 10_000.0
@@ -176,7 +181,7 @@ def paper_scenario(
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {PRESETS}; got {preset!r}")
     v = 50.0 / np.sqrt(2.0)
-    method = {"planner": PlannerConfig.paper(), "estimator": "sdp"} if preset == "paper" else {}
+    method = {"planner": PlannerConfig.paper(), "estimator": "sdp", "sdp_reweight": 1} if preset == "paper" else {}
     return Scenario(
         name=f"table1_M{M}_{emitter}",
         uav_start=tuple(map(tuple, initial_positions(M))),

@@ -2,8 +2,9 @@
 
 The suite's default method (``paper_scenario()``: horizon planner, SDP + ML fixes) against the
 straight-line baseline, on common random numbers. Measured with this code (median tr CRLB at the
-truth after 150 steps, planned): 133 m^2 at seed 0, 148 at seed 1, 140 at seed 2; the bound of the
-best feasible layout (a UAA on R_l, M = 4) is 100 m^2.
+truth after 150 steps, planned): 131.8 m^2 at seed 0, 151.1 at seed 1, 141.9 at seed 2 (the median
+of 50 runs scatters by ~15 m^2 between seeds); the bound of the best feasible layout (a UAA on
+R_l, M = 4) is 100 m^2.
 """
 
 from __future__ import annotations
