@@ -16,6 +16,7 @@ meant for ``rerun rrd compare``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -25,6 +26,7 @@ from pathlib import Path
 import pandas as pd
 import rerun as rr
 
+from tdoa.executors import ProcessExecutor
 from tdoa.io import manifest, save_results
 from tdoa.rerun_log import close_file_recording, log_study, open_file_recording, series_names, study_blueprint
 from tdoa.scenario import Scenario, scenario_to_dict
@@ -154,20 +156,23 @@ def run_arms(study: str, arms: Sequence[Arm], args: StudyArgs, *, progress: bool
         raise ValueError(f"arm labels must be unique; got {labels}")
     t0 = time.perf_counter()
     frames, scenarios = [], {}
-    for arm in arms:
-        scenario = replace(arm.scenario, n_steps=args.steps)
-        df = run_monte_carlo(
-            scenario,
-            arm.policies,
-            n_runs=args.runs,
-            seed=args.seed,
-            executor=args.executor,
-            progress=progress,
-            study=study,
-        )
-        df["policy"] = df["policy"].map(lambda p, arm=arm: arm.rename.get(p, p))
-        frames.append(df)
-        scenarios[arm.label] = scenario_to_dict(scenario)
+    # One pool of local processes for every arm (None): its workers stay warm between arms.
+    with contextlib.ExitStack() as stack:
+        executor = args.executor if args.executor is not None else stack.enter_context(ProcessExecutor())
+        for arm in arms:
+            scenario = replace(arm.scenario, n_steps=args.steps)
+            df = run_monte_carlo(
+                scenario,
+                arm.policies,
+                n_runs=args.runs,
+                seed=args.seed,
+                executor=executor,
+                progress=progress,
+                study=study,
+            )
+            df["policy"] = df["policy"].map(lambda p, arm=arm: arm.rename.get(p, p))
+            frames.append(df)
+            scenarios[arm.label] = scenario_to_dict(scenario)
     wall = time.perf_counter() - t0
     df = pd.concat(frames, ignore_index=True)
     config = {"study": study, "scenarios": scenarios, "policies": _policy_table(arms)}

@@ -26,12 +26,10 @@ FIM kernel and both sets of margins from one batched call.
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +39,7 @@ from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
 from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
 from .estimators.result import screen_geometry
+from .executors import ProcessExecutor
 from .fim import _fim_pts, _fim_terms, _inverse_components
 from .measurement import draw_tdoa
 from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
@@ -369,12 +368,8 @@ def run_monte_carlo(
     desc = f"{study}"
     if executor == "serial":
         frames = [_task(t) for t in _progress(tasks, len(tasks), progress, desc)]
-    elif executor is None:
-        # forkserver (spawn where it is unavailable): forking a process that already runs
-        # threads (a Rerun recording, a BLAS pool) can deadlock; results do not depend on it.
-        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-        ctx = multiprocessing.get_context(method)
-        with ProcessPoolExecutor(max_workers=os.cpu_count(), mp_context=ctx) as pool:
+    elif executor is None:  # local processes, one per core (orphan-safe workers, preloaded imports)
+        with ProcessExecutor() as pool:
             frames = list(_progress(pool.map(_task, tasks), len(tasks), progress, desc))
     else:
         frames = list(_progress(executor.map(_task, tasks), len(tasks), progress, desc))

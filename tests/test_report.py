@@ -5,6 +5,7 @@ and missing studies give "not run" instead of a crash."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import json
 import re
@@ -87,6 +88,9 @@ def _episode(M: int, steps: int, *, moving: bool, decay: float, floor: float, sc
     return data
 
 
+_DECAY = {"planned": (10, 20), "planned_j1": (12, 30), "planned_horizon": (9, 15), "straight": (40, 300)}
+
+
 def _save_mc(root: Path, study: str, arms: dict[str, tuple[int, tuple[str, ...]]], *, runs=2, steps=90, moving=False):
     """arms: scenario label -> (M, policies). planned errors fall faster and lower than straight; larger M lower."""
     rng = np.random.default_rng(0)
@@ -94,7 +98,7 @@ def _save_mc(root: Path, study: str, arms: dict[str, tuple[int, tuple[str, ...]]
     for label, (M, pols) in arms.items():
         scen[label] = scenario_to_dict(paper_scenario(M, emitter="cv" if moving else "static"))
         for pol in pols:
-            decay, floor = {"planned": (10, 20), "planned_j1": (12, 30), "straight": (40, 300)}[pol]
+            decay, floor = _DECAY[pol]
             for run in range(runs):
                 ep = _episode(M, steps, moving=moving, decay=decay, floor=floor, scale=16 / M**2, rng=rng)
                 frames.append(pd.DataFrame({"study": study, "policy": pol, "M": M, "run": run, **ep}))
@@ -118,7 +122,8 @@ def results(tmp_path_factory) -> Path:
     save_results(
         root / "estimator_efficiency", eff, {"study": "estimator_efficiency"}, manifest(seed=0, wall_time_s=0.1)
     )
-    _save_mc(root, "distance_rule", {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))})
+    arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
+    _save_mc(root, "distance_rule", {**arms, "horizon_planner": (4, ("planned_horizon",))})
     _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)})
     _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, moving=True)
     return root
@@ -381,3 +386,20 @@ def test_bench_table_absent_and_targets(tmp_path):
     ]}))  # fmt: skip
     table, _ = bench_table(path)
     assert [r[3:] for r in table.rows] == [("≥ 2 M geometries/s", "yes"), ("≤ 1.5 ms", "no")]
+
+
+def test_physical_limit_claim_compares_the_last_step_with_the_uaa_bound(results):
+    """LIMIT_UAA: the median tr CRLB of planned_horizon at the last step against 1.5x the UAA bound on R_l
+    (100 m^2 for the Table 1 noise, M = 4): 120 m^2 holds, 160 m^2 differs; without the policy: not run."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    last = (dr.df["step"] == dr.df["step"].max()) & (dr.df["policy"] == "planned_horizon")
+    for value, verdict in ((120.0, "holds"), (160.0, "differs")):
+        df = dr.df.copy()
+        df.loc[last, "crlb_trace"] = value
+        studies_["distance_rule"] = dataclasses.replace(dr, df=df)
+        claim = next(c for c in build_claims(studies_) if c.key == "LIMIT_UAA")
+        assert claim.verdict == verdict
+        assert "UAA bound 100 m²" in claim.measured and f"planned_horizon {value:g} m²" in claim.measured
+    studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "planned_horizon"])
+    assert next(c for c in build_claims(studies_) if c.key == "LIMIT_UAA").verdict == "not run"

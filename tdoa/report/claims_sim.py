@@ -14,6 +14,8 @@ Verdict rules (stated in every row's definition):
   strictly as M grows; *false* if the RMSE rises strictly; else *differs*.
 - tracking (§5.4): *holds* if planned has the lower late RMSE and the lower std; *differs*
   if only one; *false* if neither.
+- physical limit (issue 4): *holds* if the median tr CRLB at the truth at the last step of
+  ``planned_horizon`` is at most 1.5 times that of a UAA on R_l, else *differs*.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import functools
 import numpy as np
 import pandas as pd
 
+from ..fim import crlb_trace
+from ..geometry import uaa
 from ..metrics import (
     ORBIT_BAND,
     ORBIT_SWEEP_DEG,
@@ -33,6 +37,7 @@ from ..metrics import (
     spread_index,
     uav_columns,
 )
+from ..scenario import scenario_from_dict
 from .data import StudyData
 from .fmt import num
 from .model import Claim
@@ -229,6 +234,35 @@ def _ablation(sd: StudyData) -> Claim:
 
 
 @_guarded
+def _limit(sd: StudyData) -> Claim:
+    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite, issue 4)"
+    statement = (
+        "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
+        "at the true emitter is within 1.5× that of a UAA on R_l."
+    )
+    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_closed_loop.py"))
+    definition = (
+        "median over runs of tr CRLB (J1 + J2, at the truth) at the last step, per policy, against the UAA bound "
+        "tr CRLB(UAA of M on R_l) of the study's noise model; holds if planned_horizon (this suite's default "
+        "method) is ≤ 1.5× the bound, else differs."
+    )
+    if not sd.ok:
+        return _not_run(key, where, statement, sd, links, definition)
+    label = next((k for k, v in sd.scenarios.items() if isinstance(v.get("noise"), dict)), None)
+    last = sd.df[sd.df["step"] == sd.df["step"].max()]
+    if label is None or "planned_horizon" not in set(last["policy"]):
+        return Claim(key, where, statement, "no planned_horizon policy or no scenario.", "not run", links, None)
+    scen = scenario_from_dict(sd.scenarios[label])
+    bound = float(crlb_trace(uaa(scen.M, scen.planner.R_l), np.zeros(2), scen.noise))
+    med = last.groupby("policy", sort=False)["crlb_trace"].median()
+    within = last.groupby("policy", sort=False)["crlb_trace"].agg(lambda c: int((c <= 1.5 * bound).sum()))
+    parts = [f"{p} {num(v)} m² ({within[p]}/{int((last['policy'] == p).sum())} runs ≤ 1.5×)" for p, v in med.items()]
+    measured = f"UAA bound {num(bound)} m²; median at step K: " + "; ".join(parts) + f" ({_size(sd)})."
+    verdict = "holds" if med["planned_horizon"] <= 1.5 * bound else "differs"
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, definition)
+
+
+@_guarded
 def _swarm(sd: StudyData) -> Claim:
     key, where = "S53_M", "§5.3, Fig 6"
     statement = "As M becomes larger, a lower and more stable RMSE is obtained (M = 3, 4, 5)."
@@ -271,6 +305,7 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
             (("Fig 5c", "#distance_rule_rmse"),),
         ),
         _ablation(dr),
+        _limit(dr),
         _swarm(studies["swarm_size"]),
         _beats(
             "S54_TRACK",
