@@ -226,7 +226,8 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
         f"pytest-benchmark JSON {path}, {data.get('datetime', '?')}, commit {str(commit.get('id', '?'))[:12]}"
         + (" (dirty tree)" if commit.get("dirty") else "")
         + f", {data.get('machine_info', {}).get('cpu', {}).get('count', '?')} cores. "
-        "Targets: the benchmarks' extra_info, else the README's performance table."
+        "Targets: the benchmarks' extra_info, else the README's performance table. The calibration rows "
+        "(fixed workloads) say how fast the machine was: this VM's speed drifts ~2x between runs."
     )
     table = Table(("benchmark", "median", "measured", "target", "meets"), tuple(rows), note)
     return table, note

@@ -12,25 +12,35 @@ import time
 import numpy as np
 import pytest
 
-from tdoa import fim, posterior_covariance
-from tdoa.planner import BarrierPlanner, PlannerConfig, PlanningState, StraightLinePolicy
+from tdoa.planner import BarrierPlanner, PlannerConfig, StraightLinePolicy
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode, run_monte_carlo
 
 
+class _Recorder:
+    """The default planner, keeping every state the closed loop hands it (the filter's estimate and P_pred)."""
+
+    name = "planned"
+
+    def __init__(self, config):
+        self.planner, self.log = BarrierPlanner(config), []
+
+    def plan(self, state):
+        result = self.planner.plan(state)
+        self.log.append((state, result.status.code))
+        return result
+
+
 def _states():
-    """Planning states along one planned episode of the Table 1 scenario, split by the planner's status."""
+    """The planning states of three planned episodes of the Table 1 scenario (this suite's default method),
+    exactly as the closed loop passed them to the planner, split by the planner's status."""
     sc = paper_scenario()
-    ep = run_episode(sc, "planned", rng=np.random.default_rng(0))
     out = {"ok": [], "recovering": []}
-    P = None
-    for k in range(sc.n_steps):
-        J = fim(ep.uav[k], ep.truth[k], sc.noise)
-        P = np.linalg.inv(J) if P is None else posterior_covariance(P, J)
-        if k == 0 or not np.isfinite(ep.ekf_mean[k]).all():
-            continue
-        st = PlanningState(k + 1, ep.uav[k], ep.headings[k - 1], ep.ekf_mean[k], P, sc.noise)
-        out.setdefault(str(ep.plan_status[k]), []).append(st)
+    for seed in range(3):
+        rec = _Recorder(sc.planner)
+        run_episode(sc, rec, rng=np.random.default_rng(seed))
+        for state, code in rec.log:
+            out.setdefault(code, []).append(state)
     return out
 
 
@@ -42,8 +52,8 @@ def states():
 @pytest.mark.parametrize("kind", ["ok", "recovering"])
 def test_planner_step(benchmark, states, kind):
     """One BarrierPlanner.plan call, M = 4, default planner (horizon objective, coordinate refinement), cycling
-    through the states of a real episode where the planner found admissible headings ("ok") or had to recover
-    ("recovering": mostly the first ~40 steps, while the far-field estimate sits among the UAVs)."""
+    through the states of real episodes where the planner found admissible headings ("ok") or had to recover
+    ("recovering": mostly early steps, while the far-field estimate sits among the UAVs)."""
     planner = BarrierPlanner(PlannerConfig())
     pool = states[kind]
     it = iter(range(10**9))
