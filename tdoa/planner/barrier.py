@@ -166,7 +166,10 @@ class BarrierPlanner:
         local = (2.0 * span / (cfg.refine_levels - 1)) * np.array([-0.5, -0.25, 0.25, 0.5])
         n_new = 0
         comb = None
+        skip_to_local = False
         for sweep in range(cfg.refine_sweeps + 1):
+            if skip_to_local and sweep < cfg.refine_sweeps:
+                continue
             if sweep < cfg.refine_sweeps:
                 levels = np.broadcast_to(lattice, (M, lattice.size))
             else:
@@ -193,7 +196,11 @@ class BarrierPlanner:
             if j is None:
                 if sweep >= cfg.refine_sweeps:
                     break
+                # Nothing better on this lattice sweep: a further lattice sweep from the same point
+                # would evaluate the same lines again, so go straight to the local sweep.
                 comb = None
+                if sweep < cfg.refine_sweeps - 1:
+                    skip_to_local = True
                 continue
             j = int(better[j])
             delta, g_best, log_f = lines[j], float(G[j]), float(np.real(e.log_f[j]))
