@@ -90,6 +90,12 @@ class Scenario:
     reinit_after : int
         After this many consecutive usable fixes that the filter could not take (gated, or a
         singular FIM at the prediction) the track is restarted at the latest fix.
+    ambiguous_fixes : {"track", "drop"}
+        What the loop does with an AMBIGUOUS fix (M = 3: two exact roots; the estimator returns
+        the one nearest the hint, the current estimate). ``"track"``: use it once a track exists
+        (the hint then comes from the filter and the innovation gate still screens it); before
+        that, and always with ``"drop"``, it is not used. Measured on swarm_size M = 3 (50 runs,
+        150 steps): one step in three had two roots, so ``"drop"`` discarded a third of the fixes.
 
     The EKF default (``EKFConfig(variance_term=False)``) weights each fix by ``J1^-1``:
     an estimator that sees one TDOA snapshot cannot exploit J2 (MATH.md), and ``(J1 + J2)^-1``
@@ -112,6 +118,7 @@ class Scenario:
     gate: float = 13.82
     max_fix_range: float = 30_000.0
     reinit_after: int = 3
+    ambiguous_fixes: str = "track"
 
     def __post_init__(self) -> None:
         start = np.asarray(self.uav_start, dtype=float)
@@ -140,6 +147,8 @@ class Scenario:
             raise ValueError(f"max_fix_range must be a finite number > 0 [m]; got {self.max_fix_range!r}")
         if isinstance(self.reinit_after, bool) or not isinstance(self.reinit_after, int) or self.reinit_after < 1:
             raise ValueError(f"reinit_after must be an integer >= 1; got {self.reinit_after!r}")
+        if self.ambiguous_fixes not in ("track", "drop"):
+            raise ValueError(f"ambiguous_fixes must be 'track' or 'drop'; got {self.ambiguous_fixes!r}")
         if isinstance(self.ref, bool) or not isinstance(self.ref, int) or not 0 <= self.ref < len(self.uav_start):
             raise ValueError(f"ref must be an integer in [0, {len(self.uav_start)}); got {self.ref!r}")
         if not (

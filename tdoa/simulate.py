@@ -38,7 +38,7 @@ import pandas as pd
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
 from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.result import screen_geometry
+from .estimators.result import Status, screen_geometry
 from .executors import ProcessExecutor
 from .fim import _fim_pts, _fim_terms, _inverse_components
 from .measurement import draw_tdoa
@@ -180,8 +180,11 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         fix = _fix(scenario, z, X, estimate, t0)
         fx, fy = fix.position.tolist()
         cx, cy = X.mean(axis=0).tolist()
+        usable = fix.status.code in USABLE_FIX or (
+            fix.status is Status.AMBIGUOUS and track is not None and scenario.ambiguous_fixes == "track"
+        )
         fix_ok = (
-            fix.status.code in USABLE_FIX
+            usable
             and math.isfinite(fx)
             and math.isfinite(fy)
             and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range

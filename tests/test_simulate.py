@@ -105,3 +105,20 @@ def test_loop_draw_equals_simulate_tdoa():
         a = simulate_tdoa(s, np.array([10.0, -20.0]), SHORT.noise, ref=ref, rng=np.random.default_rng(ref))
         b = draw_tdoa(s, np.array([10.0, -20.0]), SHORT.noise, ref, np.random.default_rng(ref))
         np.testing.assert_array_equal(a, b)
+
+
+def test_ambiguous_fixes_feed_the_filter_only_with_a_track():
+    """M = 3: a two-root (AMBIGUOUS) fix is the root nearest the track's estimate; with ambiguous_fixes="track"
+    the filter takes it once a track exists (through the innovation gate), with "drop" never."""
+    base = dataclasses.replace(paper_scenario(3, preset="paper"), n_steps=80)
+    eps = {m: run_episode(dataclasses.replace(base, ambiguous_fixes=m), "planned", rng=np.random.default_rng(0))
+           for m in ("track", "drop")}  # fmt: skip
+    for mode, ep in eps.items():
+        amb = ep.fix_status == "ambiguous"
+        assert amb.sum() >= 5, mode  # the case occurs on this run
+        if mode == "drop":
+            assert set(ep.ekf_status[amb]) <= {"no_measurement", "no_track"}
+        else:
+            assert ((ep.ekf_status == "applied") & amb).sum() >= 5
+    with pytest.raises(ValueError, match="ambiguous_fixes must be 'track' or 'drop'"):
+        dataclasses.replace(base, ambiguous_fixes="nearest")

@@ -58,6 +58,7 @@ SOURCES: dict[str, tuple[str, str]] = {
     "gate": (_S, "chi-square gate of the fix innovation"),
     "max_fix_range": (_I, "fixes farther than R_h from the swarm are not used"),
     "reinit_after": (_S, "track restart after rejected fixes"),
+    "ambiguous_fixes": (_S, "M = 3: a two-root fix is used once a track picks the root"),
 }
 
 
