@@ -120,8 +120,9 @@ def fault_counts(frame: pd.DataFrame) -> dict[str, int]:
     tracked = ekf != "no_track"
     out = {
         "n_steps": len(frame),
-        "fix_failed": int((~fix.isin(simulate.USABLE_FIX)).sum()),
+        "fix_failed": int((~fix.isin((*simulate.USABLE_FIX, "ambiguous"))).sum()),
         "fix_inaccurate": int((fix == "inaccurate").sum()),
+        "fix_ambiguous": int((fix == "ambiguous").sum()),
         "ekf_singular": int(ekf.isin(("singular_fim", "sensor_at_prediction")).sum()),
         "track_restarts": int((ekf == "reinitialised").sum()),
         "plan_failed": int(plan.isin(("refinement_failed", "clipped_infeasible")).sum()),
@@ -135,15 +136,17 @@ def fault_counts(frame: pd.DataFrame) -> dict[str, int]:
 
 
 FAULT_COLUMNS = (
-    "n_steps fix_failed fix_inaccurate ekf_singular track_restarts plan_failed plan_recovering "
+    "n_steps fix_failed fix_inaccurate fix_ambiguous ekf_singular track_restarts plan_failed plan_recovering "
     "crlb_nonfinite err_nonfinite n_faults"
 ).split()
 
 #: What each fault kind of :func:`fault_counts` counts (steps of an episode); the report's explanations.
 FAULT_KINDS = {
-    "fix_failed": "no usable per-step fix: fix_status other than ok/inaccurate (solver_failed, ill_conditioned, "
-    "not_converged, ambiguous, inconsistent)",
+    "fix_failed": "no usable per-step fix: fix_status other than ok/inaccurate/ambiguous (solver_failed, "
+    "ill_conditioned, not_converged, inconsistent)",
     "fix_inaccurate": "the fix solver met only its reduced tolerances (fix_status inaccurate; the fix is still used)",
+    "fix_ambiguous": "two exact roots (M = 3): the fix is the root nearest the track, used once a track exists "
+    "(Scenario.ambiguous_fixes); geometry, not a numerical fault",
     "ekf_singular": "EKF update skipped: singular FIM, or a sensor at the predicted position",
     "track_restarts": "EKF track re-initialised from a fix (ekf_status reinitialised)",
     "plan_failed": "planner refinement failed, or the paper's Step 4 clip left a constraint violated",

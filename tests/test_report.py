@@ -305,7 +305,7 @@ def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
     assert {k: planned[k] for k in FAULT_KINDS if planned[k]} == {"fix_failed": 3, "n_faults": 3}
     assert (straight["runs"], straight["runs with a fault"]) == (2, 1)
     assert {k: straight[k] for k in FAULT_KINDS if straight[k]} == {"ekf_singular": 1, "n_faults": 1}
-    assert table.rows[-1] == ("sweep s1", "planned", 2, 2, 5, 2, 0, 0, 0, 0, 0, 0, 0, 2)
+    assert table.rows[-1] == ("sweep s1", "planned", 2, 2, 5, 2, 0, 0, 0, 0, 0, 0, 0, 0, 2)
     not_run = [r[:2] for r in table.rows if r[0] not in ("distance_rule", "sweep s1")]
     assert not_run == [(s, "not run (no results folder)") for s in ("angle_rule", "swarm_size", "dynamic_emitter")]
 
@@ -315,7 +315,9 @@ def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
     html_text = (out / "index.html").read_text(encoding="utf-8")
     assert "## Numerical faults" in md and '<section id="faults"><h2>Numerical faults</h2>' in html_text
     # policy, runs, runs with a fault, steps, then the kinds in FAULT_KINDS order (fix_failed first, n_faults last)
-    for cells in (["planned", 2, 1, 40, 3, 0, 0, 0, 0, 0, 0, 0, 3], ["straight", 2, 1, 40, 0, 0, 1, 0, 0, 0, 0, 0, 1]):
+    planned_cells = ["planned", 2, 1, 40, 3, 0, 0, 0, 0, 0, 0, 0, 0, 3]
+    straight_cells = ["straight", 2, 1, 40, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1]
+    for cells in (planned_cells, straight_cells):
         assert "| distance_rule | " + " | ".join(map(str, cells)) + " |" in md
         assert "<td>distance_rule</td>" + "".join(f"<td>{c}</td>" for c in cells) in html_text
     assert "| sweep s1 | planned | 2 | 2 | 5 | 2 |" in md

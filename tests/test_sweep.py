@@ -318,15 +318,17 @@ def test_points_rows_equal_run_monte_carlo_and_ignore_chunking(tmp_path):
 def test_fault_counts_from_status_columns():
     frame = pd.DataFrame(
         {
-            "fix_status": ["ok", "solver_failed", "inaccurate", "ill_conditioned"],
-            "ekf_status": ["no_track", "initialised", "singular_fim", "reinitialised"],
-            "plan_status": ["no_estimate", "recovering", "ok", "refinement_failed"],
-            "crlb_trace": [1.0, np.inf, 2.0, 3.0],
-            "err": [np.nan, 1.0, np.nan, 2.0],
+            "fix_status": ["ok", "solver_failed", "inaccurate", "ill_conditioned", "ambiguous"],
+            "ekf_status": ["no_track", "initialised", "singular_fim", "reinitialised", "applied"],
+            "plan_status": ["no_estimate", "recovering", "ok", "refinement_failed", "ok"],
+            "crlb_trace": [1.0, np.inf, 2.0, 3.0, 4.0],
+            "err": [np.nan, 1.0, np.nan, 2.0, 3.0],
         }
     )
     c = fault_counts(frame)
+    assert c["n_steps"] == 5
     assert (c["fix_failed"], c["fix_inaccurate"], c["ekf_singular"], c["track_restarts"]) == (2, 1, 1, 1)
+    assert c["fix_ambiguous"] == 1  # a two-root M = 3 fix: counted, but not a numerical fault
     assert (c["plan_failed"], c["plan_recovering"], c["crlb_nonfinite"], c["err_nonfinite"]) == (1, 1, 1, 1)
     assert c["n_faults"] == 2 + 1 + 1 + 1 + 1
 
