@@ -10,6 +10,7 @@ import numpy as np
 from .estimators.ekf import EKFConfig
 from .noise import ConstantNoise, DistanceDependentNoise, NoiseModel, paper_noise
 from .paper import TABLE1_UAV_START
+from .planner import margins
 from .planner.config import PlannerConfig
 
 __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
@@ -237,6 +238,16 @@ def scenario_from_dict(data: dict) -> Scenario:
     )
 
 
+#: Start checks of :func:`scenario_problems`, in order: constraint -> (PlannerConfig field, equation,
+#: the side of the allowed limit, what sets it, an alternative).
+_START_LIMITS = {
+    "range_low": ("R_l", "eq 54", "<=", "closest start range", ", or a start farther away"),
+    "range_high": ("R_h", "eq 53", ">=", "farthest start range", ", or a start closer in"),
+    "collision": ("c_l", "eq 56", "<=", "closest start pair", ""),
+    "comm": ("c_h", "eq 55", ">=", "widest start pair", ""),
+}
+
+
 def scenario_problems(scenario: Scenario) -> list[str]:
     """Why ``scenario`` cannot be flown as configured: one line per problem, empty when it can.
 
@@ -267,33 +278,23 @@ def scenario_problems(scenario: Scenario) -> list[str]:
     active = set(cfg.constraints)
     X = scenario.start_positions
     emitter = np.array([scenario.emitter_start[0], scenario.emitter_start[2]])
-    r = np.hypot(*(X - emitter).T)
+    g = margins(X, emitter, cfg)  # g1..g4 of eq (53)-(56) at the start; < 0 is violated
+    i, j = np.triu_indices(len(X), k=1)  # the pair order of margins()
     out = []
-    if "range_low" in active and r.min() < cfg.R_l:
-        i = int(np.argmin(r))
+    for name, (field_, eq, side, worst, other) in _START_LIMITS.items():
+        if name not in active or not g[name].min() < 0:
+            continue
+        k = int(np.argmin(g[name]))
+        if name.startswith("range"):
+            d = np.hypot(*(X - emitter).T)
+            who = f"UAV{k + 1} starts {d[k]:.1f} m from the emitter"
+        else:
+            d = np.hypot(*(X[i] - X[j]).T)
+            who = f"UAV{i[k] + 1} and UAV{j[k] + 1} start {d[k]:.1f} m apart"
+        bound = d.min() if side == "<=" else d.max()
         out.append(
-            f"planner.R_l = {cfg.R_l:g} m: UAV{i + 1} starts {r[i]:.1f} m from the emitter (eq 54); "
-            f"allowed: planner.R_l <= {r.min():.1f} m (the closest start range), or a start farther away"
-        )
-    if "range_high" in active and r.max() > cfg.R_h:
-        i = int(np.argmax(r))
-        out.append(
-            f"planner.R_h = {cfg.R_h:g} m: UAV{i + 1} starts {r[i]:.1f} m from the emitter (eq 53); "
-            f"allowed: planner.R_h >= {r.max():.1f} m (the farthest start range), or a start closer in"
-        )
-    i, j = np.triu_indices(len(X), k=1)
-    sep = np.hypot(*(X[i] - X[j]).T)
-    if "collision" in active and sep.min() < cfg.c_l:
-        p = int(np.argmin(sep))
-        out.append(
-            f"planner.c_l = {cfg.c_l:g} m: UAV{i[p] + 1} and UAV{j[p] + 1} start {sep[p]:.1f} m apart (eq 56); "
-            f"allowed: planner.c_l <= {sep.min():.1f} m (the closest start pair)"
-        )
-    if "comm" in active and sep.max() > cfg.c_h:
-        p = int(np.argmax(sep))
-        out.append(
-            f"planner.c_h = {cfg.c_h:g} m: UAV{i[p] + 1} and UAV{j[p] + 1} start {sep[p]:.1f} m apart (eq 55); "
-            f"allowed: planner.c_h >= {sep.max():.1f} m (the widest start pair)"
+            f"planner.{field_} = {getattr(cfg, field_):g} m: {who} ({eq}); "
+            f"allowed: planner.{field_} {side} {bound:.1f} m (the {worst}){other}"
         )
     rho, L = cfg.turn_radius, cfg.step_length
     too_long = scenario.n_steps * L > np.pi * cfg.R_h

@@ -296,6 +296,29 @@ def localize_ml(
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")
     kind = screen_geometry(s, min_aperture)
+    return ml_fix(zz, s, noise, ref, start, kind, t0, max_iter=max_iter, xtol=xtol, method=method,
+                  min_aperture=min_aperture, throw=throw)  # fmt: skip
+
+
+def ml_fix(
+    zz: np.ndarray,
+    s: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    start: np.ndarray | None,
+    kind: str | None,
+    t0: float,
+    *,
+    max_iter: int = 50,
+    xtol: float = 1e-10,
+    method: str = "scoring",
+    min_aperture: float = 1.0,
+    throw: bool = False,
+) -> EstimateResult:
+    """:func:`localize_ml` on validated inputs (``kind`` from :func:`screen_geometry`, ``t0`` the start time).
+
+    For the closed loop, whose arrays are validated once per episode.
+    """
     if kind == "coincident":
         return finish("ml", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
     others, detail = [], ""
