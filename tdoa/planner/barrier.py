@@ -75,6 +75,18 @@ def _unit_grid(M: int, levels: int) -> np.ndarray:
     return grid
 
 
+def _coordinate_lines(delta: np.ndarray, levels: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+    """Candidates ``(M K [+ 1], M)``: for each UAV i in turn, ``delta`` with its heading change set to each
+    of ``levels[i]`` (``levels (M, K)``) and the others held; then ``extra`` as the last row, if given."""
+    M, K = levels.shape
+    lines = np.repeat(delta[None], M * K + (extra is not None), axis=0)
+    for i in range(M):
+        lines[i * K : (i + 1) * K, i] = levels[i]
+    if extra is not None:
+        lines[-1] = extra
+    return lines
+
+
 class BarrierPlanner:
     """Eq (51)-(59): minimise ``ln f + gamma B`` over the M headings of the next step."""
 
@@ -134,9 +146,7 @@ class BarrierPlanner:
         K = len(levels)
         n_new = 0
         for _ in range(cfg.refine_sweeps + 1):
-            lines = np.repeat(delta[None], M * K, axis=0)
-            for i in range(M):
-                lines[i * K : (i + 1) * K, i] = levels
+            lines = _coordinate_lines(delta, np.broadcast_to(levels, (M, K)))
             e_l = _evaluate(lines, ctx, lazy=True)
             n_new += len(lines)
             t = _total_violation(lines, e_l, ctx)
@@ -175,11 +185,7 @@ class BarrierPlanner:
             else:
                 levels = np.clip(delta[:, None] + local, -span, span)
             K = levels.shape[1]
-            lines = np.repeat(delta[None], M * K + (comb is not None), axis=0)
-            for i in range(M):
-                lines[i * K : (i + 1) * K, i] = levels[i]
-            if comb is not None:
-                lines[-1] = comb
+            lines = _coordinate_lines(delta, levels, extra=comb)
             e = _evaluate(lines, ctx)
             ok = e.feasible & _corotation_mask(lines, ctx) if corotation else e.feasible
             G = np.where(ok, e.G, np.inf)
