@@ -51,9 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(parser, argv)
     trials = args.runs if (not args.smoke or args.rerun.runs is not None) else SMOKE_TRIALS
     t0 = time.perf_counter()
-    executor = "serial" if args.executor == "serial" else None  # None: local processes, one per core
-    df = estimator_efficiency(
-        sigma0s=SIGMA0S, n_trials=trials, seed=args.seed, estimators=ESTIMATORS, executor=executor
+    df = estimator_efficiency(  # executor None: local processes, one per core
+        sigma0s=SIGMA0S, n_trials=trials, seed=args.seed, estimators=ESTIMATORS, executor=args.executor
     )
     wall = time.perf_counter() - t0
     config = {"study": STUDY, "sigma0s": list(SIGMA0S), "estimators": list(ESTIMATORS), "n_trials": trials}

@@ -248,7 +248,9 @@ def _limit(sd: StudyData) -> Claim:
     )
     if not sd.ok:
         return _not_run(key, where, statement, sd, links, definition)
-    label = next((k for k, v in sd.scenarios.items() if isinstance(v.get("noise"), dict)), None)
+    # the bound of the scenario planned_horizon ran on (config.json's policy table), else the first one
+    ran_on = (sd.config.get("policies") or {}).get("planned_horizon", {}).get("scenarios") or list(sd.scenarios)
+    label = next((k for k in ran_on if isinstance(sd.scenarios.get(k, {}).get("noise"), dict)), None)
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
     if label is None or "planned_horizon" not in set(last["policy"]):
         return Claim(key, where, statement, "no planned_horizon policy or no scenario.", "not run", links, None)
