@@ -180,10 +180,38 @@ def _fim_batched(
     if strict and not (r > 0.0).all():
         bad = np.argwhere(~(r > 0.0))[0]
         raise _coincident_error(tuple(int(i) for i in bad[1:]), int(bad[0]), float(r[tuple(bad)]))
+    J11, J12, J22 = _fim_soa(dx, dy, r, noise, variance_term)
+    if J11.shape != batch:  # only when the geometry does not depend on every batch axis
+        return (np.broadcast_to(J11, batch), np.broadcast_to(J12, batch), np.broadcast_to(J22, batch))
+    return J11, J12, J22
+
+
+def _fim_soa(
+    dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(J11, J12, J22) from sensor-first arrays ``(M, ...)``: offsets ``dx, dy`` between emitter and
+    sensor (either sign: J is even in them) and ranges ``r``. ``dx`` and ``dy`` are overwritten.
+
+    The arithmetic of :func:`_fim_batched`, for callers that already hold the geometry in this
+    layout (the planner's horizon). Sensors on the emitter give non-finite entries.
+    """
+    ux, uy, w, c = _unit_arrays(dx, dy, r, noise, variance_term)
+    return _fim_units(ux, uy, w, c)
+
+
+def _unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool):
+    """Per-sensor ``(u_x, u_y, w = 1/sigma^2, c = d ln sigma^2/dr or None)`` arrays of :func:`_fim_soa`
+    (``dx``, ``dy`` overwritten by the unit vector)."""
     ux = np.divide(dx, r, out=dx)
     uy = np.divide(dy, r, out=dy)
     w = noise.variance(r)
     w = np.divide(1.0, w, out=w if w.dtype == np.float64 and w.shape == r.shape else None)
+    c = noise.dlog_variance(r) if variance_term else None
+    return ux, uy, w, c
+
+
+def _fim_units(ux: np.ndarray, uy: np.ndarray, w: np.ndarray, c: np.ndarray | None):
+    """(J11, J12, J22) from the sensor-first arrays of :func:`_unit_arrays` (``w`` is overwritten)."""
     p = w / w.sum(axis=0)
     cx = ux - (p * ux).sum(axis=0)
     cy = uy - (p * uy).sum(axis=0)
@@ -192,22 +220,18 @@ def _fim_batched(
     J11 = (wcx * cx).sum(axis=0)
     J12 = np.multiply(wcx, cy, out=wcx).sum(axis=0)
     J22 = np.multiply(wcy, cy, out=wcy).sum(axis=0)
-    if variance_term:
-        c = noise.dlog_variance(r)
-        if c is not None:
-            gx = np.multiply(c, ux, out=cx)
-            gy = np.multiply(c, uy, out=cy)
-            bx = (p * gx).sum(axis=0)
-            by = (p * gy).sum(axis=0)
-            q = np.multiply(p, -2.0, out=p)
-            q += 1.0
-            qgx = q * gx
-            qgy = np.multiply(q, gy, out=q)
-            J11 += 0.5 * ((qgx * gx).sum(axis=0) + bx * bx)
-            J12 += 0.5 * (np.multiply(qgx, gy, out=qgx).sum(axis=0) + bx * by)
-            J22 += 0.5 * (np.multiply(qgy, gy, out=qgy).sum(axis=0) + by * by)
-    if J11.shape != batch:  # only when the geometry does not depend on every batch axis
-        return (np.broadcast_to(J11, batch), np.broadcast_to(J12, batch), np.broadcast_to(J22, batch))
+    if c is not None:
+        gx = np.multiply(c, ux, out=cx)
+        gy = np.multiply(c, uy, out=cy)
+        bx = (p * gx).sum(axis=0)
+        by = (p * gy).sum(axis=0)
+        q = np.multiply(p, -2.0, out=p)
+        q += 1.0
+        qgx = q * gx
+        qgy = np.multiply(q, gy, out=q)
+        J11 += 0.5 * ((qgx * gx).sum(axis=0) + bx * bx)
+        J12 += 0.5 * (np.multiply(qgx, gy, out=qgx).sum(axis=0) + bx * by)
+        J22 += 0.5 * (np.multiply(qgy, gy, out=qgy).sum(axis=0) + by * by)
     return J11, J12, J22
 
 

@@ -134,6 +134,8 @@ class DistanceDependentNoise:
         if type(r) is float:
             return 2.0 / r if r > self.r0 else 0.0
         r = np.asarray(r)
+        if r.dtype.kind != "c":
+            return np.divide(2.0, r, out=np.zeros(r.shape), where=r > self.r0)
         far = np.real(r) > self.r0
         return np.where(far, 2.0 / np.where(far, r, 1.0), 0.0)
 

@@ -178,7 +178,7 @@ def test_fast_horizon_path_matches_the_general_one(continuation, orbit, velocity
     st = _state(positions=X, headings=rng.uniform(-np.pi, np.pi, 4), estimate=(30.0, -20.0))
     st = dataclasses.replace(st, velocity=None if velocity is None else np.array(velocity))
     delta = rng.uniform(-cfg.u_max, cfg.u_max, (200, 4))
-    Z = _horizon_relative(delta, st, cfg)
+    Z = np.moveaxis(_horizon_relative(delta.T, st, cfg), 0, -1)  # the per-UAV table (4, 200, n) -> (200, n, 4)
     W = horizon_waypoints(delta, st, cfg)
     em = horizon_emitter(st, cfg)
     np.testing.assert_allclose(np.stack([Z.real, Z.imag], -1) + (em[:, None, :] if em.ndim == 2 else em), W, atol=1e-8)
@@ -188,6 +188,56 @@ def test_fast_horizon_path_matches_the_general_one(continuation, orbit, velocity
     finite = np.isfinite(G_fast)
     assert finite.any()
     np.testing.assert_allclose(G_fast[finite], G_slow[finite], rtol=1e-10)
+
+
+@pytest.mark.parametrize(("cfg", "r0"), [(CFG, 1200.0), (PAPER, 1120.0)], ids=["default", "paper"])
+def test_candidates_scored_from_a_shared_table_match_one_by_one(cfg, r0):
+    """The planner scores candidate sets that reuse a few values per UAV (grid, coordinate lines) from one
+    per-UAV table of horizons (objective._Bank): the same G, ln f, margins and feasibility as scoring every
+    candidate on its own, and as the complex-step safe general form (to rounding)."""
+    from tdoa.planner.barrier import _coordinate_lines
+    from tdoa.planner.objective import _bank, _bank_extend, _context, _evaluate, _evaluate_index
+
+    rng = np.random.default_rng(5)
+    # UAV 0 r0 from the estimate, flying nearly at it: some of its heading changes cross R_l (+ buffer)
+    X = np.array([[30.0 + r0, -20.0], [-200.0, 1800.0], [-2000.0, -900.0], [600.0, -2400.0]])
+    headings = np.concatenate([[np.pi - 0.5], rng.uniform(-np.pi, np.pi, 3)])
+    st = _state(k=9, positions=X, headings=headings, estimate=(30.0, -20.0), P_pred=np.eye(2) * 400.0)
+    ctx = _context(st, cfg)
+    levels = np.sort(rng.uniform(-cfg.u_max, cfg.u_max, (4, 7)), axis=1)
+    bank = _bank_extend(_bank(levels[:, :5], ctx), levels[:, 5:], ctx)  # columns 0..6, built in two parts
+    cur = rng.integers(0, 7, 4)
+    index = _coordinate_lines(cur, np.broadcast_to(np.arange(7), (4, 7)), extra=rng.integers(0, 7, 4))
+    delta, e = _evaluate_index(index, bank, ctx)
+    np.testing.assert_array_equal(delta, levels[np.arange(4), index])
+    alone = _evaluate(delta, ctx)
+    general = _evaluate(delta + 0j, ctx)
+    assert e.feasible.any() and not e.feasible.all()  # both kinds of candidates are compared
+    np.testing.assert_array_equal(e.feasible, alone.feasible)
+    np.testing.assert_array_equal(e.feasible, general.feasible)
+    for a, b in ((e.G, alone.G), (e.log_f, alone.log_f), (e.violation, alone.violation), (e.X, alone.X)):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-9)
+    f = e.feasible
+    np.testing.assert_allclose(e.G[f], np.real(general.G[f]), rtol=1e-10)
+    np.testing.assert_allclose(e.X, np.real(general.X), atol=1e-9)
+    np.testing.assert_allclose(e.violation, general.violation, rtol=1e-10, atol=1e-12)
+
+
+def test_batched_viability_matches_one_geometry_at_a_time():
+    """The planner's viability kernel on a batch of candidates (UAV axis first inside) equals the general
+    closed form geometry by geometry, for every limit family (comm within reach at the 9 km scale)."""
+    rng = np.random.default_rng(8)
+    for scale in (800.0, 3000.0, 9000.0):
+        X = rng.uniform(-scale, scale, (64, 4, 2))
+        psi = rng.uniform(-np.pi, np.pi, (64, 4))
+        fast, fast_pair = viability_margin(X, psi, np.zeros(2), CFG, per_family=True, exact=False, buffer=50.0)
+        for k in range(64):
+            exact = float(viability_margin(X[k], psi[k], np.zeros(2), CFG, buffer=50.0))
+            assert (float(fast[k]) > 0) == (exact > 0)
+            if exact <= 0 or scale == 800.0:
+                assert float(fast[k]) == pytest.approx(exact, rel=1e-9, abs=1e-9)
+            pair = float(viability_margin(X[k], psi[k], np.zeros(2), CFG, families=("pair",)))
+            assert (float(fast_pair[k]) > 0) == (pair > 0)
 
 
 def test_corotation_rule():

@@ -45,10 +45,13 @@ from scipy.stats import qmc
 from .config import PlannerConfig
 from .objective import (
     PlanningState,
+    _bank,
+    _bank_extend,
     _best_viable,
     _context,
     _corotation_mask,
     _evaluate,
+    _evaluate_index,
     _total_violation,
     barrier_objective,
 )
@@ -63,21 +66,28 @@ _FD = 1e-6  # central-difference step [rad]; truncation ~1e-12, rounding ~1e-10 
 
 
 @lru_cache(maxsize=64)
-def _unit_grid(M: int, levels: int) -> np.ndarray:
-    """Candidate points in [-1, 1]^M: the full grid, or a fixed scrambled Sobol subset."""
+def _unit_grid(M: int, levels: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Candidate points in [-1, 1]^M: the full grid, or a fixed scrambled Sobol subset; and for the
+    full grid its index table ``(levels^M, M)`` into the axis ``linspace(-1, 1, levels)`` (None for
+    the subset)."""
     if levels**M <= MAX_CANDIDATES:
         axis = np.linspace(-1.0, 1.0, levels)
-        grid = np.array(list(itertools.product(axis, repeat=M)))
+        index = np.array(list(itertools.product(range(levels), repeat=M)))
+        grid = axis[index]
     else:
         grid = 2.0 * qmc.Sobol(d=M, scramble=True, seed=12345).random_base2(int(np.log2(MAX_CANDIDATES))) - 1.0
         grid[0] = 0.0  # always include "hold every heading"
-    grid.flags.writeable = False
-    return grid
+        index = None
+    for a in (grid, index):
+        if a is not None:
+            a.flags.writeable = False
+    return grid, index
 
 
 def _coordinate_lines(delta: np.ndarray, levels: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
     """Candidates ``(M K [+ 1], M)``: for each UAV i in turn, ``delta`` with its heading change set to each
-    of ``levels[i]`` (``levels (M, K)``) and the others held; then ``extra`` as the last row, if given."""
+    of ``levels[i]`` (``levels (M, K)``) and the others held; then ``extra`` as the last row, if given.
+    (With column indices for ``delta``, ``levels`` and ``extra``: the same candidates as rows of indices.)"""
     M, K = levels.shape
     lines = np.repeat(delta[None], M * K + (extra is not None), axis=0)
     for i in range(M):
@@ -160,20 +170,22 @@ class BarrierPlanner:
             delta, best = lines[j], float(t[j])
         return delta, False, n_new
 
-    def _refine(self, delta, g_best, log_f, ctx, span, corotation):
-        """Coordinate refinement from the admissible grid point ``delta`` (module docstring, step 2).
+    def _refine(self, cur, bank, lattice, g_best, log_f, ctx, span, corotation):
+        """Coordinate refinement from the admissible grid point ``cur`` (module docstring, step 2).
 
         Per sweep, one batched call: every UAV's line through the current point (its heading
         change over the ``refine_levels`` lattice across the turn limit, the others held),
         plus the combination of every UAV's best value of the previous sweep; the improving
         candidates are checked against the walls (viability lazily) and the best admissible
         one becomes the current point. ``refine_sweeps`` sweeps on the lattice, then one at
-        +/- 1/4 and 1/2 of its spacing around the current point. Returns the point, its G and
-        ln f, and the number of evaluations."""
+        +/- 1/4 and 1/2 of its spacing around the current point. Candidates are rows of
+        column indices into ``bank`` (the current point ``cur (M,)``; ``lattice``: the
+        lattice's columns). Returns the point, its G and ln f, and the number of evaluations."""
         cfg = self.config
-        M = delta.size
-        lattice = np.linspace(-span, span, cfg.refine_levels)
+        M = cur.size
         local = (2.0 * span / (cfg.refine_levels - 1)) * np.array([-0.5, -0.25, 0.25, 0.5])
+        rows = np.arange(M)
+        delta = bank.levels[rows, cur]
         n_new = 0
         comb = None
         skip_to_local = False
@@ -181,24 +193,26 @@ class BarrierPlanner:
             if skip_to_local and sweep < cfg.refine_sweeps:
                 continue
             if sweep < cfg.refine_sweeps:
-                levels = np.broadcast_to(lattice, (M, lattice.size))
+                cols = np.broadcast_to(lattice, (M, lattice.size))
             else:
-                levels = np.clip(delta[:, None] + local, -span, span)
-            K = levels.shape[1]
-            lines = _coordinate_lines(delta, levels, extra=comb)
-            e = _evaluate(lines, ctx)
+                K0 = bank.levels.shape[1]
+                bank = _bank_extend(bank, np.clip(delta[:, None] + local, -span, span), ctx)
+                cols = np.broadcast_to(np.arange(K0, K0 + local.size), (M, local.size))
+            K = cols.shape[1]
+            index = _coordinate_lines(cur, cols, extra=comb)
+            lines, e = _evaluate_index(index, bank, ctx)
             ok = e.feasible & _corotation_mask(lines, ctx) if corotation else e.feasible
             G = np.where(ok, e.G, np.inf)
             n_new += len(lines)
             per_uav = G[: M * K].reshape(M, K)
             k = np.argmin(per_uav, axis=1)
-            gains = per_uav[np.arange(M), k] < g_best - 1e-12
+            gains = per_uav[rows, k] < g_best - 1e-12
             comb = None
             if gains.sum() > 1:  # every UAV's best value at once: a candidate of the next sweep
-                comb = delta.copy()
-                comb[gains] = levels[np.arange(M), k][gains]
+                comb = cur.copy()
+                comb[gains] = cols[rows, k][gains]
             better = np.flatnonzero(G < g_best - 1e-12)
-            j = _best_viable(lines[better], e.X[better], G[better], ctx) if len(better) else None
+            j = _best_viable(lines[better], e.points[better], G[better], ctx) if len(better) else None
             if j is None:
                 if sweep >= cfg.refine_sweeps:
                     break
@@ -209,7 +223,7 @@ class BarrierPlanner:
                     skip_to_local = True
                 continue
             j = int(better[j])
-            delta, g_best, log_f = lines[j], float(G[j]), float(np.real(e.log_f[j]))
+            cur, delta, g_best, log_f = index[j], lines[j], float(G[j]), float(np.real(e.log_f[j]))
         return delta, g_best, log_f, n_new
 
     def plan(self, state: PlanningState) -> PlanResult:
@@ -218,28 +232,42 @@ class BarrierPlanner:
         cfg = self.config
         M = state.positions.shape[0]
         span = cfg.u_max if cfg.turn_handling == "bounds" else np.pi
-        cand = span * _unit_grid(M, cfg.grid_levels)
+        unit, index = _unit_grid(M, cfg.grid_levels)
+        cand = span * unit
         ctx = _context(state, cfg)
-        e = _evaluate(cand, ctx)
+        # the grid's and the refinement lattice's heading changes, UAV by UAV (the grid by index when it is full)
+        columns = [span * np.linspace(-1.0, 1.0, cfg.grid_levels)] if index is not None else [cand.T]
+        lattice = np.linspace(-span, span, cfg.refine_levels) if cfg.refine_levels > 0 else np.zeros(0)
+        bank = _bank(np.concatenate([np.broadcast_to(c, (M, c.shape[-1])) for c in (*columns, lattice)], axis=1), ctx)
+        grid_index = index if index is not None else np.broadcast_to(np.arange(len(cand))[:, None], cand.shape)
+        e = _evaluate_index(grid_index, bank, ctx)[1]
+        recovered = False
         G = np.where(e.feasible, e.G, np.inf)
         cor = _corotation_mask(cand, ctx)
         corotation = True
-        best = _best_viable(cand, e.X, np.where(cor, G, np.inf), ctx)
+        best = _best_viable(cand, e.points, np.where(cor, G, np.inf), ctx)
         if best is None and not cor.all():  # the co-rotation rule leaves nothing admissible: drop it
             corotation = False  # (the candidates it allowed were all found not viable)
-            best = _best_viable(cand, e.X, np.where(cor, np.inf, G), ctx)
+            best = _best_viable(cand, e.points, np.where(cor, np.inf, G), ctx)
         n_evals = len(cand)
         if best is None:
             corotation = False
             delta, admissible, n = self._recover(cand, e, ctx, span)
             n_evals += n
-            cand, e = delta[None], _evaluate(delta[None], ctx)
+            cand, e, recovered = delta[None], _evaluate(delta[None], ctx), True
             if not admissible:
                 return self._result(delta, state, PlanStatus.RECOVERING, n_evals, t0, float(np.real(e.log_f[0])))
             G, best = e.G, 0
         delta, g_best, log_f = cand[best], float(G[best]), float(np.real(e.log_f[best]))
         if cfg.refine_levels > 0:
-            delta, g_best, log_f, n = self._refine(delta, g_best, log_f, ctx, span, corotation)
+            K0 = bank.levels.shape[1] - lattice.size
+            if recovered:  # the recovery's point: a bank of its own
+                bank = _bank(np.concatenate([delta[:, None], np.broadcast_to(lattice, (M, lattice.size))], axis=1), ctx)
+                cur, K0 = np.zeros(M, dtype=int), 1
+            else:
+                cur = grid_index[best]
+            lat_cols = np.arange(K0, K0 + lattice.size)
+            delta, g_best, log_f, n = self._refine(cur, bank, lat_cols, g_best, log_f, ctx, span, corotation)
             n_evals += n
         status = PlanStatus.OK
         if cfg.max_iter > 0 and not self._is_kkt_point(delta, state):

@@ -100,7 +100,7 @@ class GridPlanner:
             G_rule = np.where(_corotation_mask(block, ctx), G, np.inf)
             for key, values in ((0, G_rule), (1, G)):
                 best = with_rule if key == 0 else without
-                k = _best_viable(block, e.X, np.where(values < best[0], values, np.inf), ctx)
+                k = _best_viable(block, e.points, np.where(values < best[0], values, np.inf), ctx)
                 if k is not None:
                     cand = (float(values[k]), block[k], float(np.real(e.log_f[k])))
                     with_rule, without = (cand, without) if key == 0 else (with_rule, cand)

@@ -39,11 +39,12 @@ def horizon_schedule(state: PlanningState, config: PlannerConfig) -> tuple[np.nd
     Steps ``1, 1 + s, 1 + 2 s, ... <= H`` (``H = horizon``, ``s = horizon_stride``). With
     ``horizon_max > H`` the horizon extends to the steps the farthest UAV needs to fly
     straight to R_l of the estimate (at most ``horizon_max``), sampled every ``3 s`` steps,
-    so that a UAV far out sees the value of closing in.
+    so that a UAV far out sees the value of closing in. H = 1 is the paper's one-step objective:
+    the next waypoint alone, whatever ``horizon_max``.
     """
     H, s = config.horizon, config.horizon_stride
     H_eff = H
-    if config.horizon_max > H and "range_low" in config.constraints:
+    if H > 1 and config.horizon_max > H and "range_low" in config.constraints:
         d = state.positions - state.estimate
         need = (float(np.sqrt((d * d).sum(axis=1)).max()) - config.R_l) / config.step_length
         H_eff = int(min(config.horizon_max, max(H, np.ceil(need))))
@@ -128,25 +129,28 @@ def horizon_waypoints(delta: np.ndarray, state: PlanningState, config: PlannerCo
     return np.stack([x + em[0], y + em[1]], axis=-1)
 
 
-def _horizon_relative(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+def _horizon_relative(levels: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
     """:func:`horizon_waypoints` relative to the emitter at each sampled step, as complex numbers
-    ``x + i y`` (..., n, M): the same waypoints in complex arithmetic (fewer array operations),
-    for real ``delta``."""
+    ``x + i y``, for a table of real heading changes ``levels (M, K)``: row i holds K heading
+    changes of UAV i, and the result ``(M, K, n)`` the n sampled waypoints of each. A UAV's
+    horizon depends on its own heading change only, so a candidate set that reuses a few values
+    per UAV (a grid, coordinate lines) is scored from this table (the planner's fast path, in
+    complex arithmetic: fewer array operations)."""
     L = config.step_length
-    d = L * np.exp(1j * (state.headings + delta))  # (..., M) displacement per step relative to the emitter
+    d = L * np.exp(1j * (state.headings[:, None] + levels))  # (M, K) displacement per step relative to the emitter
     drift = _emitter_drift(state, config)
     if drift is not None:
         d = d - complex(drift[0], drift[1])
-    steps = horizon_schedule(state, config)[0][:, None]  # (n, 1)
+    steps = horizon_schedule(state, config)[0]  # (n,)
     d0 = state.positions - state.estimate
-    p0 = d0[:, 0] + 1j * d0[:, 1]  # (M,)
-    z = p0 + steps * d[..., None, :]  # (..., n, M)
+    p0 = (d0[:, 0] + 1j * d0[:, 1])[:, None]  # (M, 1)
+    z = p0[..., None] + d[..., None] * steps  # (M, K, n)
     if config.horizon > 1 and "range_low" in config.constraints:
         R = config.R_l * (1.0 + 1e-9)  # just outside: off the noise model's jump at r0 (= R_l by default)
         if config.continuation == "project":
             r = np.abs(z)
             inside = r < R
-            inside[..., 0, :] = False
+            inside[..., 0] = False
             if inside.any():
                 z = np.where(inside, z * (R / np.where(inside, r, 1.0)), z)
         else:
@@ -157,13 +161,13 @@ def _horizon_relative(delta: np.ndarray, state: PlanningState, config: PlannerCo
             hits = (disc > 0) & (b < 0)
             t_in = -b - np.sqrt(np.where(hits, disc, 1.0))  # distance to the circle
             s_in = np.where(hits, np.maximum(t_in / speed, 1.0), np.inf)  # step of entry; step 1 is flown as it is
-            on = steps > s_in[..., None, :]
-            on[..., 0, :] = False
+            on = steps > s_in[..., None]
+            on[..., 0] = False
             if on.any():
                 s_e = np.where(hits, s_in, 0.0)
                 q = p0 + s_e * d  # entry point, |q| = R
                 sign = config.orbit_sign
                 if sign == 0.0:
-                    sign = np.where((q.real * d.imag - q.imag * d.real) >= 0, 1.0, -1.0)[..., None, :]
-                z = np.where(on, q[..., None, :] * np.exp(1j * (sign * L / R) * (steps - s_e[..., None, :])), z)
+                    sign = np.where((q.real * d.imag - q.imag * d.real) >= 0, 1.0, -1.0)[..., None]
+                z = np.where(on, q[..., None] * np.exp(1j * (sign * L / R) * (steps - s_e[..., None])), z)
     return z

@@ -25,17 +25,18 @@ faster real-arithmetic paths, tested equal).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from ..dynamics import step_uavs
-from ..fim import _fim_batched
+from ..fim import _fim_batched, _fim_units, _unit_arrays
 from ..noise import NoiseModel
 from .config import PlannerConfig
 from .horizon import _horizon_relative, horizon_emitter, horizon_schedule, horizon_waypoints
-from .viability import _norm, _pairs, viability_margin
+from .viability import _norm, _pairs, _viability_z, viability_margin
 
 __all__ = [
     "PlanningState",
@@ -115,16 +116,24 @@ def range_buffer(state: PlanningState, config: PlannerConfig) -> tuple[np.ndarra
     """
     M = state.positions.shape[0]
     P = state.P_pred
-    if config.range_sigma <= 0.0 or P is None or not np.all(np.isfinite(P)):
+    if config.range_sigma <= 0.0 or P is None:
         return np.zeros(M), 0.0
-    d = state.positions - state.estimate
-    r = _norm(d)
-    e = d / np.where(r > 0, r, 1.0)[:, None]
-    var = P[0, 0] * e[:, 0] ** 2 + 2.0 * P[0, 1] * e[:, 0] * e[:, 1] + P[1, 1] * e[:, 1] ** 2
-    lam = 0.5 * (P[0, 0] + P[1, 1]) + np.hypot(0.5 * (P[0, 0] - P[1, 1]), P[0, 1])
-    cap = config.range_margin_cap
-    b = np.minimum(config.range_sigma * np.sqrt(np.maximum(var, 0.0)), cap)
-    return b, float(min(config.range_sigma * np.sqrt(max(lam, 0.0)), cap))
+    (p00, p01), (p10, p11) = np.asarray(P, dtype=float).tolist()
+    if not all(math.isfinite(v) for v in (p00, p01, p10, p11)):
+        return np.zeros(M), 0.0
+    # M scalars: plain floats (the same operations as the array form, several times faster)
+    ex, ey = state.estimate.tolist()
+    sigma, cap = config.range_sigma, config.range_margin_cap
+    b = []
+    for x, y in state.positions.tolist():
+        dx, dy = x - ex, y - ey
+        r = math.sqrt(dx * dx + dy * dy)
+        r = r if r > 0 else 1.0
+        e0, e1 = dx / r, dy / r
+        var = p00 * (e0 * e0) + 2.0 * p01 * e0 * e1 + p11 * (e1 * e1)
+        b.append(min(sigma * math.sqrt(max(var, 0.0)), cap))
+    lam = 0.5 * (p00 + p11) + float(np.hypot(0.5 * (p00 - p11), p01))
+    return np.array(b), float(min(sigma * math.sqrt(max(lam, 0.0)), cap))
 
 
 def corotation_ok(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
@@ -146,17 +155,22 @@ def _corotation_rule(state: PlanningState, config: PlannerConfig):
     if s == 0.0:
         return None
     d = state.positions - state.estimate
-    near = _norm(d) < config.R_l + config.orbit_zone  # (M,)
-    if not near.any():
+    zone = config.R_l + config.orbit_zone
+    near = [math.sqrt(dx * dx + dy * dy) < zone for dx, dy in d.tolist()]
+    if not any(near):
         return None
-    beta = np.arctan2(d[:, 1], d[:, 0])
-    base = s * (state.headings - beta)
-    y = np.mod(base + np.pi, 2.0 * np.pi) - np.pi  # s (u - beta) in [-pi, pi)
+    base = s * (state.headings - np.arctan2(d[:, 1], d[:, 0]))  # s (u - beta)
     u = config.u_max
-    reach_top = np.abs(np.mod(y - 0.5 * np.pi + np.pi, 2.0 * np.pi) - np.pi) <= u  # pi/2 within [y - u, y + u]
-    best = np.where(reach_top, 1.0, np.maximum(np.sin(y - u), np.sin(y + u)))
-    need = np.where(near, np.minimum(0.0, best) - 1e-9, -np.inf)
-    return near, base, need
+    need = []
+    for near_i, b in zip(near, base.tolist(), strict=True):  # M scalars: plain floats
+        if not near_i:
+            need.append(-math.inf)
+            continue
+        y = (b + math.pi) % (2.0 * math.pi) - math.pi  # s (u - beta) in [-pi, pi)
+        reach_top = abs((y - 0.5 * math.pi + math.pi) % (2.0 * math.pi) - math.pi) <= u  # pi/2 within [y - u, y + u]
+        best = 1.0 if reach_top else max(math.sin(y - u), math.sin(y + u))
+        need.append(min(0.0, best) - 1e-9)
+    return np.array(near), base, np.array(need)
 
 
 def _corotation_mask(delta: np.ndarray, ctx: _Context) -> np.ndarray:
@@ -182,7 +196,12 @@ def horizon_log_objective(W: np.ndarray, state: PlanningState, config: PlannerCo
 def _information_log_objective(W: np.ndarray, emitter: np.ndarray, state: PlanningState, config: PlannerConfig):
     """:func:`horizon_log_objective` with the emitter at ``emitter`` (the FIM is translation invariant)."""
     J11, J12, J22 = _fim_batched(W, emitter, state.noise, config.variance_term, strict=False)
-    n = W.shape[-3]
+    return _log_f_from_fim(J11, J12, J22, state, config)
+
+
+def _log_f_from_fim(J11, J12, J22, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """``ln f`` of eq (51) from the FIM components ``(..., n)`` at the n sampled horizon steps."""
+    n = J11.shape[-1]
     posterior = config.objective == "posterior"
     if n > 1:  # information summed over the steps the samples stand for
         w = horizon_schedule(state, config)[1]
@@ -201,6 +220,10 @@ def _information_log_objective(W: np.ndarray, emitter: np.ndarray, state: Planni
         J12 = J12 - P[0, 1] / det_p
     det = J11 * J22 - J12 * J12
     tr = J11 + J22
+    if not np.iscomplexobj(det):  # the same in fewer operations: log(tr/det) where J is regular, else +inf
+        regular = det > 1e-13 * (tr * tr)  # (tr/det is then positive)
+        out = np.divide(tr, det, out=np.full(det.shape, np.inf), where=regular)
+        return np.log(out, out=out)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = np.log(tr / det)
     bad = ~(np.real(det) > 1e-13 * np.real(tr) ** 2) | ~np.isfinite(out)
@@ -252,7 +275,7 @@ def barrier_objective(
         feasible = feasible & _corotation_mask(delta, ctx)
     violation = e.violation
     if config.viability and check_viability and config.constraints:
-        v, v_pair = _viability(delta, e.X, ctx, both=True)
+        v, v_pair = _viability(delta, e.points, ctx, both=True)
         feasible = feasible & (v > 0)
         if not feasible.all():  # violations only matter where some candidate is infeasible
             violation = violation + _viability_violation(v, v_pair, config)
@@ -280,69 +303,206 @@ def _context(state: PlanningState, config: PlannerConfig) -> _Context:
 class _Evaluation:
     """One batched evaluation without the walls (internal: the planners reuse its pieces)."""
 
-    X: np.ndarray  # (..., M, 2) next waypoints
+    points: np.ndarray  # next waypoints: x + i y (..., M) for real heading changes, else (..., M, 2) (complex step)
     log_f: np.ndarray  # (...)
     G: np.ndarray  # (...) ln f + gamma B (meaningful where feasible)
     feasible: np.ndarray  # (...) bool: finite objective, every active margin > 0
     violation: np.ndarray  # (...) normalised violation of the margins
 
+    @property
+    def X(self) -> np.ndarray:
+        """Next waypoints (..., M, 2) [m]."""
+        P = self.points
+        return np.stack([P.real, P.imag], axis=-1) if P.ndim == np.ndim(self.log_f) + 1 else P
 
-def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False) -> _Evaluation:
+
+@lru_cache(maxsize=16)
+def _uav_rows(M: int) -> np.ndarray:
+    rows = np.arange(M)[:, None]
+    rows.flags.writeable = False
+    return rows
+
+
+@dataclass(frozen=True, eq=False)
+class _Bank:
+    """Horizon data of a table of heading changes, UAV by UAV (internal; see :func:`_evaluate`).
+
+    A UAV's horizon depends on its own heading change only, so a candidate set that reuses a
+    few values per UAV (a grid, coordinate lines) is scored from this table: candidates are
+    rows of indices into it, one per UAV."""
+
+    levels: np.ndarray  # (M, K) heading changes [rad]
+    points: np.ndarray  # (M, K) next waypoint x + i y [m]
+    units: np.ndarray  # (3 or 4, M, K, n): u_x, u_y, w = 1/sigma^2 [, d ln sigma^2/dr] at the sampled waypoints
+    ranges: tuple  # the active range margins g1, g2 (robust) of the next waypoint, each (M, K) [m]
+
+
+def _bank(levels: np.ndarray, ctx: _Context) -> _Bank:
+    """The :class:`_Bank` of heading changes ``levels (M, K)`` (real; horizon > 1)."""
+    state, config = ctx.state, ctx.config
+    Zt = _horizon_relative(levels, state, config)  # (M, K, n) relative to the emitter at each sampled step
+    dx = np.ascontiguousarray(Zt.real)
+    dy = np.ascontiguousarray(Zt.imag)
+    r = dx * dx
+    r += dy * dy
+    np.sqrt(r, out=r)
+    ux, uy, w, c = _unit_arrays(dx, dy, r, state.noise, config.variance_term)
+    units = np.stack([ux, uy, w] if c is None else [ux, uy, w, c])
+    origin = complex(state.estimate[0], state.estimate[1])
+    if state.velocity is not None:
+        origin += config.T * complex(state.velocity[0], state.velocity[1])
+    points = Zt[:, :, 0] + origin
+    return _Bank(levels=levels, points=points, units=units, ranges=_range_margins(points, ctx))
+
+
+def _range_margins(P: np.ndarray, ctx: _Context) -> tuple:
+    """The active range margins (robust: less the buffers of :func:`range_buffer`) of next waypoints
+    ``P (M, ...)`` (x + i y) [m], in the order of ``config.constraints``."""
+    config = ctx.config
+    active = config.constraints
+    if "range_high" not in active and "range_low" not in active:
+        return ()
+    est = ctx.state.estimate
+    dist = np.abs(P - complex(est[0], est[1]))
+    b = ctx.buffer.reshape((-1,) + (1,) * (P.ndim - 1)) if ctx.buffer.any() else None
+    out = []
+    if "range_high" in active:
+        out.append(config.R_h - dist if b is None else (config.R_h - dist) - b)
+    if "range_low" in active:
+        out.append(dist - config.R_l if b is None else (dist - config.R_l) - b)
+    return tuple(out)
+
+
+def _bank_extend(bank: _Bank, levels: np.ndarray, ctx: _Context) -> _Bank:
+    """``bank`` with the heading changes ``levels (M, K')`` appended (columns K, K + 1, ...)."""
+    new = _bank(levels, ctx)
+    return _Bank(
+        levels=np.concatenate([bank.levels, new.levels], axis=1),
+        points=np.concatenate([bank.points, new.points], axis=1),
+        units=np.concatenate([bank.units, new.units], axis=2),
+        ranges=tuple(np.concatenate([a, b], axis=1) for a, b in zip(bank.ranges, new.ranges, strict=True)),
+    )
+
+
+@lru_cache(maxsize=16)
+def _uav_rows(M: int) -> np.ndarray:
+    rows = np.arange(M)[:, None]
+    rows.flags.writeable = False
+    return rows
+
+
+def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False, table=None) -> _Evaluation:
     """Waypoints, objective, barrier, feasibility and margin violation of ``delta (n, M)`` or ``(M,)``.
 
     With ``lazy=True`` the objective is computed only where every margin is positive
-    (elsewhere ``log_f = G = +inf``): the recovery search, where most candidates fail."""
+    (elsewhere ``log_f = G = +inf``): the recovery search, where most candidates fail.
+    ``table = (levels (M, K), index (n, M))`` with ``delta[c, i] == levels[i, index[c, i]]``
+    tells the per-UAV values a candidate set reuses (a grid, coordinate lines): the
+    horizon is then computed once per UAV and value (:class:`_Bank`)."""
     state, config = ctx.state, ctx.config
-    W = None
-    if config.horizon > 1 and np.iscomplexobj(delta):
-        W = horizon_waypoints(delta, state, config)
-        X = W[..., 0, :, :]
-    elif config.horizon > 1:  # the complex-arithmetic path, relative to the (moving) emitter
-        Zh = _horizon_relative(delta, state, config)
-        W = np.stack([Zh.real, Zh.imag], axis=-1)
-        X = W[..., 0, :, :] + state.estimate
-        if state.velocity is not None:
-            X = X + config.T * np.asarray(state.velocity, dtype=float)
-        W = (W, np.zeros(2))
-    else:
-        X = next_positions(delta, state, config)
-    m, scale = _active_margins(X, ctx)
-    shape = X.shape[:-2]
-    if m is not None:
-        mr = np.real(m)
-        positive = mr > 0
-        margin_ok = positive.all(axis=-1)
-        violation = np.zeros(shape) if margin_ok.all() else (np.maximum(0.0, -mr) / scale).sum(axis=-1)
-    else:
-        margin_ok, violation = np.ones(shape, dtype=bool), np.zeros(shape)
+    delta = np.asarray(delta)
+    shape = delta.shape[:-1]
+    if not np.iscomplexobj(delta):  # real heading changes: the per-UAV table, complex arithmetic
+        M = delta.shape[-1]
+        flat = delta.reshape(-1, M)
+        if table is None:
+            levels, index = flat.T, np.broadcast_to(np.arange(len(flat))[:, None], flat.shape)
+        else:
+            levels, index = table
+        e = _evaluate_index(index, _bank(levels, ctx), ctx, lazy=lazy and delta.ndim == 2)[1]
+        if shape == e.G.shape:
+            return e
+        return _Evaluation(
+            points=e.points.reshape(shape + (M,)),
+            log_f=e.log_f.reshape(shape),
+            G=e.G.reshape(shape),
+            feasible=e.feasible.reshape(shape),
+            violation=e.violation.reshape(shape),
+        )
+    # the general (complex-step safe) forms
+    W = horizon_waypoints(delta, state, config) if config.horizon > 1 else None
+    X = next_positions(delta, state, config) if W is None else W[..., 0, :, :]
+    points = X if np.iscomplexobj(X) else X[..., 0] + 1j * X[..., 1]
+    m, scale = _active_margins(points, ctx, general=points is X)
+    margin_ok, positive, violation = _margin_status(m, scale, shape)
     if lazy and delta.ndim == 2 and not margin_ok.all():
         idx = np.flatnonzero(margin_ok)
         log_f = np.full(shape, np.inf)
         if len(idx):
-            W_idx = None if W is None else (W[0][idx], W[1]) if isinstance(W, tuple) else W[idx]
-            log_f[idx] = np.real(_log_f(X[idx], W_idx, state, config))
+            log_f[idx] = np.real(_log_f(X[idx], None if W is None else W[idx], state, config))
     else:
         log_f = _log_f(X, W, state, config)
-    feasible = margin_ok & np.isfinite(np.real(log_f))
+    return _finish(points, log_f, m, positive, margin_ok, violation, config)
+
+
+def _evaluate_index(index: np.ndarray, bank: _Bank, ctx: _Context, *, lazy: bool = False):
+    """:func:`_evaluate` of the candidates ``index (N, M)`` into ``bank`` (candidate c takes column
+    ``index[c, i]`` for UAV i). Returns ``(delta (N, M), _Evaluation)``."""
+    M, K = bank.levels.shape
+    flat = index.T + _column_offsets(M, K)  # (M, N) into the flattened (M K) columns
+    delta = np.take(bank.levels, flat).T
+    points = np.take(bank.points, flat).T
+    shape = delta.shape[:-1]
+    m, scale = _active_margins(points, ctx, ranges=[np.take(g, flat).T for g in bank.ranges])
+    margin_ok, positive, violation = _margin_status(m, scale, shape)
+    units = bank.units.reshape(len(bank.units), M * K, -1)
+    if lazy and not margin_ok.all():
+        idx = np.flatnonzero(margin_ok)
+        log_f = np.full(shape, np.inf)
+        if len(idx):
+            log_f[idx] = _log_f_units(np.take(units, flat[:, idx], axis=1), ctx)
+    else:
+        log_f = _log_f_units(np.take(units, flat, axis=1), ctx)
+    return delta, _finish(points, log_f, m, positive, margin_ok, violation, ctx.config)
+
+
+@lru_cache(maxsize=64)
+def _column_offsets(M: int, K: int) -> np.ndarray:
+    offsets = K * np.arange(M)[:, None]
+    offsets.flags.writeable = False
+    return offsets
+
+
+def _margin_status(m, scale, shape):
+    """(every margin > 0, each margin > 0 or None when all are, normalised violation) of the active margins ``m``."""
+    if m is None:
+        return np.ones(shape, dtype=bool), None, np.zeros(shape)
+    mr = np.real(m) if np.iscomplexobj(m) else m
+    positive = mr > 0
+    margin_ok = positive.all(axis=-1)
+    if margin_ok.all():
+        return margin_ok, None, np.zeros(shape)
+    return margin_ok, positive, (np.maximum(0.0, -mr) / scale).sum(axis=-1)
+
+
+def _finish(points, log_f, m, positive, margin_ok, violation, config) -> _Evaluation:
+    feasible = margin_ok & np.isfinite(np.real(log_f) if np.iscomplexobj(log_f) else log_f)
     G = log_f
     if m is not None and config.gamma != 0.0:
-        G = log_f - config.gamma * np.log(np.where(positive, m, 1.0)).sum(axis=-1)
-    return _Evaluation(X=X, log_f=log_f, G=G, feasible=feasible, violation=violation)
+        G = log_f - config.gamma * np.log(m if positive is None else np.where(positive, m, 1.0)).sum(axis=-1)
+    return _Evaluation(points=points, log_f=log_f, G=G, feasible=feasible, violation=violation)
+
+
+def _log_f_units(units: np.ndarray, ctx: _Context) -> np.ndarray:
+    """``ln f`` (N,) from gathered :attr:`_Bank.units` ``(3 or 4, M, N, n)``."""
+    J11, J12, J22 = _fim_units(units[0], units[1], units[2], units[3] if len(units) == 4 else None)
+    return _log_f_from_fim(J11, J12, J22, ctx.state, ctx.config)
 
 
 def _log_f(X, W, state, config):
     if W is None:
         return log_objective(X, state, config)
-    if isinstance(W, tuple):  # waypoints relative to the estimate, and the origin as the emitter
-        return _information_log_objective(W[0], W[1], state, config)
     return horizon_log_objective(W, state, config)
 
 
-def _viability(delta, X, ctx: _Context, *, both: bool):
-    """Viability margin of the next waypoints (and, with ``both``, of its UAV-UAV family alone)."""
+def _viability(delta, P, ctx: _Context, *, both: bool):
+    """Viability margin of the next waypoints ``P`` (:attr:`_Evaluation.points`; and, with ``both``, of its
+    UAV-UAV family alone)."""
     heading = ctx.state.headings + delta
     est, cfg = ctx.state.estimate, ctx.config
-    return viability_margin(X, heading, est, cfg, buffer=ctx.buffer_max, per_family=both, exact=False)
+    if P.ndim == np.ndim(delta):  # x + i y: real heading changes
+        return _viability_z(P, heading, est, cfg, buffer=ctx.buffer_max, per_family=both)
+    return viability_margin(P, heading, est, cfg, buffer=ctx.buffer_max, per_family=both, exact=False)
 
 
 def _viability_violation(v: np.ndarray, v_pair: np.ndarray, config: PlannerConfig) -> np.ndarray:
@@ -350,25 +510,32 @@ def _viability_violation(v: np.ndarray, v_pair: np.ndarray, config: PlannerConfi
     return np.maximum(0.0, -v) / config.R_l + np.maximum(0.0, -v_pair) / (config.c_l / 1e3)
 
 
-def _active_margins(X: np.ndarray, ctx: _Context) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The active margins g1..g4 (robust range margins) side by side on the last axis, and each column's scale."""
+def _active_margins(P: np.ndarray, ctx: _Context, *, general: bool = False, ranges=None):
+    """The active margins g1..g4 (robust range margins) side by side on the last axis, and each column's scale.
+
+    ``P``: next waypoints as complex ``x + i y (..., M)``, or with ``general=True`` as ``(..., M, 2)``
+    (complex-step inputs). ``ranges``: the range margins of ``P`` when already known (:class:`_Bank`)."""
     config = ctx.config
     if not config.constraints:
         return None, None
-    est = ctx.state.estimate
-    if np.iscomplexobj(X):
-        g = margins(X, est, config)
+    M = P.shape[-2] if general else P.shape[-1]
+    if general:
+        g = margins(P, ctx.state.estimate, config)
+        if ctx.buffer.any():
+            g = {**g, "range_high": g["range_high"] - ctx.buffer, "range_low": g["range_low"] - ctx.buffer}
+        parts = [g[name] for name in config.constraints]
     else:  # the same margins in complex arithmetic (fewer array operations)
-        Z = X[..., 0] + 1j * X[..., 1]
-        dist = np.abs(Z - complex(est[0], est[1]))
-        i, j = _pairs(X.shape[-2])
-        sep = np.abs(Z[..., i] - Z[..., j])
-        g = {"range_high": config.R_h - dist, "range_low": dist - config.R_l, "comm": config.c_h - sep}
-        g["collision"] = sep - config.c_l
-    if ctx.buffer.any():
-        g = {**g, "range_high": g["range_high"] - ctx.buffer, "range_low": g["range_low"] - ctx.buffer}
-    parts = [g[name] for name in config.constraints]
-    return np.concatenate(parts, axis=-1), _scales(config, X.shape[-2])
+        parts = list(_range_margins(P.T, ctx)) if ranges is None else list(ranges)
+        if ranges is None:
+            parts = [p.T for p in parts]
+        if "comm" in config.constraints or "collision" in config.constraints:
+            i, j = _pairs(M)
+            sep = np.abs(P[..., i] - P[..., j])
+            if "comm" in config.constraints:
+                parts.append(config.c_h - sep)
+            if "collision" in config.constraints:
+                parts.append(sep - config.c_l)
+    return np.concatenate(parts, axis=-1), _scales(config, M)
 
 
 @lru_cache(maxsize=64)
@@ -422,5 +589,5 @@ def _total_violation(cand, e: _Evaluation, ctx: _Context) -> np.ndarray:
     """Margins' plus the viability walls' normalised violation of evaluated candidates."""
     if not (ctx.config.viability and ctx.config.constraints):
         return e.violation
-    v, v_pair = _viability_chunked(cand, e.X, ctx, both=True)
+    v, v_pair = _viability_chunked(cand, e.points, ctx, both=True)
     return e.violation + _viability_violation(v, v_pair, ctx.config)

@@ -180,70 +180,118 @@ def viability_margin(
     return joint
 
 
+@lru_cache(maxsize=16)
+def _escape_coefficients(step_length: float, rho: float, u_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """(side * u_max, (L/2) + i side rho cos(u_max/2)) for the two sides of :func:`_escape_circles`."""
+    side_u = _SIDE * u_max
+    coef = 0.5 * step_length + 1j * rho * np.cos(0.5 * u_max) * _SIDE
+    for a in (side_u, coef):
+        a.flags.writeable = False
+    return side_u, coef
+
+
 def _viability_fast(X, heading, estimate, config, families, buffer, per_family):
-    """:func:`viability_margin` for real inputs, in complex arithmetic (a point ``x + i y``).
+    """:func:`viability_margin` for real inputs (see :func:`_viability_z`)."""
+    return _viability_z(X[..., 0] + 1j * X[..., 1], heading, estimate, config, families, buffer, per_family)
+
+
+@lru_cache(maxsize=16)
+def _assignment_index_first(M: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gather indices of :func:`_viability_z` (constraint axis first): the range part ``(M, 2^M)`` into
+    ``(M, 2 sides)`` flattened, and the pair part ``(P, 2^M)`` into ``(P, 4)`` flattened, whose four
+    columns are both turning left, both right, i left and j right, i right and j left."""
+    A = _assignments(M)
+    i, j = _pairs(M)
+    rng_idx = (np.arange(M) * 2 + A).T
+    si, sj = A[:, i], A[:, j]
+    combo = np.where(si == sj, si, 2 + si)
+    pair_idx = (np.arange(len(i)) * 4 + combo).T
+    for a in (rng_idx, pair_idx):
+        a.flags.writeable = False
+    return rng_idx, pair_idx
+
+
+def _viability_z(Z, heading, estimate, config, families=("range", "pair"), buffer=0.0, per_family=False):
+    """:func:`viability_margin` for real inputs, waypoints given as complex ``Z = x + i y (..., M)``.
 
     A limit that no escape circle can reach is skipped (every future waypoint lies within
     2 rho of the current one): its term is +inf, which leaves the margin's sign, and its
-    value wherever it is <= 0, unchanged. Same results as the general form otherwise."""
+    value wherever it is <= 0, unchanged. Same results as the general form otherwise. The
+    arithmetic runs with the UAV (pair) axis first and the candidates last, so that the
+    minima over UAVs and pairs reduce the first axis, and each side combination of a pair is
+    computed with its own formula only (both sides alike, or opposite)."""
     rho = config.turn_radius
-    M = X.shape[-2]
-    batch = X.shape[:-2]
+    M = Z.shape[-1]
+    batch = Z.shape[:-1]
     active = config.constraints
-    rng_idx, pair_idx, i, j = _assignment_index(M)
     reach = 2.0 * rho * (1.0 + 1e-9) + 1e-6
-    Z = X[..., 0] + 1j * X[..., 1]  # (..., M)
     ez = complex(estimate[0], estimate[1])
-    h = heading[..., None] + _SIDE * config.u_max  # (..., M, 2)
-    e_h = np.exp(1j * h)
-    # centre = p + (L/2) e(h) + side * rho cos(u/2) * i e(h)
-    C = Z[..., None] + (0.5 * config.step_length + 1j * rho * np.cos(0.5 * config.u_max) * _SIDE) * e_h
-    parts = []
+    Zt = Z.reshape(-1, M).T  # (M, N)
+    i, j = _pairs(M)
+    low = high = coll = comm = False
     if "range" in families and ("range_low" in active or "range_high" in active):
-        d = np.abs(Z - ez)
-        low = "range_low" in active and bool((d - reach <= config.R_l + buffer).any())
-        high = "range_high" in active and bool((d + reach >= config.R_h - buffer).any())
-        m = None
-        if low or high:
-            dc = np.abs(C - ez)  # (..., M, 2)
-            if low:
-                m = dc - (rho + config.R_l + buffer)
-            if high:
-                hi = (config.R_h - buffer - rho) - dc
-                m = hi if m is None else np.minimum(m, hi)
-            parts.append(m.reshape(batch + (2 * M,))[..., rng_idx].min(axis=-1))
-    pair_part = None
+        d = np.abs(Zt - ez)
+        low = "range_low" in active and float(d.min()) - reach <= config.R_l + buffer
+        high = "range_high" in active and float(d.max()) + reach >= config.R_h - buffer
     if "pair" in families and ("comm" in active or "collision" in active) and M > 1:
-        sep = np.abs(Z[..., i] - Z[..., j])
-        coll = "collision" in active and bool((sep - 2.0 * reach <= config.c_l).any())
-        comm = "comm" in active and bool((sep + 2.0 * reach >= config.c_h).any())
-        if coll or comm:
-            E = (Z[..., None] - C) / rho  # unit phase (..., M, 2)
-            D = C[..., i, :, None] - C[..., j, None, :]  # (..., P, 2, 2)
-            Ei, Ej = E[..., i, :, None], E[..., j, None, :]
-            dlen = np.abs(D)
-            dphase = np.abs(Ei - Ej)
-            s_sum = Ei + Ej
-            s_len = np.abs(s_sum)
-            # opposite turns: e_i(t) - e_j(t) = 2 sin(.) n, n = i (e_i + e_j) / |e_i + e_j| (e_i if antipodal)
-            antipodal = s_len < 1e-9
-            n = np.where(antipodal, np.broadcast_to(Ei, s_sum.shape), 1j * s_sum / np.where(antipodal, 1.0, s_len))
-            m = None
-            if coll:
-                along = np.clip(-(D.real * n.real + D.imag * n.imag), -2 * rho, 2 * rho)
-                lo = np.where(_SAME, np.abs(dlen - rho * dphase), np.abs(D + along * n))
-                m = lo - config.c_l
-            if comm:
-                hi = np.where(_SAME, dlen + rho * dphase, np.maximum(np.abs(D + 2 * rho * n), np.abs(D - 2 * rho * n)))
-                m = (config.c_h - hi) if m is None else np.minimum(m, config.c_h - hi)
-            pair_part = m.reshape(batch + (4 * len(i),))[..., pair_idx].min(axis=-1)
-            parts.append(pair_part)
-    if not parts:
+        sep = np.abs(Zt[i] - Zt[j])
+        coll = "collision" in active and float(sep.min()) - 2.0 * reach <= config.c_l
+        comm = "comm" in active and float(sep.max()) + 2.0 * reach >= config.c_h
+    if not (low or high or coll or comm):
         joint = np.full(batch, np.inf)
-    else:
-        joint = (parts[0] if len(parts) == 1 else np.minimum(parts[0], parts[1])).max(axis=-1)
+        return (joint, joint) if per_family else joint
+    rng_idx, pair_idx = _assignment_index_first(M)
+    side_u, coef = _escape_coefficients(config.step_length, rho, config.u_max)
+    ht = np.broadcast_to(heading, Z.shape).reshape(-1, M).T  # (M, N)
+    e_h = np.exp(1j * (ht[:, None, :] + side_u[:, None]))  # (M, 2, N)
+    C = Zt[:, None, :] + coef[:, None] * e_h  # centre = p + (L/2) e(h) + side * rho cos(u/2) * i e(h)
+    parts = []
+    if low or high:
+        dc = np.abs(C - ez)  # (M, 2, N)
+        m = None
+        if low:
+            m = dc - (rho + config.R_l + buffer)
+        if high:
+            hi = (config.R_h - buffer - rho) - dc
+            m = hi if m is None else np.minimum(m, hi)
+        parts.append(np.take(m.reshape(2 * M, -1), rng_idx, axis=0).min(axis=0))  # (2^M, N)
+    pair_part = None
+    if coll or comm:
+        E = (Zt[:, None, :] - C) / rho  # unit phase (M, 2, N)
+        Ci, Cj, Ei, Ej = C[i], C[j], E[i], E[j]  # (P, 2, N)
+        Cjo, Ejo = Cj[:, ::-1], Ej[:, ::-1]  # j on the other side
+        # both turning the same way: separations within [|D - rho |e_i - e_j||, D + rho |e_i - e_j|]
+        D = Ci - Cj
+        dlen = np.abs(D)
+        dphase = np.abs(Ei - Ej)
+        # opposite ways: the offset moves on D + s n, |s| <= 2 rho, n = i (e_i + e_j) / |e_i + e_j| (e_i if antipodal)
+        Do = Ci - Cjo
+        s_sum = Ei + Ejo
+        s_len = np.abs(s_sum)
+        if float(s_len.min()) < 1e-9:
+            antipodal = s_len < 1e-9
+            n = np.where(antipodal, Ei, 1j * s_sum / np.where(antipodal, 1.0, s_len))
+        else:
+            n = 1j * s_sum / s_len
+        m_same = m_opp = None
+        if coll:
+            along = (Do * n.conj()).real
+            np.negative(along, out=along)
+            np.maximum(along, -2 * rho, out=along)
+            np.minimum(along, 2 * rho, out=along)
+            m_same = np.abs(dlen - rho * dphase) - config.c_l
+            m_opp = np.abs(Do + along * n) - config.c_l
+        if comm:
+            hi_same = config.c_h - (dlen + rho * dphase)
+            hi_opp = config.c_h - np.maximum(np.abs(Do + 2 * rho * n), np.abs(Do - 2 * rho * n))
+            m_same = hi_same if m_same is None else np.minimum(m_same, hi_same)
+            m_opp = hi_opp if m_opp is None else np.minimum(m_opp, hi_opp)
+        m = np.concatenate([m_same, m_opp], axis=1)  # (P, 4, N)
+        pair_part = np.take(m.reshape(4 * len(i), -1), pair_idx, axis=0).min(axis=0)  # (2^M, N)
+        parts.append(pair_part)
+    joint = (parts[0] if len(parts) == 1 else np.minimum(parts[0], parts[1])).max(axis=0).reshape(batch)
     if per_family:
-        return joint, (pair_part.max(axis=-1) if pair_part is not None else np.full(batch, np.inf))
+        return joint, (pair_part.max(axis=0).reshape(batch) if pair_part is not None else np.full(batch, np.inf))
     return joint
 
 
