@@ -97,6 +97,23 @@ def _coordinate_lines(delta: np.ndarray, levels: np.ndarray, extra: np.ndarray |
     return lines
 
 
+@lru_cache(maxsize=64)
+def _search_columns(M: int, span: float, grid_levels: int, refine_levels: int):
+    """The grid ``(n, M)`` and the heading changes of the grid and the refinement lattice UAV by UAV:
+    ``levels (M, K)`` (the grid's values, or with a Sobol subset every candidate's, then the lattice's),
+    the grid's rows of column indices into it ``(n, M)``, and the lattice's values ``(refine_levels,)``."""
+    unit, index = _unit_grid(M, grid_levels)
+    grid = span * unit
+    columns = span * np.linspace(-1.0, 1.0, grid_levels) if index is not None else grid.T
+    lattice = np.linspace(-span, span, refine_levels) if refine_levels > 0 else np.zeros(0)
+    levels = np.concatenate([np.broadcast_to(columns, (M, columns.shape[-1])), np.tile(lattice, (M, 1))], axis=1)
+    if index is None:
+        index = np.broadcast_to(np.arange(len(grid))[:, None], grid.shape)
+    for a in (grid, levels, lattice):
+        a.flags.writeable = False
+    return grid, levels, index, lattice
+
+
 class BarrierPlanner:
     """Eq (51)-(59): minimise ``ln f + gamma B`` over the M headings of the next step."""
 
@@ -186,6 +203,7 @@ class BarrierPlanner:
         local = (2.0 * span / (cfg.refine_levels - 1)) * np.array([-0.5, -0.25, 0.25, 0.5])
         rows = np.arange(M)
         delta = bank.levels[rows, cur]
+        lattice_cols = np.tile(lattice, (M, 1))
         n_new = 0
         comb = None
         skip_to_local = False
@@ -193,11 +211,11 @@ class BarrierPlanner:
             if skip_to_local and sweep < cfg.refine_sweeps:
                 continue
             if sweep < cfg.refine_sweeps:
-                cols = np.broadcast_to(lattice, (M, lattice.size))
+                cols = lattice_cols
             else:
                 K0 = bank.levels.shape[1]
-                bank = _bank_extend(bank, np.clip(delta[:, None] + local, -span, span), ctx)
-                cols = np.broadcast_to(np.arange(K0, K0 + local.size), (M, local.size))
+                bank = _bank_extend(bank, np.minimum(np.maximum(delta[:, None] + local, -span), span), ctx)
+                cols = np.tile(np.arange(K0, K0 + local.size), (M, 1))
             K = cols.shape[1]
             index = _coordinate_lines(cur, cols, extra=comb)
             lines, e = _evaluate_index(index, bank, ctx)
@@ -232,14 +250,9 @@ class BarrierPlanner:
         cfg = self.config
         M = state.positions.shape[0]
         span = cfg.u_max if cfg.turn_handling == "bounds" else np.pi
-        unit, index = _unit_grid(M, cfg.grid_levels)
-        cand = span * unit
+        cand, levels, grid_index, lattice = _search_columns(M, float(span), cfg.grid_levels, cfg.refine_levels)
         ctx = _context(state, cfg)
-        # the grid's and the refinement lattice's heading changes, UAV by UAV (the grid by index when it is full)
-        columns = [span * np.linspace(-1.0, 1.0, cfg.grid_levels)] if index is not None else [cand.T]
-        lattice = np.linspace(-span, span, cfg.refine_levels) if cfg.refine_levels > 0 else np.zeros(0)
-        bank = _bank(np.concatenate([np.broadcast_to(c, (M, c.shape[-1])) for c in (*columns, lattice)], axis=1), ctx)
-        grid_index = index if index is not None else np.broadcast_to(np.arange(len(cand))[:, None], cand.shape)
+        bank = _bank(levels, ctx)
         e = _evaluate_index(grid_index, bank, ctx)[1]
         recovered = False
         G = np.where(e.feasible, e.G, np.inf)
@@ -260,13 +273,12 @@ class BarrierPlanner:
             G, best = e.G, 0
         delta, g_best, log_f = cand[best], float(G[best]), float(np.real(e.log_f[best]))
         if cfg.refine_levels > 0:
-            K0 = bank.levels.shape[1] - lattice.size
+            lat_cols = np.arange(levels.shape[1] - lattice.size, levels.shape[1])
             if recovered:  # the recovery's point: a bank of its own
-                bank = _bank(np.concatenate([delta[:, None], np.broadcast_to(lattice, (M, lattice.size))], axis=1), ctx)
-                cur, K0 = np.zeros(M, dtype=int), 1
+                bank = _bank(np.concatenate([delta[:, None], levels[:, lat_cols]], axis=1), ctx)
+                cur, lat_cols = np.zeros(M, dtype=int), lat_cols - lat_cols[0] + 1
             else:
                 cur = grid_index[best]
-            lat_cols = np.arange(K0, K0 + lattice.size)
             delta, g_best, log_f, n = self._refine(cur, bank, lat_cols, g_best, log_f, ctx, span, corotation)
             n_evals += n
         status = PlanStatus.OK
