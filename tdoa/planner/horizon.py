@@ -159,8 +159,12 @@ def _horizon_relative(levels: np.ndarray, state: PlanningState, config: PlannerC
             b = p0.real * w.real + p0.imag * w.imag  # ray p0 + t w meets |p| = R: t^2 + 2 b t + |p0|^2 - R^2 = 0
             disc = b * b - (np.abs(p0) ** 2 - R * R)
             hits = (disc > 0) & (b < 0)
+            if not hits.any():  # no line meets the circle: the straight lines are the horizon
+                return z
             t_in = -b - np.sqrt(np.where(hits, disc, 1.0))  # distance to the circle
             s_in = np.where(hits, np.maximum(t_in / speed, 1.0), np.inf)  # step of entry; step 1 is flown as it is
+            if not float(s_in.min()) < steps[-1]:  # no line enters it within the horizon
+                return z
             on = steps > s_in[..., None]
             on[..., 0] = False
             if on.any():
