@@ -79,9 +79,12 @@ def test_straight_line_step(benchmark, states):
 
 
 def test_closed_loop_step(benchmark):
-    """One closed-loop step (TDOA draw, SDP fix, EKF, planner), as the per-step mean of a full 150-step episode."""
+    """One closed-loop step (TDOA draw, SDP + ML fix, EKF, planner), as the per-step mean of a full 150-step
+    episode. One warm-up episode first: it builds the SDP model and its solver, once per process."""
     sc = paper_scenario()
-    ep = benchmark.pedantic(run_episode, args=(sc, "planned"), kwargs={"rng": np.random.default_rng(1)}, rounds=3)
+    ep = benchmark.pedantic(
+        run_episode, args=(sc, "planned"), kwargs={"rng": np.random.default_rng(1)}, rounds=5, warmup_rounds=1
+    )
     per_step = benchmark.stats.stats.median / sc.n_steps
     benchmark.extra_info["per_step_s_median"] = per_step
     benchmark.extra_info["estimate_s_median"] = float(np.median(ep.t_estimate))
