@@ -30,6 +30,12 @@ Each step (paper §4, Steps 1-5):
    +/- 180 deg) and clipped afterwards, the paper's Step 4. Skipped when the point
    already satisfies the first-order (KKT) conditions of the box.
 4. The better of the searched point and the refined point is returned.
+
+Speed: a UAV's horizon depends on its own heading change only, so the grid and the coordinate
+lines, which reuse a few values per UAV, are scored from one table of (UAV, heading change)
+horizons (:class:`~tdoa.planner.objective._Bank`: the grid's and the lattice's values at the
+start, the local sweep's appended), candidates being rows of column indices into it; same
+values as scoring every candidate on its own (tested).
 """
 
 from __future__ import annotations

@@ -341,12 +341,7 @@ def _bank(levels: np.ndarray, ctx: _Context) -> _Bank:
     """The :class:`_Bank` of heading changes ``levels (M, K)`` (real; horizon > 1)."""
     state, config = ctx.state, ctx.config
     Zt = _horizon_relative(levels, state, config)  # (M, K, n) relative to the emitter at each sampled step
-    dx = np.ascontiguousarray(Zt.real)
-    dy = np.ascontiguousarray(Zt.imag)
-    r = dx * dx
-    r += dy * dy
-    np.sqrt(r, out=r)
-    ux, uy, w, c = _unit_arrays(dx, dy, r, state.noise, config.variance_term)
+    ux, uy, w, c = _horizon_units(Zt, ctx)
     units = np.stack([ux, uy, w] if c is None else [ux, uy, w, c])
     origin = complex(state.estimate[0], state.estimate[1])
     if state.velocity is not None:
@@ -405,11 +400,10 @@ def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False, table=Non
     if not np.iscomplexobj(delta):  # real heading changes: the per-UAV table, complex arithmetic
         M = delta.shape[-1]
         flat = delta.reshape(-1, M)
-        if table is None:
-            levels, index = flat.T, np.broadcast_to(np.arange(len(flat))[:, None], flat.shape)
+        if table is None:  # every candidate its own column: no table to gather from
+            e = _evaluate_direct(flat, ctx, lazy=lazy and delta.ndim == 2)
         else:
-            levels, index = table
-        e = _evaluate_index(index, _bank(levels, ctx), ctx, lazy=lazy and delta.ndim == 2)[1]
+            e = _evaluate_index(table[1], _bank(table[0], ctx), ctx, lazy=lazy and delta.ndim == 2)[1]
         if shape == e.G.shape:
             return e
         return _Evaluation(
@@ -454,6 +448,43 @@ def _evaluate_index(index: np.ndarray, bank: _Bank, ctx: _Context, *, lazy: bool
     else:
         log_f = _log_f_units(np.take(units, flat, axis=1), ctx)
     return delta, _finish(points, log_f, m, positive, margin_ok, violation, ctx.config)
+
+
+def _evaluate_direct(delta: np.ndarray, ctx: _Context, *, lazy: bool = False) -> _Evaluation:
+    """:func:`_evaluate` of real heading changes ``delta (N, M)``, each candidate its own horizon."""
+    state, config = ctx.state, ctx.config
+    Zh = _horizon_relative(delta.T, state, config)  # (M, N, n) relative to the emitter at each sampled step
+    origin = complex(state.estimate[0], state.estimate[1])
+    if state.velocity is not None:
+        origin += config.T * complex(state.velocity[0], state.velocity[1])
+    points = Zh[:, :, 0].T + origin
+    shape = delta.shape[:-1]
+    m, scale = _active_margins(points, ctx)
+    margin_ok, positive, violation = _margin_status(m, scale, shape)
+    if lazy and not margin_ok.all():
+        idx = np.flatnonzero(margin_ok)
+        log_f = np.full(shape, np.inf)
+        if len(idx):
+            log_f[idx] = _log_f_horizon(Zh[:, idx], ctx)
+    else:
+        log_f = _log_f_horizon(Zh, ctx)
+    return _finish(points, log_f, m, positive, margin_ok, violation, config)
+
+
+def _log_f_horizon(Zh: np.ndarray, ctx: _Context) -> np.ndarray:
+    """``ln f`` (N,) from horizon waypoints ``(M, N, n)`` relative to the emitter (x + i y)."""
+    J11, J12, J22 = _fim_units(*_horizon_units(Zh, ctx))
+    return _log_f_from_fim(J11, J12, J22, ctx.state, ctx.config)
+
+
+def _horizon_units(Zh: np.ndarray, ctx: _Context):
+    """(u_x, u_y, w, c or None) of :func:`~tdoa.fim._unit_arrays` at horizon waypoints relative to the emitter."""
+    dx = np.ascontiguousarray(Zh.real)
+    dy = np.ascontiguousarray(Zh.imag)
+    r = dx * dx
+    r += dy * dy
+    np.sqrt(r, out=r)
+    return _unit_arrays(dx, dy, r, ctx.state.noise, ctx.config.variance_term)
 
 
 @lru_cache(maxsize=64)
