@@ -180,28 +180,17 @@ def _fim_batched(
     if strict and not (r > 0.0).all():
         bad = np.argwhere(~(r > 0.0))[0]
         raise _coincident_error(tuple(int(i) for i in bad[1:]), int(bad[0]), float(r[tuple(bad)]))
-    J11, J12, J22 = _fim_soa(dx, dy, r, noise, variance_term)
+    J11, J12, J22 = _fim_units(*_unit_arrays(dx, dy, r, noise, variance_term))
     if J11.shape != batch:  # only when the geometry does not depend on every batch axis
         return (np.broadcast_to(J11, batch), np.broadcast_to(J12, batch), np.broadcast_to(J22, batch))
     return J11, J12, J22
 
 
-def _fim_soa(
-    dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(J11, J12, J22) from sensor-first arrays ``(M, ...)``: offsets ``dx, dy`` between emitter and
-    sensor (either sign: J is even in them) and ranges ``r``. ``dx`` and ``dy`` are overwritten.
-
-    The arithmetic of :func:`_fim_batched`, for callers that already hold the geometry in this
-    layout (the planner's horizon). Sensors on the emitter give non-finite entries.
-    """
-    ux, uy, w, c = _unit_arrays(dx, dy, r, noise, variance_term)
-    return _fim_units(ux, uy, w, c)
-
-
 def _unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool):
-    """Per-sensor ``(u_x, u_y, w = 1/sigma^2, c = d ln sigma^2/dr or None)`` arrays of :func:`_fim_soa`
-    (``dx``, ``dy`` overwritten by the unit vector)."""
+    """Per-sensor ``(u_x, u_y, w = 1/sigma^2, c = d ln sigma^2/dr or None)`` from sensor-first arrays
+    ``(M, ...)``: offsets ``dx, dy`` between emitter and sensor (either sign: J is even in them), which
+    are overwritten by the unit vector, and ranges ``r``. Split from :func:`_fim_units` so that the
+    planner can compute them once per horizon waypoint and reuse them across candidates."""
     ux = np.divide(dx, r, out=dx)
     uy = np.divide(dy, r, out=dy)
     w = noise.variance(r)

@@ -316,13 +316,6 @@ class _Evaluation:
         return np.stack([P.real, P.imag], axis=-1) if P.ndim == np.ndim(self.log_f) + 1 else P
 
 
-@lru_cache(maxsize=16)
-def _uav_rows(M: int) -> np.ndarray:
-    rows = np.arange(M)[:, None]
-    rows.flags.writeable = False
-    return rows
-
-
 @dataclass(frozen=True, eq=False)
 class _Bank:
     """Horizon data of a table of heading changes, UAV by UAV (internal; see :func:`_evaluate`).
@@ -338,7 +331,7 @@ class _Bank:
 
 
 def _bank(levels: np.ndarray, ctx: _Context) -> _Bank:
-    """The :class:`_Bank` of heading changes ``levels (M, K)`` (real; horizon > 1)."""
+    """The :class:`_Bank` of real heading changes ``levels (M, K)``."""
     state, config = ctx.state, ctx.config
     Zt = _horizon_relative(levels, state, config)  # (M, K, n) relative to the emitter at each sampled step
     ux, uy, w, c = _horizon_units(Zt, ctx)
@@ -377,13 +370,6 @@ def _bank_extend(bank: _Bank, levels: np.ndarray, ctx: _Context) -> _Bank:
         units=np.concatenate([bank.units, new.units], axis=2),
         ranges=tuple(np.concatenate([a, b], axis=1) for a, b in zip(bank.ranges, new.ranges, strict=True)),
     )
-
-
-@lru_cache(maxsize=16)
-def _uav_rows(M: int) -> np.ndarray:
-    rows = np.arange(M)[:, None]
-    rows.flags.writeable = False
-    return rows
 
 
 def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False, table=None) -> _Evaluation:
