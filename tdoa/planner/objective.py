@@ -405,13 +405,13 @@ def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False, table=Non
     points = X if np.iscomplexobj(X) else X[..., 0] + 1j * X[..., 1]
     m, scale = _active_margins(points, ctx, general=points is X)
     margin_ok, positive, violation = _margin_status(m, scale, shape)
-    if lazy and delta.ndim == 2 and not margin_ok.all():
-        idx = np.flatnonzero(margin_ok)
-        log_f = np.full(shape, np.inf)
-        if len(idx):
-            log_f[idx] = np.real(_log_f(X[idx], None if W is None else W[idx], state, config))
-    else:
-        log_f = _log_f(X, W, state, config)
+
+    def objective(idx):
+        if idx is None:
+            return _log_f(X, W, state, config)
+        return _log_f(X[idx], None if W is None else W[idx], state, config)
+
+    log_f = _lazy(objective, margin_ok, shape, lazy and delta.ndim == 2)
     return _finish(points, log_f, m, positive, margin_ok, violation, config)
 
 
@@ -426,13 +426,8 @@ def _evaluate_index(index: np.ndarray, bank: _Bank, ctx: _Context, *, lazy: bool
     m, scale = _active_margins(points, ctx, ranges=[np.take(g, flat).T for g in bank.ranges])
     margin_ok, positive, violation = _margin_status(m, scale, shape)
     units = bank.units.reshape(len(bank.units), M * K, -1)
-    if lazy and not margin_ok.all():
-        idx = np.flatnonzero(margin_ok)
-        log_f = np.full(shape, np.inf)
-        if len(idx):
-            log_f[idx] = _log_f_units(np.take(units, flat[:, idx], axis=1), ctx)
-    else:
-        log_f = _log_f_units(np.take(units, flat, axis=1), ctx)
+    log_f = _lazy(lambda idx: _log_f_units(np.take(units, flat if idx is None else flat[:, idx], axis=1), ctx),
+                  margin_ok, shape, lazy)  # fmt: skip
     return delta, _finish(points, log_f, m, positive, margin_ok, violation, ctx.config)
 
 
@@ -447,14 +442,20 @@ def _evaluate_direct(delta: np.ndarray, ctx: _Context, *, lazy: bool = False) ->
     shape = delta.shape[:-1]
     m, scale = _active_margins(points, ctx)
     margin_ok, positive, violation = _margin_status(m, scale, shape)
-    if lazy and not margin_ok.all():
-        idx = np.flatnonzero(margin_ok)
-        log_f = np.full(shape, np.inf)
-        if len(idx):
-            log_f[idx] = _log_f_horizon(Zh[:, idx], ctx)
-    else:
-        log_f = _log_f_horizon(Zh, ctx)
+    log_f = _lazy(lambda idx: _log_f_horizon(Zh if idx is None else Zh[:, idx], ctx), margin_ok, shape, lazy)
     return _finish(points, log_f, m, positive, margin_ok, violation, config)
+
+
+def _lazy(objective, margin_ok: np.ndarray, shape: tuple, lazy: bool) -> np.ndarray:
+    """``ln f`` of every candidate, ``objective(None)``; with ``lazy`` (and some margin violated) only
+    where every margin is positive, ``objective(idx)``, and +inf elsewhere."""
+    if not lazy or margin_ok.all():
+        return objective(None)
+    log_f = np.full(shape, np.inf)
+    idx = np.flatnonzero(margin_ok)
+    if len(idx):
+        log_f[idx] = np.real(objective(idx))
+    return log_f
 
 
 def _log_f_horizon(Zh: np.ndarray, ctx: _Context) -> np.ndarray:
