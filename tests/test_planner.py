@@ -193,10 +193,10 @@ def test_fast_horizon_path_matches_the_general_one(continuation, orbit, velocity
 @pytest.mark.parametrize(("cfg", "r0"), [(CFG, 1200.0), (PAPER, 1120.0)], ids=["default", "paper"])
 def test_candidates_scored_from_a_shared_table_match_one_by_one(cfg, r0):
     """The planner scores candidate sets that reuse a few values per UAV (grid, coordinate lines) from one
-    per-UAV table of horizons (objective._Bank): the same G, ln f, margins and feasibility as scoring every
+    per-UAV table of horizons (scoring._Bank): the same G, ln f, margins and feasibility as scoring every
     candidate on its own, and as the complex-step safe general form (to rounding)."""
     from tdoa.planner.barrier import _coordinate_lines
-    from tdoa.planner.objective import _bank, _bank_extend, _context, _evaluate, _evaluate_index
+    from tdoa.planner.scoring import _bank, _bank_extend, _context, _evaluate, _evaluate_index
 
     rng = np.random.default_rng(5)
     # UAV 0 r0 from the estimate, flying nearly at it: some of its heading changes cross R_l (+ buffer)

@@ -33,7 +33,7 @@ Each step (paper §4, Steps 1-5):
 
 Speed: a UAV's horizon depends on its own heading change only, so the grid and the coordinate
 lines, which reuse a few values per UAV, are scored from one table of (UAV, heading change)
-horizons (:class:`~tdoa.planner.objective._Bank`: the grid's and the lattice's values at the
+horizons (:class:`~tdoa.planner.scoring._Bank`: the grid's and the lattice's values at the
 start, the local sweep's appended), candidates being rows of column indices into it; same
 values as scoring every candidate on its own (tested).
 """
@@ -49,8 +49,9 @@ from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from .config import PlannerConfig
-from .objective import (
-    PlanningState,
+from .objective import PlanningState, barrier_objective
+from .policy import PlanResult, PlanStatus
+from .scoring import (
     _bank,
     _bank_extend,
     _best_viable,
@@ -59,9 +60,7 @@ from .objective import (
     _evaluate,
     _evaluate_index,
     _total_violation,
-    barrier_objective,
 )
-from .policy import PlanResult, PlanStatus
 
 __all__ = ["BarrierPlanner"]
 

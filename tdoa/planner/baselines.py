@@ -9,16 +9,15 @@ import numpy as np
 
 from ..dynamics import wrap_angle
 from .config import PlannerConfig
-from .objective import (
-    PlanningState,
+from .objective import PlanningState, barrier_objective
+from .policy import PlanResult, PlanStatus
+from .scoring import (
     _best_viable,
     _context,
     _corotation_mask,
     _evaluate,
     _total_violation,
-    barrier_objective,
 )
-from .policy import PlanResult, PlanStatus
 
 __all__ = ["StraightLinePolicy", "GridPlanner"]
 
