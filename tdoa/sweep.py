@@ -63,6 +63,7 @@ from .scenario import Scenario, scenario_to_dict
 from .sweep_config import (
     BASES,
     KEYS,
+    SCENARIO_KEYS,
     SweepConfigError,
     SweepSpec,
     _coerce,
@@ -76,6 +77,7 @@ from .sweep_config import (
 __all__ = [
     "BASES",
     "KEYS",
+    "SCENARIO_KEYS",
     "TIMING_COLUMNS",
     "SweepSpec",
     "SweepConfigError",

@@ -17,6 +17,7 @@ A sweep's TOML file (``studies/sweeps/example.toml``)::
     # M = 3
     # [fixed]                   # overrides for every point (not result columns)
     # planner.u_max_deg = 20.0  # every PlannerConfig field is a key: planner.horizon, planner.orbit, ...
+    # gate = 9.21               # and the closed loop's settings: estimator, sdp_reweight, gate, reinit_after, ...
 
 :func:`validate_sweep` checks everything before any work and reports every problem, one
 line each, naming the key, the value and the allowed range (:class:`SweepConfigError`).
@@ -45,6 +46,7 @@ __all__ = [
     "BASES",
     "KEYS",
     "POLICIES",
+    "SCENARIO_KEYS",
     "Key",
     "SweepSpec",
     "SweepConfigError",
@@ -181,7 +183,19 @@ KEYS: dict[str, Key] = {
     "noise.r0": Key(float, "m", 0, None, True, doc="noise knee r0 of eq (6)"),
     **_planner_keys(),
     "estimator": Key(str, choices=ESTIMATORS, doc="source of the per-step fix"),
+    # the closed loop's own settings (Scenario fields of the same names)
+    "sdp_reweight": Key(int, "", 0, None, doc="extra SDP solves with Sigma at the latest fix"),
+    "gate": Key(float, "", 0, None, True, doc="chi-square gate (2 dof) of a fix against the track (13.82: 99.9%)"),
+    "max_fix_range": Key(float, "m", 0, None, True, doc="a fix farther than this from the swarm centroid is not used"),
+    "reinit_after": Key(int, "", 1, None, doc="consecutive untaken usable fixes that restart the track"),
+    "init_std": Key(float, "m", 0, None, True, doc="std. dev. per axis of the track's initial covariance"),
+    "ambiguous_fixes": Key(str, choices=("track", "drop"), doc="use a two-root (M = 3) fix once a track exists"),
+    "emitter_accel_std": Key(float, "m/s^2", 0, None, doc="emitter's white-noise acceleration (0: the paper)"),
 }
+
+#: The keys that set a :class:`~tdoa.scenario.Scenario` field of the same name.
+SCENARIO_KEYS = ("estimator", "sdp_reweight", "gate", "max_fix_range", "reinit_after", "init_std",
+                 "ambiguous_fixes", "emitter_accel_std")  # fmt: skip
 
 _TOP = ("name", "study", "policies", "runs", "seed", "steps", "grid", "points", "fixed")
 
@@ -494,8 +508,7 @@ def point_scenario(spec: SweepSpec, overrides: Mapping[str, Any]) -> Scenario:
     planner = dataclasses.replace(sc.planner, **fields) if fields else sc.planner
     ekf = dataclasses.replace(sc.ekf, dt=planner.T) if "T" in fields else sc.ekf
     changes: dict[str, Any] = {"noise": noise, "planner": planner, "ekf": ekf}
-    if "estimator" in ov:
-        changes["estimator"] = ov["estimator"]
+    changes.update({k: ov[k] for k in SCENARIO_KEYS if k in ov})
     if spec.n_steps is not None:
         changes["n_steps"] = spec.n_steps
     if "start_distance" in ov:

@@ -22,6 +22,7 @@ from tdoa.planner import PlannerConfig
 from tdoa.scenario import paper_scenario, scenario_problems, validate_scenario
 from tdoa.sweep import (
     KEYS,
+    SCENARIO_KEYS,
     TIMING_COLUMNS,
     SweepConfigError,
     SweepSpec,
@@ -178,6 +179,11 @@ BAD = [
     ("orbit_zone-string", {}, '[fixed]\nplanner.orbit_zone = "wide"\n', [], ["orbit_zone = 'wide'", "not a number"]),
     ("viability-int", {}, G + "planner.viability = [1]\n", [], ["planner.viability = 1", "true or false"]),
     ("max_iter-negative", {}, "[[points]]\nplanner.max_iter = -3\n", [], ["points[0].planner.max_iter = -3", "0 <="]),
+    ("gate-zero", {}, G + "gate = [0.0, 9.0]\n", [], ["grid.gate = 0.0", "0 < gate"]),
+    ("reinit_after-zero", {}, "[fixed]\nreinit_after = 0\n", [], ["reinit_after = 0", "1 <= reinit_after"]),
+    ("sdp_reweight-float", {}, "[fixed]\nsdp_reweight = 1.5\n", [], ["sdp_reweight = 1.5", "not an integer"]),
+    ("ambiguous-unknown", {}, '[fixed]\nambiguous_fixes = "keep"\n', [], ["'keep'", "one of ['track', 'drop']"]),
+    ("accel-negative", {}, G + "emitter_accel_std = [-0.5]\n", [], ["-0.5", "0 <= emitter_accel_std"]),
     ("invalid-toml", {}, "[grid\nM = [3]\n", [], ["bad.toml", "not valid TOML"]),
     ("missing-config", None, "", [], ["no such file"]),
     ("scheduler-without-dask", {}, "", ["--scheduler", "tcp://127.0.0.1:8786"], ["--scheduler", "--executor dask"]),
@@ -260,6 +266,27 @@ def test_point_scenario_overrides():
     assert np.hypot(*sc.start_positions.mean(axis=0)) == pytest.approx(5000.0)
     base = point_scenario(spec, {"noise.snr0_db": 20.0})
     assert base.noise.sigma0 == pytest.approx(np.sqrt(1e5 / 100.0))  # a fixed, sigma0 = sqrt(a / SNR0)
+
+
+def test_scenario_keys_set_the_scenario_fields_of_the_same_name():
+    """gate, max_fix_range, reinit_after, init_std, sdp_reweight, ambiguous_fixes, emitter_accel_std and
+    estimator each land in the point's Scenario (and nothing else moves)."""
+    values = {
+        "estimator": "sdp",
+        "sdp_reweight": 2,
+        "gate": 9.21,
+        "max_fix_range": 12_000.0,
+        "reinit_after": 5,
+        "init_std": 2_500.0,
+        "ambiguous_fixes": "drop",
+        "emitter_accel_std": 0.3,
+    }
+    assert set(values) == set(SCENARIO_KEYS)
+    base = point_scenario(SweepSpec(), {})
+    for key, value in values.items():
+        sc = point_scenario(SweepSpec(), {key: value})
+        assert getattr(sc, key) == value and getattr(base, key) != value
+        assert dataclasses.replace(sc, **{key: getattr(base, key)}) == base
 
 
 def test_every_planner_config_field_is_a_sweep_key():
