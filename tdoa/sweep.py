@@ -4,8 +4,9 @@ A :class:`SweepSpec` (:mod:`tdoa.sweep_config`: the keys, TOML loading and valid
 a base scenario (:data:`BASES`), the policies, the Monte Carlo size and seed, and the
 parameter points: the cartesian product of ``grid`` (first key slowest), or the explicit
 ``points``, each merged over the ``fixed`` overrides. Keys are dotted (:data:`KEYS`: ``M``,
-``start_distance``, ``noise.sigma0``, and every PlannerConfig field as ``planner.<field>``), SI
-units, degrees only in ``planner.u_max_deg``. ``tdoa sweep CONFIG.toml`` is :func:`sweep_main`.
+``start_distance``, ``noise.sigma0``, the closed loop's settings :data:`SCENARIO_KEYS` such as
+``gate``, and every PlannerConfig field as ``planner.<field>``), SI units, degrees only in
+``planner.u_max_deg``. ``tdoa sweep CONFIG.toml`` is :func:`sweep_main`.
 
 **Tasks and seeds.** One episode = one (point, policy, run); run r of every point and
 policy uses child r of ``SeedSequence(seed).spawn(runs)``, so a point's rows are exactly

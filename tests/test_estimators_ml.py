@@ -122,3 +122,29 @@ def test_newton_switch_converges_where_pure_scoring_crawls():
         for method in ok:
             ok[method] += localize_ml(z, TABLE1_UAV_START, noise, x0=x0, method=method).ok
     assert ok["scoring"] >= 18 and ok["fisher"] <= 10, ok
+
+
+def test_validated_entry_point_equals_the_public_function():
+    """ml_fix (validated inputs, for the closed loop) returns exactly localize_ml's fix with its defaults, so the
+    two signatures' defaults (max_iter, xtol, method, min_aperture) cannot drift apart unnoticed; M = 3 (two roots),
+    4 and the far-field Table 1 start."""
+    from tdoa.estimators.ml import ml_fix
+    from tdoa.estimators.result import screen_geometry
+    from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
+
+    near = uaa(4, 3000.0) + 200.0
+    for s, e in (
+        (near[:3], np.array([400.0, -300.0])),
+        (near, np.array([400.0, -300.0])),
+        (TABLE1_UAV_START, TABLE1_EMITTER),
+    ):
+        for z in simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(31), size=4):
+            start = e + 150.0
+            a = localize_ml(z, s, NOISE, x0=start)
+            b = ml_fix(
+                z, np.asarray(s, dtype=float), NOISE, 0, start, screen_geometry(np.asarray(s, dtype=float), 1.0), 0.0
+            )
+            assert a.status is b.status and a.detail == b.detail and a.iterations == b.iterations
+            np.testing.assert_array_equal(a.position, b.position)
+            np.testing.assert_array_equal(a.candidates, b.candidates)
+            np.testing.assert_array_equal(a.covariance, b.covariance)
