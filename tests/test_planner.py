@@ -215,11 +215,12 @@ def test_candidates_scored_from_a_shared_table_match_one_by_one(cfg, r0):
     assert e.feasible.any() and not e.feasible.all()  # both kinds of candidates are compared
     np.testing.assert_array_equal(e.feasible, alone.feasible)
     np.testing.assert_array_equal(e.feasible, general.feasible)
-    for a, b in ((e.G, alone.G), (e.log_f, alone.log_f), (e.violation, alone.violation), (e.X, alone.X)):
+    for a, b in ((e.G, alone.G), (e.log_f, alone.log_f), (e.violation, alone.violation), (e.points, alone.points)):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-9)
     f = e.feasible
     np.testing.assert_allclose(e.G[f], np.real(general.G[f]), rtol=1e-10)
-    np.testing.assert_allclose(e.X, np.real(general.X), atol=1e-9)
+    X = np.real(general.points)  # the general path's waypoints (n, M, 2)
+    np.testing.assert_allclose(e.points, X[..., 0] + 1j * X[..., 1], atol=1e-9)
     np.testing.assert_allclose(e.violation, general.violation, rtol=1e-10, atol=1e-12)
 
 

@@ -65,16 +65,10 @@ class _Evaluation:
     feasible: np.ndarray  # (...) bool: finite objective, every active margin > 0
     violation: np.ndarray  # (...) normalised violation of the margins
 
-    @property
-    def X(self) -> np.ndarray:
-        """Next waypoints (..., M, 2) [m]."""
-        P = self.points
-        return np.stack([P.real, P.imag], axis=-1) if P.ndim == np.ndim(self.log_f) + 1 else P
-
 
 @dataclass(frozen=True, eq=False)
 class _Bank:
-    """Horizon data of a table of heading changes, UAV by UAV (internal; see :func:`_evaluate`).
+    """Horizon data of a table of heading changes, UAV by UAV (internal; see :func:`_evaluate_index`).
 
     A UAV's horizon depends on its own heading change only, so a candidate set that reuses a
     few values per UAV (a grid, coordinate lines) is scored from this table: candidates are
@@ -128,24 +122,19 @@ def _bank_extend(bank: _Bank, levels: np.ndarray, ctx: _Context) -> _Bank:
     )
 
 
-def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False, table=None) -> _Evaluation:
+def _evaluate(delta: np.ndarray, ctx: _Context, *, lazy: bool = False) -> _Evaluation:
     """Waypoints, objective, barrier, feasibility and margin violation of ``delta (n, M)`` or ``(M,)``.
 
     With ``lazy=True`` the objective is computed only where every margin is positive
     (elsewhere ``log_f = G = +inf``): the recovery search, where most candidates fail.
-    ``table = (levels (M, K), index (n, M))`` with ``delta[c, i] == levels[i, index[c, i]]``
-    tells the per-UAV values a candidate set reuses (a grid, coordinate lines): the
-    horizon is then computed once per UAV and value (:class:`_Bank`)."""
+    Candidate sets that reuse a few values per UAV are scored faster through a
+    :class:`_Bank` (:func:`_evaluate_index`)."""
     state, config = ctx.state, ctx.config
     delta = np.asarray(delta)
     shape = delta.shape[:-1]
-    if not np.iscomplexobj(delta):  # real heading changes: the per-UAV table, complex arithmetic
+    if not np.iscomplexobj(delta):  # real heading changes: each candidate its own horizon, complex arithmetic
         M = delta.shape[-1]
-        flat = delta.reshape(-1, M)
-        if table is None:  # every candidate its own column: no table to gather from
-            e = _evaluate_direct(flat, ctx, lazy=lazy and delta.ndim == 2)
-        else:
-            e = _evaluate_index(table[1], _bank(table[0], ctx), ctx, lazy=lazy and delta.ndim == 2)[1]
+        e = _evaluate_direct(delta.reshape(-1, M), ctx, lazy=lazy and delta.ndim == 2)
         if shape == e.G.shape:
             return e
         return _Evaluation(
