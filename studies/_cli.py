@@ -129,7 +129,7 @@ def recording_id(study: str, args: StudyArgs) -> str:
     return str(uuid.uuid5(uuid.NAMESPACE_URL, f"tdoa/{study}?runs={args.runs}&steps={args.steps}&seed={args.seed}"))
 
 
-def _wants_live(ns: argparse.Namespace) -> bool:
+def wants_live(ns: argparse.Namespace) -> bool:
     """Whether Rerun's script arguments ask for a viewer, a server, stdout or an extra file."""
     return bool(ns.stdout or ns.serve or ns.connect or ns.save is not None or not ns.headless)
 
@@ -260,7 +260,7 @@ def record(study: str, args: StudyArgs, blueprint, log: Callable[[rr.RecordingSt
     log(rec)
     close_file_recording(rec, rrd)
 
-    if _wants_live(args.rerun):
+    if wants_live(args.rerun):
         live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
         live.set_log_time_enabled(False)
         log(live)

@@ -54,7 +54,7 @@ from tdoa.rerun_log import close_file_recording, open_file_recording
 from tdoa.scenario import paper_scenario
 from tdoa.static_geometry import crlb_map, numeric_optimum, optimal_geometry, pixel_grid, trace_surface
 
-from ._cli import _wants_live, build_parser, parse_args
+from ._cli import build_parser, parse_args, wants_live
 from ._static_log import log_static_geometry, static_geometry_blueprint
 
 STUDY = "static_geometry"
@@ -299,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _log(rec, res, text)
     close_file_recording(rec, rrd)
 
-    if _wants_live(args.rerun):
+    if wants_live(args.rerun):
         live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
         live.set_log_time_enabled(False)
         _log(live, res, text)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._validate import as_positive
-from .fim import _as_sym2
+from .fim import as_sym2
 
 __all__ = [
     "eq46_residuals",
@@ -35,7 +35,8 @@ __all__ = [
 ]
 
 
-def _angles(theta: object) -> np.ndarray:
+def as_bearings(theta: object) -> np.ndarray:
+    """Validate bearings ``theta`` [rad] of shape ``(..., M)``, M >= 3, and return them as float64."""
     try:
         t = np.asarray(theta, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -47,14 +48,15 @@ def _angles(theta: object) -> np.ndarray:
     return t
 
 
-def _outer_sums(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def outer_sums(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(sum u u^T, (sum u)(sum u)^T), each (..., 2, 2)."""
     u = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
     su = u.sum(axis=-2)
     return np.swapaxes(u, -1, -2) @ u, su[..., :, None] * su[..., None, :]
 
 
-def _check_M(M: object) -> int:
+def check_M(M: object) -> int:
+    """Validate a swarm size: an integer M >= 3."""
     if isinstance(M, bool) or not isinstance(M, (int, np.integer)) or M < 3:
         raise ValueError(f"M must be an integer >= 3; got {M!r}")
     return int(M)
@@ -65,7 +67,7 @@ def equal_range_eta(M: int, r: float, beta: float, *, variance_term: bool = True
 
     J1 alone: ``eta1 = 1/(beta r^2)``, ``eta2 = 1/(M beta r^2)``.
     """
-    M = _check_M(M)
+    M = check_M(M)
     r = as_positive(r, "r", " m")
     beta = as_positive(beta, "beta")
     eta1 = 1.0 / beta
@@ -78,33 +80,33 @@ def equal_range_eta(M: int, r: float, beta: float, *, variance_term: bool = True
 
 def equal_range_j1(theta: object, r: float, beta: float) -> np.ndarray:
     """Corrected eq (27): J1 at equal ranges, shape (..., 2, 2) [1/m^2]."""
-    t = _angles(theta)
+    t = as_bearings(theta)
     r = as_positive(r, "r", " m")
     beta = as_positive(beta, "beta")
-    uu, ss = _outer_sums(t)
+    uu, ss = outer_sums(t)
     return (uu - ss / t.shape[-1]) / (beta * r**2)
 
 
 def equal_range_j2(theta: object, r: float) -> np.ndarray:
     """Corrected eq (28): J2 at equal ranges ``r > r0``, shape (..., 2, 2) [1/m^2]."""
-    t = _angles(theta)
+    t = as_bearings(theta)
     r = as_positive(r, "r", " m")
     M = t.shape[-1]
-    uu, ss = _outer_sums(t)
+    uu, ss = outer_sums(t)
     return (2.0 / r**2) * ((M - 2) / M * uu + ss / M**2)
 
 
 def equal_range_fim(theta: object, r: float, beta: float, *, variance_term: bool = True) -> np.ndarray:
     """Corrected eq (29): ``J = eta1 sum u u^T - eta2 (sum u)(sum u)^T``, shape (..., 2, 2)."""
-    t = _angles(theta)
+    t = as_bearings(theta)
     eta1, eta2 = equal_range_eta(t.shape[-1], r, beta, variance_term=variance_term)
-    uu, ss = _outer_sums(t)
+    uu, ss = outer_sums(t)
     return eta1 * uu - eta2 * ss
 
 
 def equal_range_trace_fim(theta: object, r: float, beta: float, *, variance_term: bool = True) -> np.ndarray:
     """Corrected eq (35): ``tr J = M eta1 - eta2 |sum u|^2``, shape (...)."""
-    t = _angles(theta)
+    t = as_bearings(theta)
     M = t.shape[-1]
     eta1, eta2 = equal_range_eta(M, r, beta, variance_term=variance_term)
     return M * eta1 - eta2 * (np.cos(t).sum(-1) ** 2 + np.sin(t).sum(-1) ** 2)
@@ -117,7 +119,7 @@ def equal_range_min_crlb_trace(M: int, r: float, beta: float, *, variance_term: 
     J1 alone); above it clustered bearings carry more information and the bound
     does not hold.
     """
-    M = _check_M(M)
+    M = check_M(M)
     eta1, eta2 = equal_range_eta(M, r, beta, variance_term=variance_term)
     if eta2 < 0.0:
         raise ValueError(
@@ -129,8 +131,8 @@ def equal_range_min_crlb_trace(M: int, r: float, beta: float, *, variance_term: 
 
 def posterior_trace_bound(P_prior: object, J: object) -> np.ndarray:
     """Eq (45): ``tr (P^-1 + J)^-1 >= 4 / tr(P^-1 + J)``; returns the right-hand side, shape (...)."""
-    P = _as_sym2(P_prior, "P_prior")
-    Jm = _as_sym2(J, "J")
+    P = as_sym2(P_prior, "P_prior")
+    Jm = as_sym2(J, "J")
     det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2
     if not (det > 0).all():
         raise ValueError("P_prior must be positive definite (det P > 0)")
@@ -144,8 +146,8 @@ def eq46_residuals(P_prior: object, J: object) -> tuple[np.ndarray, np.ndarray]:
     Equality holds iff ``P^-1 + J`` is a multiple of I, i.e. both
     ``J11 - J22 - (p11 - p22)/det P`` and ``J12 - p12/det P`` vanish.
     """
-    P = _as_sym2(P_prior, "P_prior")
-    Jm = _as_sym2(J, "J")
+    P = as_sym2(P_prior, "P_prior")
+    Jm = as_sym2(J, "J")
     det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2
     first = Jm[..., 0, 0] - Jm[..., 1, 1] - (P[..., 0, 0] - P[..., 1, 1]) / det
     second = Jm[..., 0, 1] - P[..., 0, 1] / det
@@ -165,10 +167,10 @@ def eq48_targets(P_prior: object, M: int, r: float, beta: float) -> tuple[float,
         for M >= 4; for M = 3 only ``c = s = 0`` (P a multiple of I), since
         ``sum u = 0`` forces an equilateral layout.
     """
-    P = _as_sym2(P_prior, "P_prior")
+    P = as_sym2(P_prior, "P_prior")
     if P.shape != (2, 2):
         raise ValueError(f"P_prior must be one 2x2 matrix; got shape {P.shape}")
-    M = _check_M(M)
+    M = check_M(M)
     eta1, _ = equal_range_eta(M, r, beta)
     det = P[0, 0] * P[1, 1] - P[0, 1] ** 2
     if not det > 0:

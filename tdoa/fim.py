@@ -53,7 +53,7 @@ def _coincident_error(geometry: tuple[int, ...], sensor: int, r: float) -> Value
     )
 
 
-def _unit_terms(
+def unit_terms(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[list[float], list[float], list[float], list[float], list[float] | None, int | None]:
     """Per-sensor ``(r_i, u_x, u_y, w_i = 1/sigma_i^2, c_i = d ln sigma^2/dr)`` at the emitter ``(ex, ey)``.
@@ -88,7 +88,7 @@ def _unit_terms(
     return r, ux, uy, w, (c if slope is not None else None), None
 
 
-def _weighted_mean(w: list[float], ux: list[float], uy: list[float], total: float) -> tuple[float, float]:
+def weighted_mean(w: list[float], ux: list[float], uy: list[float], total: float) -> tuple[float, float]:
     """``sum_i w_i u_i / total`` of the unit vectors."""
     mx = my = 0.0
     for wi, x, y in zip(w, ux, uy, strict=True):
@@ -97,28 +97,28 @@ def _weighted_mean(w: list[float], ux: list[float], uy: list[float], total: floa
     return mx / total, my / total
 
 
-def _fim_terms(
+def fim_terms(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[float, float, float, tuple[float, float, float] | None]:
     """(J1_11, J1_12, J1_22, J2 components or None) of one geometry, in scalar arithmetic.
 
     ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]``), ``(ex, ey)`` the emitter; the same
-    formulas as :func:`_fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
+    formulas as :func:`fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
     noise is constant. Raises ``ValueError`` for a sensor on the emitter.
     """
-    _, ux, uy, w, c, bad = _unit_terms(pts, ex, ey, noise, variance_term)
+    _, ux, uy, w, c, bad = unit_terms(pts, ex, ey, noise, variance_term)
     if bad is not None:
         raise _coincident_error((), bad, math.hypot(ex - pts[bad][0], ey - pts[bad][1]))
-    return _fim_sums(ux, uy, w, c)
+    return fim_sums(ux, uy, w, c)
 
 
-def _fim_sums(
+def fim_sums(
     ux: list[float], uy: list[float], w: list[float], c: list[float] | None
 ) -> tuple[float, float, float, tuple[float, float, float] | None]:
-    """The sums of :func:`_fim_terms` from unit vectors ``u_i``, weights ``w_i = 1/sigma_i^2`` and slopes
+    """The sums of :func:`fim_terms` from unit vectors ``u_i``, weights ``w_i = 1/sigma_i^2`` and slopes
     ``c_i = d ln sigma^2/dr (r_i)`` (None: no J2)."""
     total = math.fsum(w)
-    mx, my = _weighted_mean(w, ux, uy, total)
+    mx, my = weighted_mean(w, ux, uy, total)
     j11 = j12 = j22 = 0.0
     for wi, x, y in zip(w, ux, uy, strict=True):
         cx = x - mx
@@ -142,27 +142,27 @@ def _fim_sums(
     return j11, j12, j22, (0.5 * (a11 + bx * bx), 0.5 * (a12 + bx * by), 0.5 * (a22 + by * by))
 
 
-def _fim_pts(
+def fim_points(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[float, float, float]:
-    """(J11, J12, J22) = J1 + J2 of one geometry given as plain lists (see :func:`_fim_terms`)."""
-    j11, j12, j22, j2 = _fim_terms(pts, ex, ey, noise, variance_term)
+    """(J11, J12, J22) = J1 + J2 of one geometry given as plain lists (see :func:`fim_terms`)."""
+    j11, j12, j22, j2 = fim_terms(pts, ex, ey, noise, variance_term)
     if j2 is None:
         return j11, j12, j22
     return j11 + j2[0], j12 + j2[1], j22 + j2[2]
 
 
-def _fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool) -> tuple[float, float, float]:
+def fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool) -> tuple[float, float, float]:
     """(J11, J12, J22) of one geometry, ``s (M, 2)``, ``e (2,)``, in scalar arithmetic.
 
-    Same formulas as :func:`_fim_batched`; for a single geometry plain floats are
+    Same formulas as :func:`fim_batched`; for a single geometry plain floats are
     several times faster than numpy calls on length-M arrays.
     """
     ex, ey = e.tolist()
-    return _fim_pts(s.tolist(), ex, ey, noise, variance_term)
+    return fim_points(s.tolist(), ex, ey, noise, variance_term)
 
 
-def _fim_batched(
+def fim_batched(
     s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool, *, strict: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(J11, J12, J22), each of the broadcast batch shape, in structure-of-arrays layout.
@@ -180,16 +180,16 @@ def _fim_batched(
     if strict and not (r > 0.0).all():
         bad = np.argwhere(~(r > 0.0))[0]
         raise _coincident_error(tuple(int(i) for i in bad[1:]), int(bad[0]), float(r[tuple(bad)]))
-    J11, J12, J22 = _fim_units(*_unit_arrays(dx, dy, r, noise, variance_term))
+    J11, J12, J22 = fim_units(*unit_arrays(dx, dy, r, noise, variance_term))
     if J11.shape != batch:  # only when the geometry does not depend on every batch axis
         return (np.broadcast_to(J11, batch), np.broadcast_to(J12, batch), np.broadcast_to(J22, batch))
     return J11, J12, J22
 
 
-def _unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool):
+def unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool):
     """Per-sensor ``(u_x, u_y, w = 1/sigma^2, c = d ln sigma^2/dr or None)`` from sensor-first arrays
     ``(M, ...)``: offsets ``dx, dy`` between emitter and sensor (either sign: J is even in them), which
-    are overwritten by the unit vector, and ranges ``r``. Split from :func:`_fim_units` so that the
+    are overwritten by the unit vector, and ranges ``r``. Split from :func:`fim_units` so that the
     planner can compute them once per horizon waypoint and reuse them across candidates."""
     ux = np.divide(dx, r, out=dx)
     uy = np.divide(dy, r, out=dy)
@@ -199,8 +199,8 @@ def _unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseMode
     return ux, uy, w, c
 
 
-def _fim_units(ux: np.ndarray, uy: np.ndarray, w: np.ndarray, c: np.ndarray | None):
-    """(J11, J12, J22) from the sensor-first arrays of :func:`_unit_arrays` (``w`` is overwritten)."""
+def fim_units(ux: np.ndarray, uy: np.ndarray, w: np.ndarray, c: np.ndarray | None):
+    """(J11, J12, J22) from the sensor-first arrays of :func:`unit_arrays` (``w`` is overwritten)."""
     p = w / w.sum(axis=0)
     cx = ux - (p * ux).sum(axis=0)
     cy = uy - (p * uy).sum(axis=0)
@@ -229,8 +229,8 @@ def _fim_components(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (J11, J12, J22) of the broadcast batch shape. Inputs already validated."""
     if s.ndim == 2 and e.ndim == 1:
-        return _fim_one(s, e, noise, variance_term)  # type: ignore[return-value]
-    return _fim_batched(s, e, noise, variance_term)
+        return fim_one(s, e, noise, variance_term)  # type: ignore[return-value]
+    return fim_batched(s, e, noise, variance_term)
 
 
 def _pack(a11: np.ndarray, a12: np.ndarray, a22: np.ndarray) -> np.ndarray:
@@ -284,7 +284,7 @@ def _is_singular(J11, J12, J22):
     return ~(J11 * J22 - J12 * J12 > SINGULAR_RTOL * tr * tr)
 
 
-def _inverse_components(J11, J12, J22):
+def inverse_2x2(J11, J12, J22):
     """Inverse of symmetric 2x2 matrices given by components; +inf diagonal, 0 off it, where singular."""
     if type(J11) is float:
         tr = J11 + J22
@@ -311,7 +311,7 @@ def crlb(
     the bound is infinite, never NaN.
     """
     s, e = _validated(sensors, emitter, noise, ref)
-    return _pack(*_inverse_components(*_fim_components(s, e, noise, bool(variance_term))))
+    return _pack(*inverse_2x2(*_fim_components(s, e, noise, bool(variance_term))))
 
 
 def crlb_trace(
@@ -319,11 +319,11 @@ def crlb_trace(
 ) -> np.ndarray:
     """``tr J^-1`` [m^2], the mean-square-error bound, shape ``(...)``; ``+inf`` where J is singular."""
     s, e = _validated(sensors, emitter, noise, ref)
-    i11, _, i22 = _inverse_components(*_fim_components(s, e, noise, bool(variance_term)))
+    i11, _, i22 = inverse_2x2(*_fim_components(s, e, noise, bool(variance_term)))
     return np.asarray(i11 + i22)
 
 
-def _as_sym2(x: object, name: str) -> np.ndarray:
+def as_sym2(x: object, name: str) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -351,8 +351,8 @@ def posterior_covariance(P_prior: object, J: object) -> np.ndarray:
     J : array (..., 2, 2)
         Fisher information of the next measurement, symmetric positive semidefinite.
     """
-    P = _as_sym2(P_prior, "P_prior")
-    Jm = _as_sym2(J, "J")
+    P = as_sym2(P_prior, "P_prior")
+    Jm = as_sym2(J, "J")
     if not ((P[..., 0, 0] > 0) & (P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2 > 0)).all():
         raise ValueError("P_prior must be positive definite (p11 > 0 and det P > 0)")
     if not ((Jm[..., 0, 0] >= 0) & (Jm[..., 1, 1] >= 0)).all():

@@ -40,7 +40,7 @@ from .estimators import closed_form, ml, sdp
 from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
 from .estimators.result import Status, screen_geometry
 from .executors import ProcessExecutor
-from .fim import _fim_pts, _fim_terms, _inverse_components
+from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
 from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
 from .scenario import Scenario
@@ -115,7 +115,7 @@ def _gate(pred, fix_position: np.ndarray, pts: list[list[float]], scenario: Scen
     fx, fy = fix_position.tolist()
     ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
     try:
-        r11, r12, r22 = _inverse_components(*_fim_pts(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
+        r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
     except ValueError:  # a sensor on the point: no information there, R infinite
         return True
     if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
@@ -133,21 +133,21 @@ def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | N
     A sensor on the point gives an infinite bound and a NaN J (the model is singular there).
     """
     try:
-        j11, j12, j22, j2 = _fim_terms(pts, *x_true.tolist(), noise, True)
+        j11, j12, j22, j2 = fim_terms(pts, *x_true.tolist(), noise, True)
     except ValueError:
         crlb_true = crlb_j1 = math.inf
         J = (math.nan, math.nan, math.nan)
     else:
-        i11, _, i22 = _inverse_components(j11, j12, j22)
+        i11, _, i22 = inverse_2x2(j11, j12, j22)
         crlb_j1 = i11 + i22
         if j2 is not None:
             j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
-        i11, _, i22 = _inverse_components(j11, j12, j22)
+        i11, _, i22 = inverse_2x2(j11, j12, j22)
         crlb_true, J = i11 + i22, (j11, j12, j22)
     crlb_est = math.nan
     if estimate is not None:
         try:
-            i11, _, i22 = _inverse_components(*_fim_pts(pts, *estimate.tolist(), noise, True))
+            i11, _, i22 = inverse_2x2(*fim_points(pts, *estimate.tolist(), noise, True))
             crlb_est = i11 + i22
         except ValueError:
             crlb_est = math.inf

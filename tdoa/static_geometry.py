@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ._validate import as_points, as_positive, check_sensor_count
-from .fim import _fim_batched, _inverse_components, crlb_trace, fim
+from .fim import crlb_trace, fim, fim_batched, inverse_2x2
 from .geometry import uaa
 from .measurement import check_noise
 from .noise import NoiseModel
@@ -50,7 +50,7 @@ __all__ = [
 R0_MARGIN = 1e-12
 
 
-def _check_M(M: object) -> int:
+def check_M(M: object) -> int:
     if isinstance(M, bool) or not isinstance(M, (int, np.integer)) or M < 3:
         raise ValueError(f"M must be an integer >= 3 (TDOA in 2-D needs three sensors); got {M!r}")
     return int(M)
@@ -231,7 +231,7 @@ def optimal_geometry(
     variance_term : bool
         Include J2 in the FIM.
     """
-    M = _check_M(M)
+    M = check_M(M)
     r = as_positive(r, "r", " m")
     check_noise(noise)
     e = as_points(emitter, "emitter")
@@ -272,7 +272,7 @@ def numeric_optimum(
     (value, theta)
         The best value found and its bearings [rad], shape (M,), in [0, 2 pi).
     """
-    M = _check_M(M)
+    M = check_M(M)
     check_noise(noise)
     r = _branch_safe_range(as_positive(r, "r", " m"), noise)
     variance_term = bool(variance_term)
@@ -377,8 +377,8 @@ def crlb_map(sensors: object, noise: NoiseModel, *, x: object, y: object, varian
     gx, gy = _axis(x, "x"), _axis(y, "y")
     e = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1)  # (ny, nx, 2)
     with np.errstate(invalid="ignore", divide="ignore"):  # a point on a sensor: NaN entries, then +inf
-        J11, J12, J22 = _fim_batched(s, e, noise, bool(variance_term), strict=False)
-        i11, _, i22 = _inverse_components(J11, J12, J22)
+        J11, J12, J22 = fim_batched(s, e, noise, bool(variance_term), strict=False)
+        i11, _, i22 = inverse_2x2(J11, J12, J22)
     tr = np.asarray(i11 + i22)
     for arr in (gx, gy, tr, s):
         arr.flags.writeable = False

@@ -46,7 +46,7 @@ from filterpy.kalman import predict as _kf_predict
 from filterpy.kalman import update as _kf_update
 
 from .._validate import as_index, as_points, as_positive, check_sensor_count
-from ..fim import _fim_pts, _inverse_components
+from ..fim import fim_points, inverse_2x2
 from ..geometry import ranges
 from ..measurement import check_noise, difference_matrix
 from ..noise import NoiseModel
@@ -377,7 +377,7 @@ def update_state(
             if not _min_range(pts, ax, ay) > 0.0:
                 return EKFStep(state, UpdateStatus.SINGULAR_FIM)
         # eq (40): R = J^-1, as tdoa.fim.crlb computes it (+inf diagonal where J is singular)
-        r11, r12, r22 = _inverse_components(*_fim_pts(pts, ax, ay, noise, config.variance_term))
+        r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, noise, config.variance_term))
         if not math.isfinite(r11):
             return EKFStep(state, UpdateStatus.SINGULAR_FIM)
         R = np.array([[r11, r12], [r12, r22]])

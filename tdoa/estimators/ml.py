@@ -49,7 +49,7 @@ import warnings
 import numpy as np
 import scipy.optimize
 
-from ..fim import _fim_one, _weighted_mean
+from ..fim import fim_one, weighted_mean
 from ..noise import NoiseModel
 from .closed_form import line_solution, localize_closed_form
 from .result import COINCIDENT, EstimateResult, Status, as_hint, finish, mirror, screen_geometry, validate_inputs
@@ -133,7 +133,7 @@ def polish(zl, pts, ref, w, x, y, *, max_iter=30, tol=1e-12, reach=0.5):
     for k in range(max_iter):
         ux = [(x - sx) / ri for (sx, _), ri in zip(pts, r, strict=True)]
         uy = [(y - sy) / ri for (_, sy), ri in zip(pts, r, strict=True)]
-        mx, my = _weighted_mean(wl, ux, uy, wt)
+        mx, my = weighted_mean(wl, ux, uy, wt)
         a11 = a22 = a12 = g1 = g2 = 0.0
         for wi, a, b, li in zip(wl, ux, uy, lam, strict=True):
             a11 += wi * (a - mx) ** 2
@@ -190,7 +190,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True):
         curv = None
         if newton and (rejected or last > 0.3 * prev):  # scoring converging slowly (or overshooting)
             curv = _observed_information(zl, pts, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6)
-        j11, j12, j22 = curv if curv is not None else _fim_one(s, np.array([x, y]), noise, True)
+        j11, j12, j22 = curv if curv is not None else fim_one(s, np.array([x, y]), noise, True)
         while True:
             a11, a22 = j11 * (1.0 + mu), j22 * (1.0 + mu)
             det = a11 * a22 - j12 * j12
@@ -214,7 +214,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True):
 def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
     """The same problem through ``scipy.optimize.minimize(method="trust-exact")``."""
     c = s.mean(axis=0)
-    j11, j12, j22 = _fim_one(s, np.array([x, y]), noise, True)
+    j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
     lmin = 0.5 * (j11 + j22 - math.hypot(j11 - j22, 2.0 * j12))
     gtol = xtol * lmin  # a Newton step J^-1 g is then shorter than xtol
 
@@ -223,7 +223,7 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
         return (math.inf, np.zeros(2)) if out is None else (out[0], np.array(out[1]))
 
     def hess(v):
-        j11, j12, j22 = _fim_one(s, v + c, noise, True)
+        j11, j12, j22 = fim_one(s, v + c, noise, True)
         return np.array([[j11, j12], [j12, j22]])
 
     with warnings.catch_warnings():

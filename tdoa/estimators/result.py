@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validate import as_index, as_points, check_sensor_count
-from ..fim import SINGULAR_RTOL, _fim_pts, _fim_sums, _inverse_components, _unit_terms, _weighted_mean
+from ..fim import SINGULAR_RTOL, fim_points, fim_sums, inverse_2x2, unit_terms, weighted_mean
 from ..measurement import check_noise
 from ..noise import NoiseModel
 
@@ -223,10 +223,10 @@ def crlb_at(
     if not (math.isfinite(ex) and math.isfinite(ey)):
         return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
     try:
-        J = _fim_pts(sensors.tolist() if pts is None else pts, ex, ey, noise, True)
+        J = fim_points(sensors.tolist() if pts is None else pts, ex, ey, noise, True)
     except ValueError:  # estimate exactly on a sensor: the model is singular there
         return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
-    c11, c12, c22 = _inverse_components(*J)
+    c11, c12, c22 = inverse_2x2(*J)
     return np.array([[c11, c12], [c12, c22]]), c11 == math.inf
 
 
@@ -260,7 +260,7 @@ def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, 
 def _fit_sums(zl, ref, r, ux, uy, w):
     """The sums of :func:`fit_stats` from the ranges ``r_i`` and unit vectors ``u_i`` at the point."""
     wtot = math.fsum(w)
-    mx, my = _weighted_mean(w, ux, uy, wtot)
+    mx, my = weighted_mean(w, ux, uy, wtot)
     j11 = j12 = j22 = swe = swe2 = 0.0
     rref = r[ref]
     j = 0
@@ -287,14 +287,14 @@ def fit_and_crlb(
     functions give. Returns ``(cost, J1 singular, (CRLB (2, 2), J singular))``, for :func:`finish`.
     """
     ex, ey = x.tolist()
-    r, ux, uy, wx, c, bad = _unit_terms(pts, ex, ey, noise, True)
+    r, ux, uy, wx, c, bad = unit_terms(pts, ex, ey, noise, True)
     if bad is not None:  # on a sensor, or no finite position: the model is singular there
         return math.nan, True, (np.array([[math.inf, 0.0], [0.0, math.inf]]), True)
     cost, j1_singular = _fit_sums(zl, ref, r, ux, uy, wx if w is None else w)
-    j11, j12, j22, j2 = _fim_sums(ux, uy, wx, c)
+    j11, j12, j22, j2 = fim_sums(ux, uy, wx, c)
     if j2 is not None:
         j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
-    c11, c12, c22 = _inverse_components(j11, j12, j22)
+    c11, c12, c22 = inverse_2x2(j11, j12, j22)
     return cost, j1_singular, (np.array([[c11, c12], [c12, c22]]), c11 == math.inf)
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dynamics import step_uavs
-from ..fim import _fim_batched
+from ..fim import fim_batched
 from ..noise import NoiseModel
 from .config import PlannerConfig
 from .horizon import horizon_emitter, horizon_schedule, horizon_waypoints
@@ -189,7 +189,7 @@ def horizon_log_objective(W: np.ndarray, state: PlanningState, config: PlannerCo
 
 def _information_log_objective(W: np.ndarray, emitter: np.ndarray, state: PlanningState, config: PlannerConfig):
     """:func:`horizon_log_objective` with the emitter at ``emitter`` (the FIM is translation invariant)."""
-    J11, J12, J22 = _fim_batched(W, emitter, state.noise, config.variance_term, strict=False)
+    J11, J12, J22 = fim_batched(W, emitter, state.noise, config.variance_term, strict=False)
     return _log_f_from_fim(J11, J12, J22, state, config)
 
 

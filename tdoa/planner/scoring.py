@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..fim import _fim_units, _unit_arrays
+from ..fim import fim_units, unit_arrays
 from .config import PlannerConfig
 from .horizon import _horizon_relative, horizon_waypoints
 from .objective import (
@@ -205,18 +205,18 @@ def _lazy(objective, margin_ok: np.ndarray, shape: tuple, lazy: bool) -> np.ndar
 
 def _log_f_horizon(Zh: np.ndarray, ctx: _Context) -> np.ndarray:
     """``ln f`` (N,) from horizon waypoints ``(M, N, n)`` relative to the emitter (x + i y)."""
-    J11, J12, J22 = _fim_units(*_horizon_units(Zh, ctx))
+    J11, J12, J22 = fim_units(*_horizon_units(Zh, ctx))
     return _log_f_from_fim(J11, J12, J22, ctx.state, ctx.config)
 
 
 def _horizon_units(Zh: np.ndarray, ctx: _Context):
-    """(u_x, u_y, w, c or None) of :func:`~tdoa.fim._unit_arrays` at horizon waypoints relative to the emitter."""
+    """(u_x, u_y, w, c or None) of :func:`~tdoa.fim.unit_arrays` at horizon waypoints relative to the emitter."""
     dx = np.ascontiguousarray(Zh.real)
     dy = np.ascontiguousarray(Zh.imag)
     r = dx * dx
     r += dy * dy
     np.sqrt(r, out=r)
-    return _unit_arrays(dx, dy, r, ctx.state.noise, ctx.config.variance_term)
+    return unit_arrays(dx, dy, r, ctx.state.noise, ctx.config.variance_term)
 
 
 @lru_cache(maxsize=64)
@@ -248,7 +248,7 @@ def _finish(points, log_f, m, positive, margin_ok, violation, config) -> _Evalua
 
 def _log_f_units(units: np.ndarray, ctx: _Context) -> np.ndarray:
     """``ln f`` (N,) from gathered :attr:`_Bank.units` ``(3 or 4, M, N, n)``."""
-    J11, J12, J22 = _fim_units(units[0], units[1], units[2], units[3] if len(units) == 4 else None)
+    J11, J12, J22 = fim_units(units[0], units[1], units[2], units[3] if len(units) == 4 else None)
     return _log_f_from_fim(J11, J12, J22, ctx.state, ctx.config)
 
 
