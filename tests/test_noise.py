@@ -9,7 +9,7 @@ from tdoa import ConstantNoise, DistanceDependentNoise, paper_noise
 
 
 def test_paper_noise_defaults():
-    """paper_noise(): sigma0 = 10 m, r0 = 1000 m, SNR0 = 30 dB, a = 1e5 m^2, beta = 1e-4 (MATH.md)."""
+    """paper_noise(): sigma0 = 10 m, r0 = 1000 m, SNR0 = 30 dB, a = 1e5 m^2, beta = 1e-4 (docs/math.md)."""
     n = paper_noise()
     assert (n.a, n.snr0_db, n.r0) == (1e5, 30.0, 1000.0)
     assert n.snr0 == pytest.approx(1000.0, rel=1e-15)
