@@ -28,6 +28,10 @@ from tdoa.planner import (
     range_buffer,
     viability_margin,
 )
+from tdoa.planner.scoring import Scorer
+from tdoa.planner.search import coordinate_lines, value_and_grad
+
+from . import planner_oracle as oracle
 
 CFG = PlannerConfig()
 PAPER = PlannerConfig.paper()
@@ -137,15 +141,17 @@ def _brute_force_escape_margin(X, psi, est, cfg, steps=60):
 
 
 def test_viability_margin_is_a_conservative_closed_form_of_the_escape_manoeuvres():
-    """The closed-form viability margin never exceeds the margin found by flying every escape, and is close to it."""
+    """The closed-form viability margin (the oracle's full form) never exceeds the margin found by flying every
+    escape, and is close to it; the package's form has its sign."""
     rng = np.random.default_rng(1)
     gaps = []
     for _ in range(60):
         X = rng.uniform(-2500, 2500, (3, 2))
         psi = rng.uniform(-np.pi, np.pi, 3)
         est = rng.uniform(-300, 300, 2)
-        v = float(viability_margin(X, psi, est, CFG))
+        v = float(oracle.viability_margin(X, psi, est, CFG))
         brute = _brute_force_escape_margin(X, psi, est, CFG)
+        assert (float(viability_margin(X, psi, est, CFG)) > 0) == (v > 0)  # the package's form: the same sign
         assert v <= brute + 1e-6  # conservative: the continuous circles bound the discrete waypoints
         gaps.append(brute - v)
     assert np.median(gaps) < 10.0  # and tight: waypoints sample the circle every 15 deg
@@ -167,77 +173,71 @@ def test_viability_of_a_rotating_uaa_on_r_l():
 @pytest.mark.parametrize("velocity", [None, (35.0, 35.0)])
 @pytest.mark.parametrize("continuation", ["orbit", "project"])
 @pytest.mark.parametrize("orbit", ["ccw", None])
-def test_fast_horizon_path_matches_the_general_one(continuation, orbit, velocity):
-    """The planner's complex-arithmetic horizon (real heading changes) equals the general (complex-step safe) form,
-    for a static emitter and one moving with a known velocity (the horizon then follows it)."""
-    from tdoa.planner.horizon import _horizon_relative, horizon_emitter
-
+def test_horizon_and_objective_match_the_general_forms(continuation, orbit, velocity):
+    """The planner's horizon waypoints and barrier objective equal the oracle's general forms, for a static
+    emitter and one moving with a known velocity (the horizon then follows it)."""
     cfg = dataclasses.replace(CFG, continuation=continuation, orbit=orbit)
     rng = np.random.default_rng(11)
     X = np.array([[1300.0, 200.0], [-200.0, 1800.0], [-2000.0, -900.0], [600.0, -2400.0]])
     st = _state(positions=X, headings=rng.uniform(-np.pi, np.pi, 4), estimate=(30.0, -20.0))
     st = dataclasses.replace(st, velocity=None if velocity is None else np.array(velocity))
     delta = rng.uniform(-cfg.u_max, cfg.u_max, (200, 4))
-    Z = np.moveaxis(_horizon_relative(delta.T, st, cfg), 0, -1)  # the per-UAV table (4, 200, n) -> (200, n, 4)
     W = horizon_waypoints(delta, st, cfg)
-    em = horizon_emitter(st, cfg)
-    np.testing.assert_allclose(np.stack([Z.real, Z.imag], -1) + (em[:, None, :] if em.ndim == 2 else em), W, atol=1e-8)
+    np.testing.assert_allclose(W, oracle.horizon_waypoints(delta, st, cfg), atol=1e-8)
     np.testing.assert_allclose(W[:, 0], next_positions(delta, st, cfg), atol=1e-8)  # step 1 is the next waypoint
     G_fast = barrier_objective(delta, st, cfg, check_viability=False, corotation=False)[0]
-    G_slow = np.real(barrier_objective(delta + 0j, st, cfg, check_viability=False, corotation=False)[0])
+    G_slow = oracle.barrier_G(delta, st, cfg)
     finite = np.isfinite(G_fast)
     assert finite.any()
+    np.testing.assert_array_equal(finite, np.isfinite(G_slow))
     np.testing.assert_allclose(G_fast[finite], G_slow[finite], rtol=1e-10)
 
 
 @pytest.mark.parametrize(("cfg", "r0"), [(CFG, 1200.0), (PAPER, 1120.0)], ids=["default", "paper"])
 def test_candidates_scored_from_a_shared_table_match_one_by_one(cfg, r0):
     """The planner scores candidate sets that reuse a few values per UAV (grid, coordinate lines) from one
-    per-UAV table of horizons (scoring._Bank): the same G, ln f, margins and feasibility as scoring every
-    candidate on its own, and as the complex-step safe general form (to rounding)."""
-    from tdoa.planner.barrier import _coordinate_lines
-    from tdoa.planner.scoring import _bank, _bank_extend, _context, _evaluate, _evaluate_index
-
+    per-UAV table of horizons (scoring.Bank): the same G, ln f, margins and feasibility as scoring every
+    candidate on its own, and as the oracle's general form (to rounding)."""
     rng = np.random.default_rng(5)
     # UAV 0 r0 from the estimate, flying nearly at it: some of its heading changes cross R_l (+ buffer)
     X = np.array([[30.0 + r0, -20.0], [-200.0, 1800.0], [-2000.0, -900.0], [600.0, -2400.0]])
     headings = np.concatenate([[np.pi - 0.5], rng.uniform(-np.pi, np.pi, 3)])
     st = _state(k=9, positions=X, headings=headings, estimate=(30.0, -20.0), P_pred=np.eye(2) * 400.0)
-    ctx = _context(st, cfg)
+    scorer = Scorer(st, cfg)
     levels = np.sort(rng.uniform(-cfg.u_max, cfg.u_max, (4, 7)), axis=1)
-    bank = _bank_extend(_bank(levels[:, :5], ctx), levels[:, 5:], ctx)  # columns 0..6, built in two parts
+    bank = scorer.extend(scorer.bank(levels[:, :5]), levels[:, 5:])  # columns 0..6, built in two parts
     cur = rng.integers(0, 7, 4)
-    index = _coordinate_lines(cur, np.broadcast_to(np.arange(7), (4, 7)), extra=rng.integers(0, 7, 4))
-    delta, e = _evaluate_index(index, bank, ctx)
+    index = coordinate_lines(cur, np.broadcast_to(np.arange(7), (4, 7)), extra=rng.integers(0, 7, 4))
+    delta, e = scorer.evaluate_index(index, bank)
     np.testing.assert_array_equal(delta, levels[np.arange(4), index])
-    alone = _evaluate(delta, ctx)
-    general = _evaluate(delta + 0j, ctx)
+    alone = scorer.evaluate(delta)
     assert e.feasible.any() and not e.feasible.all()  # both kinds of candidates are compared
     np.testing.assert_array_equal(e.feasible, alone.feasible)
-    np.testing.assert_array_equal(e.feasible, general.feasible)
     for a, b in ((e.G, alone.G), (e.log_f, alone.log_f), (e.violation, alone.violation), (e.points, alone.points)):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-9)
+    buffer, _ = range_buffer(st, cfg)
+    general = oracle.barrier_G(delta, st, cfg, buffer=buffer)
+    np.testing.assert_array_equal(e.feasible, np.isfinite(general))
     f = e.feasible
-    np.testing.assert_allclose(e.G[f], np.real(general.G[f]), rtol=1e-10)
-    X = np.real(general.points)  # the general path's waypoints (n, M, 2)
-    np.testing.assert_allclose(e.points, X[..., 0] + 1j * X[..., 1], atol=1e-9)
-    np.testing.assert_allclose(e.violation, general.violation, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(e.G[f], general[f], rtol=1e-10)
+    W = oracle.horizon_waypoints(delta, st, cfg)[:, 0]  # the general path's next waypoints (n, M, 2)
+    np.testing.assert_allclose(e.points, W[..., 0] + 1j * W[..., 1], atol=1e-9)
 
 
 def test_batched_viability_matches_one_geometry_at_a_time():
-    """The planner's viability kernel on a batch of candidates (UAV axis first inside) equals the general
-    closed form geometry by geometry, for every limit family (comm within reach at the 9 km scale)."""
+    """The package's viability margin on a batch of candidates has the sign of the oracle's full closed form
+    geometry by geometry, and its value where that is <= 0 or nothing is skipped (comm within reach at 9 km)."""
     rng = np.random.default_rng(8)
     for scale in (800.0, 3000.0, 9000.0):
         X = rng.uniform(-scale, scale, (64, 4, 2))
         psi = rng.uniform(-np.pi, np.pi, (64, 4))
-        fast, fast_pair = viability_margin(X, psi, np.zeros(2), CFG, per_family=True, exact=False, buffer=50.0)
+        fast, fast_pair = viability_margin(X, psi, np.zeros(2), CFG, per_family=True, buffer=50.0)
         for k in range(64):
-            exact = float(viability_margin(X[k], psi[k], np.zeros(2), CFG, buffer=50.0))
+            exact = float(oracle.viability_margin(X[k], psi[k], np.zeros(2), CFG, buffer=50.0))
             assert (float(fast[k]) > 0) == (exact > 0)
             if exact <= 0 or scale == 800.0:
                 assert float(fast[k]) == pytest.approx(exact, rel=1e-9, abs=1e-9)
-            pair = float(viability_margin(X[k], psi[k], np.zeros(2), CFG, families=("pair",)))
+            pair = float(oracle.viability_margin(X[k], psi[k], np.zeros(2), CFG, families=("pair",)))
             assert (float(fast_pair[k]) > 0) == (pair > 0)
 
 
@@ -278,31 +278,31 @@ def test_robust_range_margins_use_the_predicted_covariance_along_the_line_of_sig
 
 
 def test_viability_skip_keeps_the_sign_and_the_nonpositive_values():
-    """exact=False (the planner's fast path, complex arithmetic) skips limits no escape circle can reach:
-    same sign, same value where <= 0, and the same value everywhere when nothing is skipped."""
+    """The package's viability margin skips limits no escape circle can reach: the oracle's sign, its value
+    where <= 0, and its value everywhere when nothing is skipped."""
     rng = np.random.default_rng(3)
     for _ in range(200):
         scale = rng.choice([800.0, 3000.0, 9000.0])
         X = rng.uniform(-scale, scale, (4, 2))
         psi = rng.uniform(-np.pi, np.pi, 4)
-        exact = float(viability_margin(X, psi, np.zeros(2), CFG))
-        fast = float(viability_margin(X, psi, np.zeros(2), CFG, exact=False))
+        exact = float(oracle.viability_margin(X, psi, np.zeros(2), CFG))
+        fast = float(viability_margin(X, psi, np.zeros(2), CFG))
         assert (exact > 0) == (fast > 0)
         if exact <= 0 or scale == 800.0:  # (at 800 m every limit is within reach: nothing is skipped)
             assert fast == pytest.approx(exact, rel=1e-9, abs=1e-9)
-        j, p = viability_margin(X, psi, np.zeros(2), CFG, per_family=True, exact=False)
+        j, p = viability_margin(X, psi, np.zeros(2), CFG, per_family=True)
         assert (float(j) > 0) == (exact > 0)
-        assert (float(p) > 0) == (float(viability_margin(X, psi, np.zeros(2), CFG, families=("pair",))) > 0)
+        assert (float(p) > 0) == (float(oracle.viability_margin(X, psi, np.zeros(2), CFG, families=("pair",))) > 0)
 
 
 def test_planner_gradient_matches_complex_step():
-    """The planner's central-difference gradient equals the exact complex-step derivative of G (batched FIM)."""
-    planner = BarrierPlanner(CFG)
+    """The planner's central-difference gradient (the L-BFGS-B polish) equals the exact complex-step derivative
+    of the oracle's general G."""
     st = _state(k=5, estimate=(250.0, -120.0), P_pred=np.diag([1e6, 4e6]))
     delta = np.array([0.05, -0.1, 0.12, 0.0])
-    value, grad = planner._value_and_grad(delta, st)
+    value, grad = value_and_grad(delta, st, CFG)
     h = 1e-20
-    G, _, _ = barrier_objective(delta + 1j * h * np.eye(4), st, CFG, check_viability=False)
+    G = oracle.barrier_G(delta + 1j * h * np.eye(4), st, CFG, buffer=range_buffer(st, CFG)[0])
     exact = np.imag(G) / h
     assert value == pytest.approx(float(barrier_objective(delta, st, CFG)[0]), rel=1e-14)
     assert np.real(G) == pytest.approx(value, rel=1e-14)
@@ -470,3 +470,31 @@ def test_bad_planner_config(kwargs, match):
     """Invalid PlannerConfig values raise ValueError naming the field."""
     with pytest.raises(ValueError, match=match):
         PlannerConfig(**kwargs)
+
+
+def test_config_parts_group_every_field_once():
+    """PlannerConfig's fields are exactly those of its four parts (platform, safety, scoring, search), each
+    part reading the config's values; the paper preset differs from the default in the documented fields."""
+    from tdoa.planner import Platform, Safety, Scoring, Search
+
+    parts = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": Search}
+    names = [f.name for cls in parts.values() for f in dataclasses.fields(cls)]
+    assert sorted(names) == sorted(f.name for f in dataclasses.fields(PlannerConfig))
+    for attr, cls in parts.items():
+        part = getattr(PAPER, attr)
+        assert isinstance(part, cls)
+        assert all(getattr(part, f.name) == getattr(PAPER, f.name) for f in dataclasses.fields(cls))
+    differ = {f.name for f in dataclasses.fields(PlannerConfig) if getattr(CFG, f.name) != getattr(PAPER, f.name)}
+    assert differ == {"horizon", "objective", "orbit", "range_sigma", "refine_levels"}
+    assert CFG.orbit_zone == pytest.approx(2 * CFG.platform.turn_radius)  # None: 2 rho
+
+
+def test_make_planner_builds_the_configured_strategy():
+    """config.strategy selects the planner class; an unknown name is refused by the config."""
+    from tdoa.planner import make_planner
+
+    assert isinstance(make_planner(CFG), BarrierPlanner)
+    grid = make_planner(dataclasses.replace(CFG, strategy="grid"))
+    assert isinstance(grid, GridPlanner) and grid.config.strategy == "grid"
+    with pytest.raises(ValueError, match="strategy must be 'barrier' or 'grid'"):
+        PlannerConfig(strategy="anneal")

@@ -9,15 +9,8 @@ import numpy as np
 
 from ..dynamics import wrap_angle
 from .config import PlannerConfig
-from .objective import PlanningState, barrier_objective
-from .policy import PlanResult, PlanStatus
-from .scoring import (
-    _best_viable,
-    _context,
-    _corotation_mask,
-    _evaluate,
-    _total_violation,
-)
+from .policy import PlanningState, PlanResult, PlanStatus
+from .scoring import Scorer, barrier_objective
 
 __all__ = ["StraightLinePolicy", "GridPlanner"]
 
@@ -55,7 +48,7 @@ class StraightLinePolicy:
         return PlanResult(
             headings=state.headings + delta,
             status=PlanStatus.OK,
-            log_objective=float(np.real(log_f)),
+            log_objective=float(log_f),
             n_evals=1,
             solve_time_s=time.perf_counter() - t0,
         )
@@ -87,21 +80,21 @@ class GridPlanner:
         cfg = self.config
         M = state.positions.shape[0]
         axis = np.linspace(-cfg.u_max, cfg.u_max, self.levels)
-        ctx = _context(state, cfg)
+        scorer = Scorer(state, cfg)
         # best (G, delta, ln f) with the co-rotation rule and without it (walls checked lazily)
         with_rule = (np.inf, None, np.inf)
         without = (np.inf, None, np.inf)
         n = 0
         for block in self._blocks(axis, M):
             n += len(block)
-            e = _evaluate(block, ctx)
+            e = scorer.evaluate(block)
             G = np.where(e.feasible, e.G, np.inf)
-            G_rule = np.where(_corotation_mask(block, ctx), G, np.inf)
+            G_rule = np.where(scorer.corotation(block), G, np.inf)
             for key, values in ((0, G_rule), (1, G)):
                 best = with_rule if key == 0 else without
-                k = _best_viable(block, e.points, np.where(values < best[0], values, np.inf), ctx)
+                k = scorer.best_viable(block, e.points, np.where(values < best[0], values, np.inf))
                 if k is not None:
-                    cand = (float(values[k]), block[k], float(np.real(e.log_f[k])))
+                    cand = (float(values[k]), block[k], float(e.log_f[k]))
                     with_rule, without = (cand, without) if key == 0 else (with_rule, cand)
         status = PlanStatus.OK
         if np.isfinite(with_rule[0]):
@@ -111,13 +104,13 @@ class GridPlanner:
         else:  # nothing admissible: the least total violation
             least = (np.inf, None)
             for block in self._blocks(axis, M):
-                e = _evaluate(block, ctx, lazy=True)
-                total = _total_violation(block, e, ctx)
+                e = scorer.evaluate(block, lazy=True)
+                total = scorer.total_violation(block, e)
                 k = int(np.argmin(total))
                 if total[k] < least[0]:
                     least = (float(total[k]), block[k])
             delta = least[1]
-            log_f = float(np.real(_evaluate(delta, ctx).log_f))
+            log_f = float(scorer.evaluate(delta).log_f)
             status = PlanStatus.RECOVERING
         return PlanResult(
             headings=state.headings + delta,

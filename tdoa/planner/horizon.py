@@ -1,23 +1,21 @@
-"""The planning horizon: the sampled future waypoints a heading set is scored on (an addition to eq 51).
+"""The planning horizon: the sampled future waypoints a heading set is scored on (this project's eq 51 over H steps).
 
-Each UAV holds its new heading; from where that line meets the circle R_l about the
-estimate it flies along the circle (``continuation="orbit"``) or its waypoints are pulled
-radially out onto it (``"project"``). See :class:`~tdoa.planner.config.PlannerConfig`.
+Each UAV holds its new heading; from where that line meets the circle R_l about the estimate it
+flies along the circle (``continuation="orbit"``) or its waypoints are pulled radially out onto it
+(``"project"``). H = 1 is the paper's objective: the next waypoint alone.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..dynamics import step_uavs
 from .config import PlannerConfig
+from .policy import PlanningState
 
-if TYPE_CHECKING:
-    from .objective import PlanningState
-
-__all__ = ["horizon_schedule", "horizon_waypoints", "horizon_emitter"]
+__all__ = ["horizon_schedule", "horizon_emitter", "horizon_relative", "horizon_waypoints", "next_positions"]
 
 
 @lru_cache(maxsize=256)
@@ -53,7 +51,7 @@ def horizon_schedule(state: PlanningState, config: PlannerConfig) -> tuple[np.nd
 
 def _emitter_drift(state: PlanningState, config: PlannerConfig) -> np.ndarray | None:
     """Emitter displacement per step, ``T v`` [m] (2,), or None for a static emitter (``state.velocity``)."""
-    v = getattr(state, "velocity", None)
+    v = state.velocity
     if v is None:
         return None
     v = np.asarray(v, dtype=float)
@@ -69,73 +67,37 @@ def horizon_emitter(state: PlanningState, config: PlannerConfig) -> np.ndarray:
 
 
 def horizon_waypoints(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
-    """Waypoints (..., H, M, 2) of the planning horizon for heading changes ``delta (..., M)``.
+    """Waypoints (..., n, M, 2) [m] of the planning horizon for real heading changes ``delta (..., M)``.
 
-    Step h of UAV i is ``x_i(k) + h v0 T e(u_i(k-1) + delta_i)`` (the new heading held)
-    until, in the frame of the emitter (static at the estimate, or moving with
-    ``state.velocity``), its line reaches the circle R_l about it (with "range_low" active).
-    ``continuation="orbit"``: from the entry point the UAV flies along the circle at v0, in
-    the co-rotation sense (``orbit``) or, without the rule, the sense of its velocity at
-    entry. ``continuation="project"``: waypoints inside the circle are pulled radially out
-    onto it. Step 1 is the true next waypoint (eq 50), left as it is. (The circle is taken
-    at ``R_l (1 + 1e-9)``, so that with ``r0 = R_l`` its waypoints never straddle the noise
-    model's jump of the FIM at ``r0`` by rounding.) The emitter positions of the sampled
-    steps are :func:`horizon_emitter`.
+    :func:`horizon_relative` in the ground frame: the emitter at each sampled step is
+    :func:`horizon_emitter`.
     """
-    psi = state.headings + delta
-    L = config.step_length
-    steps = horizon_schedule(state, config)[0][:, None]  # (n, 1)
-    drift = _emitter_drift(state, config)
-    c, s = np.cos(psi), np.sin(psi)  # (..., M)
-    dx, dy = L * c, L * s  # displacement per step relative to the emitter
-    if drift is not None:
-        dx, dy = dx - drift[0], dy - drift[1]
-    speed = np.sqrt(dx * dx + dy * dy)
-    x0, y0 = (state.positions - state.estimate).T  # (M,) relative to the emitter at step k
-    x = x0 + steps * dx[..., None, :]  # (..., n, M)
-    y = y0 + steps * dy[..., None, :]
-    if config.horizon > 1 and "range_low" in config.constraints:
-        R = config.R_l * (1.0 + 1e-9)  # just outside: off the noise model's jump at r0 (= R_l by default)
-        if config.continuation == "project":
-            r2 = np.real(x * x + y * y)
-            inside = r2 < R * R
-            inside[..., 0, :] = False
-            if inside.any():
-                scale = np.where(inside, R / np.sqrt(np.where(inside, r2, 1.0)), 1.0)
-                x, y = x * scale, y * scale
-        else:
-            wx, wy = dx / speed, dy / speed  # unit direction of the relative motion
-            b = x0 * wx + y0 * wy  # ray p0 + t w meets |p| = R at t^2 + 2 b t + (|p0|^2 - R^2) = 0
-            disc = b * b - (x0 * x0 + y0 * y0 - R * R)
-            hits = (np.real(disc) > 0) & (np.real(b) < 0)
-            t_in = -b - np.sqrt(np.where(hits, disc, 1.0))  # (..., M) distance to the circle
-            s_in = t_in / speed  # (fractional) step of entry; step 1 is flown as it is
-            s_in = np.where(hits, np.where(np.real(s_in) < 1.0, 1.0, s_in), np.inf)
-            on = np.real(steps) > np.real(s_in)[..., None, :]  # (..., n, M)
-            on[..., 0, :] = False
-            if on.any():
-                s_e = np.where(hits, s_in, 0.0)
-                qx, qy = x0 + s_e * dx, y0 + s_e * dy  # entry point
-                sign = config.orbit_sign
-                sense = np.where(np.real(qx * dy - qy * dx) >= 0, 1.0, -1.0) if sign == 0.0 else sign
-                sense = sense if np.ndim(sense) == 0 else sense[..., None, :]
-                phi = (sense * L / R) * (steps - s_e[..., None, :])  # angle flown along the circle
-                cp, sp = np.cos(phi), np.sin(phi)
-                qx, qy = qx[..., None, :], qy[..., None, :]
-                x, y = np.where(on, qx * cp - qy * sp, x), np.where(on, qx * sp + qy * cp, y)
+    delta = np.asarray(delta, dtype=float)
+    M = delta.shape[-1]
+    z = horizon_relative(delta.reshape(-1, M).T, state, config)  # (M, N, n)
+    z = np.moveaxis(z, 0, -1).reshape(delta.shape[:-1] + z.shape[-1:] + (M,))  # (..., n, M)
     em = horizon_emitter(state, config)
-    if em.ndim == 2:  # back to the ground frame: the emitter at each sampled step
-        return np.stack([x + em[:, 0, None], y + em[:, 1, None]], axis=-1)
-    return np.stack([x + em[0], y + em[1]], axis=-1)
+    if em.ndim == 2:
+        return np.stack([z.real + em[:, 0, None], z.imag + em[:, 1, None]], axis=-1)
+    return np.stack([z.real + em[0], z.imag + em[1]], axis=-1)
 
 
-def _horizon_relative(levels: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
-    """:func:`horizon_waypoints` relative to the emitter at each sampled step, as complex numbers
-    ``x + i y``, for a table of real heading changes ``levels (M, K)``: row i holds K heading
-    changes of UAV i, and the result ``(M, K, n)`` the n sampled waypoints of each. A UAV's
-    horizon depends on its own heading change only, so a candidate set that reuses a few values
-    per UAV (a grid, coordinate lines) is scored from this table (the planner's fast path, in
-    complex arithmetic: fewer array operations)."""
+def horizon_relative(levels: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """Sampled horizon waypoints relative to the emitter, ``x + i y`` [m], for a table of heading changes.
+
+    ``levels (M, K)``: row i holds K real heading changes of UAV i; the result ``(M, K, n)`` holds the
+    n sampled waypoints (:func:`horizon_schedule`) of each, relative to the emitter at that step. A
+    UAV's horizon depends on its own heading change only, so a candidate set that reuses a few values
+    per UAV (a grid, coordinate lines) is scored from one such table.
+
+    Step h of UAV i is ``x_i(k) + h v0 T e(u_i(k-1) + delta_i)`` (the new heading held) until, in the
+    frame of the emitter (static at the estimate, or moving with ``state.velocity``), its line meets
+    the circle R_l about it (with "range_low" active). ``continuation="orbit"``: from the entry point
+    the UAV flies along the circle at v0, in the co-rotation sense (``orbit``) or, without the rule,
+    the sense of its velocity at entry; ``"project"``: waypoints inside the circle are pulled radially
+    out onto it. Step 1 is the true next waypoint (eq 50). The circle is taken at ``R_l (1 + 1e-9)``,
+    so that with ``r0 = R_l`` its waypoints never straddle the noise model's jump of the FIM at ``r0``.
+    """
     L = config.step_length
     d = L * np.exp(1j * (state.headings[:, None] + levels))  # (M, K) displacement per step relative to the emitter
     drift = _emitter_drift(state, config)
@@ -175,3 +137,8 @@ def _horizon_relative(levels: np.ndarray, state: PlanningState, config: PlannerC
                     sign = np.where((q.real * d.imag - q.imag * d.real) >= 0, 1.0, -1.0)[..., None]
                 z = np.where(on, q[..., None] * np.exp(1j * (sign * L / R) * (steps - s_e[..., None])), z)
     return z
+
+
+def next_positions(delta: np.ndarray, state: PlanningState, config: PlannerConfig) -> np.ndarray:
+    """Waypoints x(k+1) [m], shape (..., M, 2), for heading changes ``delta (..., M)`` (eq 50)."""
+    return step_uavs(state.positions, state.headings + delta, config.v0, config.T)

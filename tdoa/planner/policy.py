@@ -1,4 +1,4 @@
-"""The Policy protocol and the result every policy returns."""
+"""The planning state a policy sees, the Policy protocol, and the result every policy returns."""
 
 from __future__ import annotations
 
@@ -8,9 +8,41 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .objective import PlanningState
+from ..noise import NoiseModel
 
-__all__ = ["PlanStatus", "PlanResult", "Policy"]
+__all__ = ["PlanningState", "PlanStatus", "PlanResult", "Policy"]
+
+
+@dataclass(frozen=True)
+class PlanningState:
+    """What a policy knows at step k when it picks the headings for step k -> k+1.
+
+    Attributes
+    ----------
+    k : int
+        Time step (1-based, as in the paper).
+    positions : ndarray (M, 2)
+        Current waypoints x_i(k) [m].
+    headings : ndarray (M,)
+        Headings u_i(k-1) flown into the current waypoints [rad].
+    estimate : ndarray (2,)
+        Current emitter position estimate x_hat_t(k) [m].
+    P_pred : ndarray (2, 2) or None
+        Predicted position covariance P_{k+1|k} (posterior objective, robust margins; None: unknown).
+    noise : NoiseModel
+        The range-noise model the planner assumes.
+    velocity : ndarray (2,) or None
+        Emitter velocity estimate [m/s] (constant-velocity track); the planning horizon then
+        moves the emitter along it. None (the default): a static emitter at the estimate.
+    """
+
+    k: int
+    positions: np.ndarray
+    headings: np.ndarray
+    estimate: np.ndarray
+    P_pred: np.ndarray | None
+    noise: NoiseModel
+    velocity: np.ndarray | None = None
 
 
 class PlanStatus(enum.Enum):

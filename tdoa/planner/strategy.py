@@ -1,0 +1,30 @@
+"""Which planner a configuration selects: ``config.search.strategy`` names a Policy class.
+
+Each entry of :data:`PLANNERS` builds a :class:`~tdoa.planner.policy.Policy` from a
+:class:`~tdoa.planner.config.PlannerConfig`; a new strategy adds its name to
+``config.STRATEGIES`` and a builder here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from .barrier import BarrierPlanner
+from .baselines import GridPlanner
+from .config import STRATEGIES, PlannerConfig
+from .policy import Policy
+
+__all__ = ["PLANNERS", "make_planner"]
+
+#: Builder of each strategy's planner from the configuration.
+PLANNERS: dict[str, Callable[[PlannerConfig], Policy]] = {
+    "barrier": BarrierPlanner,
+    "grid": GridPlanner,
+}
+assert set(PLANNERS) == set(STRATEGIES)
+
+
+def make_planner(config: PlannerConfig | None = None) -> Policy:
+    """The planner ``config.strategy`` names, built from ``config`` (default: ``PlannerConfig()``)."""
+    config = PlannerConfig() if config is None else config
+    return PLANNERS[config.strategy](config)
