@@ -4,13 +4,15 @@ Modules by role: :mod:`.config` (settings by kind, the ``paper()`` preset), :mod
 state, result, the Policy protocol), :mod:`.horizon` (the waypoints a plan is scored on),
 :mod:`.objective` (eq 51), :mod:`.constraints` (eq 53-59 and the walls), :mod:`.scoring` (batches of
 candidates at one state), :mod:`.search` (grid, recovery, coordinate refinement, polish),
-:mod:`.barrier` and :mod:`.baselines` (the policies), :mod:`.strategy` (the planner a config selects).
+:mod:`.barrier` and :mod:`.baselines` (the policies), :mod:`.strategy` (the planner a config selects),
+:mod:`.formation` (the formation-time bound).
 """
 
 from .barrier import BarrierPlanner
 from .baselines import GridPlanner, StraightLinePolicy
 from .config import CONSTRAINTS, STRATEGIES, PlannerConfig, Platform, Safety, Scoring, Search
 from .constraints import corotation_ok, margins, range_buffer, viability_margin
+from .formation import FormationBound, formation_time
 from .horizon import horizon_waypoints, next_positions
 from .objective import horizon_log_objective, log_objective
 from .policy import PlanningState, PlanResult, PlanStatus, Policy
@@ -21,6 +23,7 @@ __all__ = [
     "CONSTRAINTS",
     "STRATEGIES",
     "BarrierPlanner",
+    "FormationBound",
     "GridPlanner",
     "PlanResult",
     "PlanStatus",
@@ -34,6 +37,7 @@ __all__ = [
     "StraightLinePolicy",
     "barrier_objective",
     "corotation_ok",
+    "formation_time",
     "horizon_log_objective",
     "horizon_waypoints",
     "log_objective",
