@@ -151,8 +151,8 @@ def margins(X, estimate, config):
     dist = _norm(X - estimate)
     i, j = _pairs(X.shape[-2])
     sep = _norm(X[..., i, :] - X[..., j, :])
-    return {"range_high": config.R_h - dist, "range_low": dist - config.R_l, "comm": config.c_h - sep,
-            "collision": sep - config.c_l}  # fmt: skip
+    g1, g2 = config.R_h - dist, dist - config.R_l
+    return {"range_high": g1, "range_low": g2, "comm": config.c_h - sep, "collision": sep - config.c_l}
 
 
 def viability_margin(X, heading, estimate, config, *, families=("range", "pair"), buffer=0.0):

@@ -4,8 +4,9 @@
 the planning states of three planned episodes of the Table 1 scenario (seeds 0, 1, 2, 150 steps each:
 the states ``tests/benchmarks/test_bench_planner.py`` times), and for each the headings and status of
 ``BarrierPlanner(PlannerConfig.paper())`` and of ``BarrierPlanner(PlannerConfig())`` as the horizon
-planner stood when the pin was written. ``tests/test_planner_pin.py`` replays the states and asserts the
-same headings bit for bit. Regenerate only on purpose: the file is what pins the paper preset.
+planner stood when the pin was written, each also with ``constraints=()`` (§5.1). The file was written
+by the planner before its restructuring (commit 789406e). ``tests/test_planner_pin.py`` replays the
+states and asserts the same headings bit for bit. Regenerate only on purpose: the file pins the planner.
 """
 
 from __future__ import annotations
@@ -27,7 +28,13 @@ HORIZON = dict(
 
 def configs() -> dict[str, PlannerConfig]:
     """The pinned planner configurations by name."""
-    return {"paper": PlannerConfig.paper(), "horizon": PlannerConfig(**HORIZON)}
+    return {
+        "paper": PlannerConfig.paper(),
+        "horizon": PlannerConfig(**HORIZON),
+        # §5.1: the turn rate alone (no margin, no wall)
+        "paper_free": PlannerConfig.paper(constraints=()),
+        "horizon_free": PlannerConfig(**HORIZON, constraints=()),
+    }
 
 
 def record_states() -> list[PlanningState]:

@@ -81,8 +81,8 @@ def test_closed_form_for_a_uaa_flying_straight_in(M, m):
         return
     # flown straight in, the UAVs are on their slots at step m
     X_m = step_uavs(X, headings, m * CFG.v0, CFG.T)
-    slots = emitter + CFG.R_l * np.stack([np.cos(b.rotation + 2 * np.pi * b.assignment / M),
-                                          np.sin(b.rotation + 2 * np.pi * b.assignment / M)], -1)  # fmt: skip
+    angle = b.rotation + 2 * np.pi * b.assignment / M
+    slots = emitter + CFG.R_l * np.stack([np.cos(angle), np.sin(angle)], -1)
     np.testing.assert_allclose(X_m, slots, atol=1e-3)
 
 

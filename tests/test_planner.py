@@ -498,3 +498,18 @@ def test_make_planner_builds_the_configured_strategy():
     assert isinstance(grid, GridPlanner) and grid.config.strategy == "grid"
     with pytest.raises(ValueError, match="strategy must be 'barrier' or 'grid'"):
         PlannerConfig(strategy="anneal")
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_planner_without_constraints_is_the_grid_optimum(horizon):
+    """constraints=() (§5.1: the turn rate alone): no margin, no wall; the paper's planner returns the best
+    point of its 3-level grid, as the exhaustive grid planner does."""
+    cfg = PlannerConfig.paper(constraints=(), horizon=horizon)
+    st = _state(k=2, estimate=(400.0, -300.0))
+    plan = BarrierPlanner(cfg).plan(st)
+    grid = GridPlanner(cfg, levels=3).plan(st)
+    assert plan.status is grid.status is PlanStatus.OK
+    np.testing.assert_allclose(plan.headings, grid.headings, atol=1e-12)
+    G, log_f, violation = barrier_objective(np.zeros((2, 4)), st, cfg)
+    np.testing.assert_array_equal(G, log_f)  # no barrier term
+    np.testing.assert_array_equal(violation, 0.0)

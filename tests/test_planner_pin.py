@@ -20,7 +20,7 @@ def pinned():
     return load()
 
 
-@pytest.mark.parametrize("name", ["paper", "horizon"])
+@pytest.mark.parametrize("name", ["paper", "horizon", "paper_free", "horizon_free"])
 def test_headings_are_bit_identical_to_the_pin(pinned, name):
     """Every pinned state gives exactly the stored headings and status."""
     states, d = pinned

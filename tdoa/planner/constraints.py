@@ -20,7 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .config import CONSTRAINTS, PlannerConfig
+from .config import PlannerConfig
 from .policy import PlanningState
 
 __all__ = [
@@ -113,12 +113,12 @@ def margin_scales(config: PlannerConfig, M: int) -> np.ndarray:
     (the UAV-UAV terms weigh 1000x: they are physical and do not move with the estimate)."""
     limit = {"range_high": config.R_h, "range_low": config.R_l, "comm": config.c_h / 1e3, "collision": config.c_l / 1e3}
     width = {"range_high": M, "range_low": M, "comm": M * (M - 1) // 2, "collision": M * (M - 1) // 2}
-    out = np.concatenate([np.full(width[name], limit[name]) for name in config.constraints if name in CONSTRAINTS])
+    out = np.concatenate([np.full(width[name], limit[name]) for name in config.constraints])
     out.flags.writeable = False
     return out
 
 
-def margin_status(m: np.ndarray | None, scale: np.ndarray, shape: tuple):
+def margin_status(m: np.ndarray | None, scale: np.ndarray | None, shape: tuple):
     """(every margin > 0 (...), each margin > 0 or None when all are, normalised violation (...)) of margins ``m``.
 
     The violation is ``sum max(0, -g) / scale``: what a planner minimises to recover an infeasible state."""

@@ -149,7 +149,8 @@ class Scorer:
 
     def _finish(self, points, m, objective, lazy) -> Evaluation:
         shape = points.shape[:-1]
-        margin_ok, positive, violation = margin_status(m, margin_scales(self.config, points.shape[-1]), shape)
+        scales = None if m is None else margin_scales(self.config, points.shape[-1])
+        margin_ok, positive, violation = margin_status(m, scales, shape)
         if not lazy or margin_ok.all():
             log_f = objective(None)
         else:
@@ -169,13 +170,11 @@ class Scorer:
         M = delta.shape[-1]
         cap = max(8, (1 << 20) // ((1 << M) * max(1, M * (M - 1) // 2)))
         heading = self.state.headings + delta
-        parts = [
-            viability_margin_z(
-                points[s : s + cap], heading[s : s + cap], self.state.estimate, self.config,
-                buffer=self.buffer_max, per_family=both,
-            )
-            for s in range(0, max(len(delta), 1), cap)
-        ]  # fmt: skip
+        est, cfg, b = self.state.estimate, self.config, self.buffer_max
+        parts = []
+        for s in range(0, max(len(delta), 1), cap):
+            chunk = slice(s, s + cap)
+            parts.append(viability_margin_z(points[chunk], heading[chunk], est, cfg, buffer=b, per_family=both))
         if len(parts) == 1:
             return parts[0]
         if both:
@@ -211,9 +210,13 @@ class Scorer:
 
 
 def barrier_objective(
-    delta: np.ndarray, state: PlanningState, config: PlannerConfig, *, check_viability: bool = True,
+    delta: np.ndarray,
+    state: PlanningState,
+    config: PlannerConfig,
+    *,
+    check_viability: bool = True,
     corotation: bool = True,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq (58): ``G = ln f + gamma B`` for heading changes ``delta (..., M)``, with the walls.
 
     ``ln f`` is eq (51) over the horizon, ``B`` eq (59) over the active margins of the next waypoints

@@ -78,6 +78,16 @@ def test_straight_line_step(benchmark, states):
     benchmark(policy.plan, states["ok"][5])
 
 
+def test_formation_time(benchmark):
+    """The formation-time bound of the Table 1 start (M = 4): 720 rotations per slot spacing, then refined."""
+    from tdoa.paper import TABLE1_UAV_START
+    from tdoa.planner import formation_time
+
+    cfg = PlannerConfig()
+    b = benchmark(formation_time, TABLE1_UAV_START, np.full(4, np.pi / 2), np.zeros(2), cfg)
+    benchmark.extra_info["steps"] = b.steps
+
+
 def test_closed_loop_step(benchmark):
     """One closed-loop step (TDOA draw, SDP + ML fix, EKF, planner), as the per-step mean of a full 150-step
     episode. One warm-up episode first: it builds the SDP model and its solver, once per process."""
