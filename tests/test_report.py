@@ -20,12 +20,15 @@ import studies
 from tdoa.estimators.efficiency import estimator_efficiency
 from tdoa.io import manifest, save_results
 from tdoa.metrics import orbit_onsets, rmse_per_step, uav_columns
-from tdoa.report import VERDICTS, build_report, load_studies
+from tdoa.report import VERDICTS, build_report, load_studies, theory
 from tdoa.report.__main__ import main as report_main
+from tdoa.report.bootstrap import Interval, bootstrap, interval_verdict, median_ratio
 from tdoa.report.claims import build_claims
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
+from tdoa.report.figures_static import EFFICIENT_BAND, mse_ratio, target_bound
 from tdoa.report.provenance import bench_table
+from tdoa.report.render import markdown_text
 from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
 from tdoa.simulate import COLUMNS
 from tdoa.sweep import FAULT_COLUMNS, FAULT_KINDS
@@ -123,9 +126,9 @@ def results(tmp_path_factory) -> Path:
         root / "estimator_efficiency", eff, {"study": "estimator_efficiency"}, manifest(seed=0, wall_time_s=0.1)
     )
     arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
-    _save_mc(root, "distance_rule", {**arms, "horizon_planner": (4, ("planned_horizon",))})
-    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)})
-    _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, moving=True)
+    _save_mc(root, "distance_rule", {**arms, "horizon_planner": (4, ("planned_horizon",))}, runs=6)
+    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)}, runs=6)
+    _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, runs=6, moving=True)
     return root
 
 
@@ -156,11 +159,11 @@ class _Checker(HTMLParser):
         a = dict(attrs)
         if "id" in a:
             self.ids.append(a["id"])
-        if tag == "figure" and "data-file" in a:
+        if tag == "img" and "data-file" in a:
             self.files.append(a["data-file"])
         if tag == "img":
             self.imgs.append(a.get("src", ""))
-        if tag == "span" and "verdict" in (a.get("class") or "").split():
+        if tag == "strong" and "verdict" in (a.get("class") or "").split():
             self._in_verdict = True
         if tag not in _VOID:
             self.stack.append(tag)
@@ -312,8 +315,8 @@ def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
     out = tmp_path / "out"
     build_report(root, out, bench_json=tmp_path / "absent.json")
     md = (out / "report.md").read_text(encoding="utf-8")
-    html_text = (out / "index.html").read_text(encoding="utf-8")
-    assert "## Numerical faults" in md and '<section id="faults"><h2>Numerical faults</h2>' in html_text
+    html_text = re.sub(r">\s+<", "><", (out / "index.html").read_text(encoding="utf-8"))
+    assert "## Numerical faults" in md and '<a id="faults"></a></p><h2>Numerical faults</h2>' in html_text
     # policy, runs, runs with a fault, steps, then the kinds in FAULT_KINDS order (fix_failed first, n_faults last)
     planned_cells = ["planned", 2, 1, 40, 3, 0, 0, 0, 0, 0, 0, 0, 0, 3]
     straight_cells = ["straight", 2, 1, 40, 0, 0, 0, 1, 0, 0, 0, 0, 0, 1]
@@ -325,7 +328,8 @@ def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
         assert f"| {study} | not run (no results folder) |" in md
         assert f"<td>{study}</td><td>not run (no results folder)</td>" in html_text
     for kind, what in FAULT_KINDS.items():
-        assert f"- `{kind}`: {what}" in md and f"<li><code>{kind}</code>: {html.escape(what)}</li>" in html_text
+        assert f"- `{kind}`: {markdown_text(what)}" in md
+        assert f"<li><code>{kind}</code>: {html.escape(what, quote=False)}</li>" in html_text
     assert _parse(out / "index.html").errors == []
 
 
@@ -390,18 +394,135 @@ def test_bench_table_absent_and_targets(tmp_path):
     assert [r[3:] for r in table.rows] == [("≥ 2 M geometries/s", "yes"), ("≤ 1.5 ms", "no")]
 
 
+def _with_last_crlb(sd, values):
+    """A copy of distance_rule whose planned_horizon rows at the last step have tr CRLB ``values`` (one per run)."""
+    df = sd.df.copy()
+    last = (df["step"] == df["step"].max()) & (df["policy"] == "planned_horizon")
+    runs = df.loc[last, "run"].to_numpy()
+    df.loc[last, "crlb_trace"] = np.asarray(values, float)[np.searchsorted(np.unique(runs), runs)]
+    return dataclasses.replace(sd, df=df)
+
+
+def _claim(studies_, key):
+    return next(c for c in build_claims(studies_) if c.key == key)
+
+
 def test_physical_limit_claim_compares_the_last_step_with_the_uaa_bound(results):
-    """LIMIT_UAA: the median tr CRLB of planned_horizon at the last step against 1.5x the UAA bound on R_l
-    (100 m^2 for the Table 1 noise, M = 4): 120 m^2 holds, 160 m^2 differs; without the policy: not run."""
+    """LIMIT_UAA: the 95% interval of the median tr CRLB of planned_horizon at the last step against 1.1x the UAA
+    bound on R_l (100 m^2 for the Table 1 noise, M = 4): all runs at 105 m^2 hold, at 115 m^2 differ, half at 100
+    and half at 130 m^2 (median 115, interval straddling 110) are inconclusive; without the policy: not run."""
     studies_ = load_studies(results)
     dr = studies_["distance_rule"]
-    last = (dr.df["step"] == dr.df["step"].max()) & (dr.df["policy"] == "planned_horizon")
-    for value, verdict in ((120.0, "holds"), (160.0, "differs")):
-        df = dr.df.copy()
-        df.loc[last, "crlb_trace"] = value
-        studies_["distance_rule"] = dataclasses.replace(dr, df=df)
-        claim = next(c for c in build_claims(studies_) if c.key == "LIMIT_UAA")
-        assert claim.verdict == verdict
-        assert "UAA bound 100 m²" in claim.measured and f"planned_horizon {value:g} m²" in claim.measured
+    for values, verdict in (([105.0] * 6, "holds"), ([115.0] * 6, "differs"), ([100.0, 130.0] * 3, "inconclusive")):
+        studies_["distance_rule"] = _with_last_crlb(dr, values)
+        claim = _claim(studies_, "LIMIT_UAA")
+        assert claim.verdict == verdict, claim.measured
+        assert "UAA bound 100 m² = 110 m²" in claim.measured and "95% CI" in claim.measured
+        assert "1.1 × bound" in claim.rule
     studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "planned_horizon"])
-    assert next(c for c in build_claims(studies_) if c.key == "LIMIT_UAA").verdict == "not run"
+    assert _claim(studies_, "LIMIT_UAA").verdict == "not run"
+
+
+def test_a_verdict_that_changes_between_seeds_is_reported_as_such(results):
+    """Extra seeds (results/seeds/<seed>/<study>/): the same verdict at every seed stands; a verdict that
+    changes between seeds becomes "inconclusive across seeds", and every seed's interval is shown."""
+    studies_ = load_studies(results)
+    dr = _with_last_crlb(studies_["distance_rule"], [105.0] * 6)
+    same = dataclasses.replace(dr, manifest={**dr.manifest, "seed": 1})
+    other = dataclasses.replace(_with_last_crlb(dr, [150.0] * 6), manifest={**dr.manifest, "seed": 2})
+    studies_["distance_rule"] = dataclasses.replace(dr, replicas=(same,))
+    claim = _claim(studies_, "LIMIT_UAA")
+    assert claim.verdict == "holds" and claim.seeds == (0, 1)
+    studies_["distance_rule"] = dataclasses.replace(dr, replicas=(same, other))
+    claim = _claim(studies_, "LIMIT_UAA")
+    assert claim.verdict == "inconclusive across seeds" and claim.seeds == (0, 1, 2)
+    assert "Seed 0 (holds)" in claim.measured and "Seed 2: differs, median tr CRLB" in claim.measured
+
+
+def test_extra_seed_folders_are_loaded_as_replicas(results, tmp_path):
+    """results/seeds/<seed>/<study>/ is attached to results/<study>/ as a replica; its manifest gives the seed."""
+    root = tmp_path / "results"
+    (root / "seeds" / "3").mkdir(parents=True)
+    for dst in (root / "dynamic_emitter", root / "seeds" / "3" / "dynamic_emitter"):
+        dst.mkdir()
+        for f in (results / "dynamic_emitter").iterdir():
+            (dst / f.name).write_bytes(f.read_bytes())
+    meta = json.loads((root / "seeds" / "3" / "dynamic_emitter" / "manifest.json").read_text())
+    (root / "seeds" / "3" / "dynamic_emitter" / "manifest.json").write_text(json.dumps({**meta, "seed": 3}))
+    sd = load_studies(root)["dynamic_emitter"]
+    assert [r.seed for r in sd.replicas] == [3] and sd.seed == 0
+    track = _claim(load_studies(root), "S54_TRACK")
+    assert track.seeds == (0, 3) and track.verdict == "holds"
+
+
+def test_theorem_verdicts_follow_their_numbers(results, monkeypatch):
+    """The theorem rows are computed, not fixed: if Theorem 2's +12% became -12% its verdict flips to holds;
+    a reference dependence in Theorem 1, or a layout beating the UAA in Theorem 3, makes them false."""
+    studies_ = load_studies(results)
+    real = theory.theorem2_evidence()
+    assert real.numbers["change"] == pytest.approx(0.12, abs=0.005)
+    assert _claim(studies_, "T2").verdict == "false" and "+12%" in _claim(studies_, "T2").measured
+    flipped = theory.Evidence({**real.numbers, "change": -0.12}, real.text.replace("+12%", "-12%"))
+    monkeypatch.setattr(theory, "theorem2_evidence", lambda: flipped)
+    assert _claim(studies_, "T2").verdict == "holds"
+    t1 = theory.theorem1_evidence()
+    monkeypatch.setattr(theory, "theorem1_evidence", lambda: theory.Evidence({**t1.numbers, "ref_spread": 1e-3}))
+    assert _claim(studies_, "T1").verdict == "false"
+    assert theory.theorem3_verdict({"random_min_ratio": 0.99, "bound_gap": 0.0, "printed_ratio": 2.0}) == "false"
+    assert theory.figure1_verdict({"printed_unique_120": 1.0, "corrected_unique_120": 1.0}) == "holds"
+
+    def broken():
+        raise RuntimeError("engine broke")
+
+    monkeypatch.setattr(theory, "theorem4_evidence", broken)
+    t4 = _claim(studies_, "T4")
+    assert t4.verdict == "not run" and "engine broke" in t4.measured
+
+
+def test_every_row_shows_its_rule_and_every_simulated_row_an_interval(results, built):
+    """No verdict without its rule in the table; each measured §5 row carries a 95% interval."""
+    claims = build_claims(load_studies(results))
+    md = (built / "report.md").read_text(encoding="utf-8")
+    for c in claims:
+        assert c.rule, c.key
+        assert markdown_text(c.rule) in md, c.key
+        if c.key.startswith(("S5", "ABL", "LIMIT")) and c.verdict != "not run":
+            assert "95% CI" in c.measured, c.key
+    html_text = (built / "index.html").read_text(encoding="utf-8")
+    assert "MATH.md" not in md and "MATH.md" not in html_text
+
+
+def test_bootstrap_interval_is_seeded_and_the_rule_has_three_outcomes():
+    """Same runs, same interval; an interval below, across or above the threshold gives holds/inconclusive/differs."""
+    rng = np.random.default_rng(0)
+    a, b = rng.lognormal(0, 1, 40), rng.lognormal(0.5, 1, 40)
+    one, two = bootstrap(median_ratio, a, b), bootstrap(median_ratio, a, b)
+    assert one == two and one.lo < one.value < one.hi
+    assert interval_verdict(Interval(0.5, 0.4, 0.9, 10), 1.0) == "holds"
+    assert interval_verdict(Interval(1.0, 0.8, 1.2, 10), 1.0) == "inconclusive"
+    assert interval_verdict(Interval(1.5, 1.1, 1.9, 10), 1.0) == "differs"
+    assert interval_verdict(Interval(0.7, 0.6, 0.8, 10), 0.5, claimed="above") == "holds"
+    # a paired comparison of identical arms is exactly 1 in every resample
+    same = bootstrap(median_ratio, a, a)
+    assert (same.lo, same.value, same.hi) == (1.0, 1.0, 1.0)
+
+
+def test_screenshots_are_linked_when_present(results, tmp_path):
+    """reports/out/screenshots/*.png (written by nox -s screenshots) get a Screenshots section, linked not embedded."""
+    out = tmp_path / "out"
+    (out / "screenshots").mkdir(parents=True)
+    (out / "screenshots" / "report_1400.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"0" * 2000)
+    build_report(tmp_path / "none", out, bench_json=tmp_path / "absent.json")
+    md = (out / "report.md").read_text(encoding="utf-8")
+    html_text = (out / "index.html").read_text(encoding="utf-8")
+    assert "## Screenshots" in md and "](screenshots/report_1400.png)" in md
+    assert 'src="screenshots/report_1400.png"' in html_text and 'href="#screenshots"' in html_text
+
+
+def test_efficiency_each_estimator_against_its_own_bound():
+    """Mean-only estimators are judged on CRLB(J1), the full-likelihood ML on CRLB(J1 + J2), as MSE ratios."""
+    frame = pd.DataFrame({"estimator": ["sdp", "closed_form", "ml"], "rmse": [20.0, 20.0, 20.0],
+                          "crlb_rmse": [10.0, 10.0, 10.0], "crlb_rmse_j1": [40.0, 40.0, 40.0]})  # fmt: skip
+    assert mse_ratio(frame).tolist() == [0.25, 0.25, 4.0]
+    assert [target_bound(e) for e in frame["estimator"]] == ["j1", "j1", "j1j2"]
+    assert EFFICIENT_BAND == (0.5, 2.0)  # a factor 2 in MSE, not in RMSE

@@ -15,8 +15,7 @@ from .data import StudyData, load_studies
 from .faults import FAULT_NOTES, fault_table, sweep_faults
 from .model import Report, Section
 from .provenance import bench_table, parameter_table, settings_table, study_table, versions_table
-from .render_html import render_html
-from .render_md import render_markdown
+from .render import render_html, render_markdown
 
 __all__ = ["build_report", "repo_root"]
 
@@ -46,9 +45,12 @@ _FIG1 = (
     "stars: grid maxima (merged within 10°)."
 )
 _EFFICIENCY = (
-    "RMSE over Monte Carlo snapshots divided by √tr CRLB (circles: J1 only, the bound for an estimator that sees "
-    f"only TDOA values; squares: J1 + J2), log axes; grey band: efficient, RMSE/√CRLB(J1) in {st.EFFICIENT_BAND}; "
-    "dashed vertical lines: threshold σ0, the first σ0 outside the band."
+    "Mean-square error over Monte Carlo snapshots divided by tr CRLB, log axes, one panel per geometry. Each "
+    "estimator is divided by the bound it can reach: the mean-only estimators (closed form, SDP: they use only "
+    "the mean structure of the TDOAs and cannot exploit J2) by tr CRLB(J1), the full-likelihood ML by "
+    f"tr CRLB(J1 + J2). Grey band: efficient, MSE/CRLB in [{st.EFFICIENT_BAND[0]:g}, {st.EFFICIENT_BAND[1]:g}] "
+    "(within a factor 2 in MSE); line at 1: the bound; dashed vertical lines: threshold σ0, the first σ0 outside "
+    "the band. Using J2 assumes a/SNR0 is known exactly."
 )
 _RANGES = (
     f"True range of each UAV (planned, run 0), the band [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and the detected "
@@ -138,9 +140,15 @@ DEFINITIONS = (
     f"[{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and its bearing sweeps ≥ {ORBIT_SWEEP_DEG:g}° (a straight pass cannot "
     "stay in that annulus for 10 steps at 150 m/s: the longest chord is 1.27 km). t = (k − 1)T.",
     "Verdicts: holds; holds with correction (true once the printed formula or definition is corrected, see Errata); "
-    "differs (the measured behaviour departs from the statement); false (contradicted); not run (no results).",
-    "Theorem rows: verdicts from MATH.md and the linked tests; numbers evaluated by the engine (tdoa.fim, "
-    "tdoa.equal_range) when the report is built. §5 rows: measured from the saved results only.",
+    "inconclusive (the 95% interval straddles the rule's threshold); inconclusive across seeds (the seeds of the "
+    "study give different verdicts); differs (the measured behaviour departs from the statement); false "
+    "(contradicted); not run (no results).",
+    "Theorem rows: recomputed by the engine (tdoa.report.theory, the functions the tests in tests/theorems/ call) "
+    "when the report is built; the verdict follows from those numbers by the rule in the row; derivations in "
+    "docs/math.md. §5 rows: measured from the saved results only, with 95% percentile bootstrap intervals over "
+    "runs (2000 resamples, fixed seed; paired over run ids when two policies share common random numbers).",
+    "Extra seeds: results/seeds/<seed>/<study>/ (e.g. tdoa study distance_rule --seed 1 --out results/seeds/1) "
+    "are judged alongside results/<study>/; figures show the primary seed only.",
 )
 
 
@@ -211,8 +219,10 @@ def build_report(
         definitions=DEFINITIONS,
         faults=fault_table(studies, sweep_faults(results_dir)),
         fault_notes=FAULT_NOTES,
+        screenshots=tuple(p.relative_to(out).as_posix() for p in sorted((out / "screenshots").glob("*.png"))),
     )
     index = out / "index.html"
-    atomic_write_bytes(index, render_html(report, out, root).encode("utf-8"))
-    atomic_write_bytes(out / "report.md", render_markdown(report, out, root).encode("utf-8"))
+    markdown = render_markdown(report, out, root)
+    atomic_write_bytes(out / "report.md", markdown.encode("utf-8"))
+    atomic_write_bytes(index, render_html(report, out, root, markdown).encode("utf-8"))
     return index

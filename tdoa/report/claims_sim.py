@@ -1,48 +1,69 @@
-"""Claims of §5, measured from the saved Monte Carlo results (definitions in :mod:`tdoa.report.metrics`).
+"""Claims of §5, measured from the saved Monte Carlo results, each with a 95% bootstrap interval over runs.
 
-Verdict rules (stated in every row's definition):
-
-- "planned beats straight": *holds* if the planned policy has both the lower late-window
-  RMSE and the lower late-window median error, *differs* if only one of the two, *false* if neither.
-- spread (§5.1): *holds* if the median S_1 of the planned runs falls from step 1 to the last
-  step and ends below the straight-line runs', *false* if it does not fall, else *differs*.
-- error drop (§5.1): k_drop = first step whose planned RMSE is ≤ 10% of the first tracked step's;
-  *holds* if 5 ≤ k_drop ≤ 20 ("after the 10th time step"), else *differs*.
-- orbit (§5.2): *holds* if UAV1 orbits in at least half of the planned runs with a median
-  onset within 15 s of 63 s; *differs* if some UAV orbits otherwise; *false* if none does.
-- swarm size (§5.3): *holds* if the late-window RMSE and its step-to-step std both fall
-  strictly as M grows; *false* if the RMSE rises strictly; else *differs*.
-- tracking (§5.4): *holds* if planned has the lower late RMSE and the lower std; *differs*
-  if only one; *false* if neither.
-- physical limit (issue 4): *holds* if the median tr CRLB at the truth at the last step of
-  ``planned_horizon`` is at most 1.5 times that of a UAA on R_l, else *differs*.
+Every row reduces each run to one number (definitions in :mod:`tdoa.metrics` and below),
+takes a median over runs, and decides by :func:`tdoa.report.bootstrap.interval_verdict`:
+*holds* if the 95% interval clears the rule's threshold on the claimed side, *differs* if it
+clears it on the other side, *inconclusive* if it straddles it. The rule text of each row
+(:data:`RULES`) is shown next to it. Errors are compared by medians, not RMSE: a handful of
+lost tracks (errors of kilometres) decides an RMSE over 50 runs, so the RMSE is reported for
+reference but does not decide. When a study has results for several seeds
+(:func:`tdoa.report.data.load_studies`), each seed is judged alone and a verdict that
+changes between seeds becomes "inconclusive across seeds".
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
+import warnings
 
 import numpy as np
 import pandas as pd
 
 from ..fim import crlb_trace
 from ..geometry import uaa
-from ..metrics import (
-    ORBIT_BAND,
-    ORBIT_SWEEP_DEG,
-    ORBIT_WINDOW,
-    late_stats,
-    orbit_onsets,
-    rmse_per_step,
-    spread_index,
-    uav_columns,
-)
+from ..metrics import ORBIT_BAND, ORBIT_SWEEP_DEG, ORBIT_WINDOW, late_stats, orbit_onsets, spread_index, uav_columns
 from ..scenario import scenario_from_dict
+from .bootstrap import bootstrap, combine, interval_verdict, median_diff, median_of, median_ratio
 from .data import StudyData
 from .fmt import num
 from .model import Claim
 
-__all__ = ["simulation_claims"]
+__all__ = ["LIMIT_MARGIN", "RULES", "late_medians", "simulation_claims"]
+
+#: The physical-limit row holds if the median tr CRLB of the default method at the last step is at most
+#: this multiple of the UAA-on-R_l bound (100 m² for the Table 1 noise, M = 4).
+LIMIT_MARGIN = 1.1
+DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
+ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
+
+_LATE = "per run: median of err over the late window k > K/2 (a run with no track there counts as +∞)"
+RULES = {
+    "beats": f"{_LATE}; ratio = median over runs (planned) / median over runs (straight), paired bootstrap over "
+    "run ids (common random numbers). holds if the 95% CI of the ratio is below 1; differs if above 1; else "
+    "inconclusive. Late RMSE and lost tracks are shown, not decided on (lost tracks dominate an RMSE).",
+    "spread": "S_1(k) = |Σ_i exp(jθ_i(k))|/M per run (θ_i the bearing of the true emitter from UAV i). holds if the "
+    "95% CIs of median(S_1(K) − S_1(1)) (planned) and of median S_1(K) planned − median S_1(K) straight (paired) "
+    "are both below 0; differs if either is above 0; else inconclusive.",
+    "drop": "per step the median over planned runs of err; k_drop = first step where it is ≤ 10% of its value at "
+    f"the first step with a track; CI by resampling runs. holds if the 95% CI of k_drop lies in "
+    f"[{DROP_RANGE[0]}, {DROP_RANGE[1]}]; differs if it lies wholly outside; else inconclusive.",
+    "orbit": f"orbit onset of a UAV = first t from which, for {ORBIT_WINDOW} consecutive steps, its true range stays "
+    f"in [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and its bearing sweeps ≥ {ORBIT_SWEEP_DEG:g}°. holds if the 95% CI "
+    "of the share of planned runs in which UAV1 orbits lies above 0.5 and that of UAV1's median onset inside "
+    f"[{ORBIT_T[0]:g}, {ORBIT_T[1]:g}] s; false if no UAV orbits in any run; differs if a CI lies wholly on the "
+    "wrong side; else inconclusive.",
+    "ablation": f"{_LATE}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
+    "objective), paired bootstrap. holds if the 95% CI is below 1; differs if above 1; else inconclusive.",
+    "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of planned_horizon (this suite's "
+    "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
+    f"median over runs is ≤ {LIMIT_MARGIN:g} × bound; differs if its lower end is above; else inconclusive.",
+    "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
+    "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
+    "is above 1; else inconclusive.",
+    "track": f"{_LATE}; stability per run = std of err over the late window. Paired ratios planned/straight of "
+    "both medians. holds if both 95% CIs are below 1; differs if either is above 1; else inconclusive.",
+}
 
 
 def _guarded(fn):
@@ -53,62 +74,86 @@ def _guarded(fn):
         try:
             return fn(*args, **kw)
         except Exception as exc:
-            where = next((a for a in args if isinstance(a, str) and a.startswith("§")), fn.__name__)
+            texts = [a for a in args if isinstance(a, str)]
+            where = next((a for a in texts if a.startswith("§")), fn.__name__)
+            key = texts[0] if texts and not texts[0].startswith("§") else fn.__name__.strip("_").upper()
             why = f"measurement failed: {type(exc).__name__}: {exc}"
-            return Claim(fn.__name__.strip("_").upper(), where, "(see the figure)", why, "not run")
+            return Claim(key, where, "(see the figure)", why, "not run")
 
     return wrapper
-
-
-_LATE = "late window = steps k > K/2; RMSE = sqrt(mean over runs and late steps of err²)"
 
 
 def _size(sd: StudyData) -> str:
     K = int(sd.df["step"].max())
     smoke = " [smoke results]" if sd.manifest.get("smoke") else ""
-    return f"{sd.runs} runs × {K} steps{smoke}"
+    return f"{sd.runs} runs × {K} steps, seed {sd.seed}{smoke}"
 
 
-def _not_run(key, where, statement, sd: StudyData, links, definition="") -> Claim:
-    return Claim(key, where, statement, f"{sd.name} not run ({sd.reason}).", "not run", links, None, definition)
+def _not_run(key, where, statement, sd: StudyData, links, rule="") -> Claim:
+    return Claim(key, where, statement, f"{sd.name} not run ({sd.reason}).", "not run", links, None, rule)
 
 
-def _pair(df: pd.DataFrame, a: str, b: str, by=("policy",)) -> tuple[pd.Series, pd.Series] | None:
-    st = late_stats(df[df["policy"].isin([a, b])], by)
-    if not ((st["policy"] == a).any() and (st["policy"] == b).any()):
-        return None
-    return st[st["policy"] == a].iloc[0], st[st["policy"] == b].iloc[0]
+def _late_window(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["step"] > int(df["step"].max()) / 2]
+
+
+def late_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None) -> np.ndarray:
+    """Per run (in ``runs`` order, default sorted ids) the median of err over the late window; +∞ without a track.
+
+    NaN for a run id absent from the policy's rows.
+    """
+    late = _late_window(df)
+    sub = late[late["policy"] == policy]
+    med = sub.groupby("run")["err"].median().reindex(sorted(set(sub["run"])) if runs is None else runs)
+    has = sub.groupby("run").size().reindex(med.index)
+    out = med.to_numpy(dtype=float, copy=True)
+    out[np.isnan(out) & (has.to_numpy() > 0)] = np.inf
+    return out
+
+
+def _late_std(df: pd.DataFrame, policy: str, runs: np.ndarray) -> np.ndarray:
+    late = _late_window(df)
+    sub = late[late["policy"] == policy]
+    return sub.groupby("run")["err"].std().reindex(runs).to_numpy(dtype=float)
+
+
+def _common_runs(df: pd.DataFrame, a: str, b: str) -> np.ndarray:
+    return np.array(sorted(set(df.loc[df["policy"] == a, "run"]) & set(df.loc[df["policy"] == b, "run"])))
+
+
+def _context(sd: StudyData, a: str, b: str) -> str:
+    st = late_stats(sd.df[sd.df["policy"].isin([a, b])], ("policy",)).set_index("policy")
+    pa, pb = st.loc[a], st.loc[b]
+    return (
+        f"For reference, late RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; lost tracks "
+        f"(final error > 10× median) {pa['lost']}/{pa['runs']} vs {pb['lost']}/{pb['runs']} ({_size(sd)})."
+    )
 
 
 @_guarded
-def _beats(key, where, statement, sd: StudyData, links, a="planned", b="straight", *, stability=False) -> Claim:
-    rule = (
-        "holds if planned has the lower late RMSE and the lower std of the per-step RMSE"
-        if stability
-        else "holds if planned has both the lower late RMSE and the lower late median error"
-    )
-    definition = f"{_LATE}; {rule}; one of the two: differs; neither: false."
+def _beats(sd: StudyData, key, where, statement, links, a="planned", b="straight", *, stability=False) -> Claim:
+    rule = RULES["track" if stability else "beats"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
-    pair = _pair(sd.df, a, b)
-    if pair is None:
-        return Claim(key, where, statement, f"policies {a!r} and {b!r} not both in the results.", "not run", links)
-    pa, pb = pair
-    second = "rmse_std_late" if stability else "median_late"
-    wins = [pa["rmse_late"] < pb["rmse_late"], pa[second] < pb[second]]
-    verdict = "holds" if all(wins) else "differs" if any(wins) else "false"
-    measured = (
-        f"Late RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; median error "
-        f"{num(pa['median_late'])} m vs {num(pb['median_late'])} m; std of per-step RMSE {num(pa['rmse_std_late'])} m "
-        f"vs {num(pb['rmse_std_late'])} m; lost tracks (final error > 10× median) {pa['lost']}/{pa['runs']} vs "
-        f"{pb['lost']}/{pb['runs']} ({_size(sd)})."
-    )
-    return Claim(key, where, statement, measured, verdict, links, sd.runs, definition)
+        return _not_run(key, where, statement, sd, links, rule)
+    runs = _common_runs(sd.df, a, b)
+    if runs.size == 0:
+        return Claim(key, where, statement, f"policies {a!r} and {b!r} not both in the results.", "not run", links,
+                     None, rule)  # fmt: skip
+    err = bootstrap(median_ratio, late_medians(sd.df, a, runs), late_medians(sd.df, b, runs))
+    verdicts = [interval_verdict(err, 1.0)]
+    measured = f"late median error ratio {a}/{b} = {err.text()}"
+    if stability:
+        jit = bootstrap(median_ratio, _late_std(sd.df, a, runs), _late_std(sd.df, b, runs))
+        verdicts.append(interval_verdict(jit, 1.0))
+        measured += f", late error std ratio = {jit.text()}"
+    return Claim(key, where, statement, f"{measured}. {_context(sd, a, b)}", combine(verdicts), links, sd.runs, rule,
+                 (sd.seed,))  # fmt: skip
 
 
-def _median_spread(df: pd.DataFrame, policy: str, order: int) -> np.ndarray:
-    runs = [spread_index(r, order) for _, r in df[df["policy"] == policy].groupby("run")]
-    return np.nanmedian(np.vstack(runs), axis=0) if runs else np.array([np.nan])
+def _s1(df: pd.DataFrame, policy: str) -> pd.DataFrame:
+    """Per run: S_1 at the first and the last step."""
+    rows = [(r, s[0], s[-1]) for r, g in df[df["policy"] == policy].groupby("run") for s in [spread_index(g, 1)]]
+    return pd.DataFrame(rows, columns=["run", "first", "last"]).set_index("run")
 
 
 @_guarded
@@ -116,25 +161,36 @@ def _spread(sd: StudyData) -> Claim:
     key, where = "S51_SPREAD", "§5.1, Fig 4a–b"
     statement = "With constant noise the UAVs fly away from each other, spreading the bearings θ_i (angle rule)."
     links = (("Fig 4a, c", "#angle_rule_paths"), ("Fig 4b", "#angle_rule_bearings"))
-    definition = (
-        "S_n(k) = |Σ_i exp(j n θ_i(k))|/M, θ_i the bearing of the true emitter seen from UAV i, median over runs; "
-        "holds if planned S_1 falls from step 1 to step K and ends below straight's; no fall: false; else differs."
-    )
+    rule = RULES["spread"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
+        return _not_run(key, where, statement, sd, links, rule)
     pols = set(sd.df["policy"])
-    if "planned" not in pols or not uav_columns(sd.df):
-        return Claim(key, where, statement, "no planned runs with UAV positions.", "not run", links, None, definition)
-    s1, s2 = _median_spread(sd.df, "planned", 1), _median_spread(sd.df, "planned", 2)
-    text = f"Median S_1 planned {s1[0]:.3f} → {s1[-1]:.3f}, S_2 {s2[0]:.3f} → {s2[-1]:.3f}"
-    falls = s1[-1] < s1[0]
-    below = True
-    if "straight" in pols:
-        t1 = _median_spread(sd.df, "straight", 1)
-        text += f"; straight S_1 {t1[0]:.3f} → {t1[-1]:.3f}"
-        below = s1[-1] < t1[-1]
-    verdict = "holds" if falls and below else "false" if not falls else "differs"
-    return Claim(key, where, statement, f"{text} ({_size(sd)}).", verdict, links, sd.runs, definition)
+    if not {"planned", "straight"} <= pols or not uav_columns(sd.df):
+        return Claim(key, where, statement, "no planned and straight runs with UAV positions.", "not run", links,
+                     None, rule)  # fmt: skip
+    p, s = _s1(sd.df, "planned"), _s1(sd.df, "straight")
+    runs = p.index.intersection(s.index)
+    fall = bootstrap(median_of, (p["last"] - p["first"]).to_numpy())
+    gap = bootstrap(median_diff, p.loc[runs, "last"].to_numpy(), s.loc[runs, "last"].to_numpy())
+    verdict = combine([interval_verdict(fall, 0.0), interval_verdict(gap, 0.0)])
+    measured = (
+        f"median S_1(K) − S_1(1), planned = {fall.text()}; median S_1(K) planned − straight = {gap.text()}. "
+        f"Median S_1 planned {np.median(p['first']):.3f} → {np.median(p['last']):.3f}, straight "
+        f"{np.median(s['first']):.3f} → {np.median(s['last']):.3f} ({_size(sd)})."
+    )
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+def _k_drop(E: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """k_drop of per-step median curves: E (..., runs, steps) -> (...,) step (inf: never drops)."""
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN steps (no run tracked yet) give NaN
+        curve = np.nanmedian(E, axis=-2)
+    first_idx = np.argmax(np.isfinite(curve), axis=-1)
+    first = np.take_along_axis(curve, first_idx[..., None], -1)
+    hit = (curve <= 0.1 * first) & (np.arange(curve.shape[-1]) > first_idx[..., None])
+    k = np.where(hit.any(-1), steps[np.argmax(hit, axis=-1)], np.inf)
+    return k.astype(float)
 
 
 @_guarded
@@ -142,24 +198,32 @@ def _drop(sd: StudyData) -> Claim:
     key, where = "S51_DROP", "§5.1, Fig 4d"
     statement = "After the 10th time step the localization error drops sharply."
     links = (("Fig 4d", "#angle_rule_rmse"),)
-    definition = (
-        "k_drop = first step whose planned RMSE ≤ 10% of the RMSE at the first step with a track; "
-        "holds if 5 ≤ k_drop ≤ 20."
-    )
+    rule = RULES["drop"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
-    rm = rmse_per_step(sd.df[sd.df["policy"] == "planned"]).dropna(subset=["rmse"])
-    if rm.empty:
-        return Claim(key, where, statement, "no planned runs with a track.", "not run", links, None, definition)
-    first = float(rm["rmse"].iloc[0])
-    hit = rm[rm["rmse"] <= 0.1 * first]
-    if hit.empty:
-        measured = f"planned RMSE {num(first)} m at step {int(rm['step'].iloc[0])} never falls to 10% of it"
-        return Claim(key, where, statement, f"{measured} ({_size(sd)}).", "differs", links, sd.runs, definition)
-    k = int(hit["step"].iloc[0])
-    measured = f"k_drop = {k} (RMSE {num(first)} m → {num(hit['rmse'].iloc[0])} m)"
-    verdict = "holds" if 5 <= k <= 20 else "differs"
-    return Claim(key, where, statement, f"{measured} ({_size(sd)}).", verdict, links, sd.runs, definition)
+        return _not_run(key, where, statement, sd, links, rule)
+    df = sd.df[sd.df["policy"] == "planned"]
+    if df.empty or not np.isfinite(df["err"]).any():
+        return Claim(key, where, statement, "no planned runs with a track.", "not run", links, None, rule)
+    E = df.pivot_table(index="run", columns="step", values="err", aggfunc="first", dropna=False)
+    steps, M = E.columns.to_numpy(), E.to_numpy(dtype=float)
+    k = float(_k_drop(M, steps))
+    rng = np.random.default_rng(20250101)
+    boot = _k_drop(M[rng.integers(0, M.shape[0], (1000, M.shape[0]))], steps)
+    lo, hi = np.quantile(boot, [0.025, 0.975])
+    a, b = DROP_RANGE
+    verdict = "holds" if a <= lo and hi <= b else "differs" if hi < a or lo > b else "inconclusive"
+    measured = f"k_drop = {num(k)} (95% CI {num(lo)}–{num(hi)}, {M.shape[0]} runs) ({_size(sd)})."
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+def _share(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(np.isfinite(x), axis=axis)
+
+
+def _finite_median(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a resample without any orbit gives NaN
+        return np.nanmedian(np.where(np.isfinite(x), x, np.nan), axis=axis)
 
 
 @_guarded
@@ -167,45 +231,39 @@ def _orbit(sd: StudyData) -> Claim:
     key, where = "S52_ORBIT", "§5.2, Fig 5a"
     statement = "UAV1 flies towards the emitter and starts to rotate around it (lower limit R_l) at about t = 63 s."
     links = (("Fig 5a", "#distance_rule_paths"), ("ranges", "#distance_rule_ranges"))
-    definition = (
-        f"orbit onset of UAV i = first t from which, for {ORBIT_WINDOW} consecutive steps, its true range stays in "
-        f"[{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and its bearing sweeps ≥ {ORBIT_SWEEP_DEG:g}°; holds if UAV1 "
-        "orbits in ≥ half the planned runs with median onset within 15 s of 63 s; some UAV orbits: differs; "
-        "none: false."
-    )
+    rule = RULES["orbit"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
+        return _not_run(key, where, statement, sd, links, rule)
     df = sd.df[sd.df["policy"] == "planned"]
     t_end = float(df["t"].max()) if len(df) else 0.0
-    if t_end < 63.0 + ORBIT_WINDOW:
+    if t_end < ORBIT_T[1] + ORBIT_WINDOW:
         measured = f"episodes end at t = {t_end:g} s, too short to test an onset near 63 s ({_size(sd)})."
-        return Claim(key, where, statement, measured, "not run", links, sd.runs, definition)
+        return Claim(key, where, statement, measured, "not run", links, sd.runs, rule, (sd.seed,))
     R_l = float(sd.scenario_value("planner", "R_l", default=1000.0))
     on = orbit_onsets(df, R_l)
     if on.empty:
-        return Claim(key, where, statement, "no UAV positions in the results.", "not run", links, None, definition)
+        return Claim(key, where, statement, "no UAV positions in the results.", "not run", links, None, rule)
     runs = on["run"].nunique()
-    u1 = on[on["uav"] == 0]["onset_t"]
-    frac = float(np.isfinite(u1).mean())
-    med = float(np.nanmedian(u1)) if np.isfinite(u1).any() else np.nan
+    u1 = on[on["uav"] == 0].set_index("run")["onset_t"].to_numpy(dtype=float)
+    u1 = np.where(np.isnan(u1), np.inf, u1)  # never orbits: +inf (counts against the share, not the median)
+    share = bootstrap(_share, u1)
+    onset = bootstrap(_finite_median, u1)
     first = on.dropna(subset=["onset_t"]).sort_values("onset_t").groupby("run").first()["uav"]
-    q = np.nanpercentile(u1, [25, 75]) if np.isfinite(u1).any() else (np.nan, np.nan)
-    measured = (
-        f"UAV1 orbits in {int(np.isfinite(u1).sum())}/{runs} planned runs, median onset t = {num(med)} s "
-        f"(IQR {num(q[0])}–{num(q[1])} s); first UAV to orbit: "
-        + (
-            ", ".join(
-                f"UAV{int(u) + 1} in {c} run{'s' * (c != 1)}" for u, c in first.value_counts().sort_index().items()
-            )
-            or "none"
-        )
-        + f"; any UAV orbits in {first.size}/{runs} runs ({_size(sd)})."
-    )
-    if frac >= 0.5 and abs(med - 63.0) <= 15.0:
-        verdict = "holds"
+    if first.size == 0:
+        verdict = "false"
     else:
-        verdict = "differs" if first.size else "false"
-    return Claim(key, where, statement, measured, verdict, links, sd.runs, definition)
+        v_share = interval_verdict(share, 0.5, claimed="above")
+        lo_t, hi_t = ORBIT_T
+        in_window = lo_t <= onset.lo and onset.hi <= hi_t
+        outside = onset.hi < lo_t or onset.lo > hi_t or not np.isfinite(onset.value)
+        v_onset = "holds" if in_window else "differs" if outside else "inconclusive"
+        verdict = combine([v_share, v_onset])
+    firsts = ", ".join(f"UAV{int(u) + 1} in {c}" for u, c in first.value_counts().sort_index().items()) or "none"
+    measured = (
+        f"share of planned runs in which UAV1 orbits = {share.text()}; UAV1's median onset = {onset.text(unit='s')}. "
+        f"First UAV to orbit: {firsts}; any UAV orbits in {first.size}/{runs} runs ({_size(sd)})."
+    )
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
 @_guarded
@@ -215,53 +273,57 @@ def _ablation(sd: StudyData) -> Claim:
         "Planning on the distance-dependent FIM J1 + J2 (the paper's objective) localises better than on J1 alone."
     )
     links = (("ablation", "#distance_rule_ablation"),)
-    definition = f"{_LATE}; holds if planned (J1 + J2) has the lower late RMSE than planned_j1; else differs."
+    rule = RULES["ablation"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
-    pair = _pair(sd.df, "planned", "planned_j1")
-    if pair is None:
-        return Claim(key, where, statement, "no planned_j1 policy in the results.", "not run", links, None, definition)
-    pa, pb = pair
+        return _not_run(key, where, statement, sd, links, rule)
+    runs = _common_runs(sd.df, "planned", "planned_j1")
+    if runs.size == 0:
+        return Claim(key, where, statement, "no planned_j1 policy in the results.", "not run", links, None, rule)
+    iv = bootstrap(median_ratio, late_medians(sd.df, "planned", runs), late_medians(sd.df, "planned_j1", runs))
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
     crlb = {p: float(np.nanmedian(last.loc[last["policy"] == p, "crlb_trace"])) for p in ("planned", "planned_j1")}
     measured = (
-        f"Late RMSE J1+J2 {num(pa['rmse_late'])} m vs J1-only {num(pb['rmse_late'])} m; median error "
-        f"{num(pa['median_late'])} vs {num(pb['median_late'])} m; median tr CRLB (J1+J2, truth) at step K "
-        f"{num(crlb['planned'])} vs {num(crlb['planned_j1'])} m² ({_size(sd)})."
+        f"late median error ratio J1 + J2 / J1 objective = {iv.text()}. Median tr CRLB (J1 + J2, truth) at step K "
+        f"{num(crlb['planned'])} vs {num(crlb['planned_j1'])} m². {_context(sd, 'planned', 'planned_j1')}"
     )
-    verdict = "holds" if pa["rmse_late"] < pb["rmse_late"] else "differs"
-    return Claim(key, where, statement, measured, verdict, links, sd.runs, definition)
+    return Claim(key, where, statement, measured, interval_verdict(iv, 1.0), links, sd.runs, rule, (sd.seed,))
+
+
+def uaa_limit(sd: StudyData, policy: str = "planned_horizon") -> float:
+    """tr CRLB [m²] of a UAA of M sensors on R_l, for the scenario ``policy`` ran on (config.json's policy table)."""
+    ran_on = (sd.config.get("policies") or {}).get(policy, {}).get("scenarios") or list(sd.scenarios)
+    label = next((k for k in ran_on if isinstance(sd.scenarios.get(k, {}).get("noise"), dict)), None)
+    if label is None:
+        raise ValueError(f"no scenario with a noise model for policy {policy!r} in config.json")
+    scen = scenario_from_dict(sd.scenarios[label])
+    return float(crlb_trace(uaa(scen.M, scen.planner.R_l), np.zeros(2), scen.noise))
 
 
 @_guarded
 def _limit(sd: StudyData) -> Claim:
-    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite, issue 4)"
+    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)"
     statement = (
         "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
-        "at the true emitter is within 1.5× that of a UAA on R_l."
+        f"at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l."
     )
-    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_closed_loop.py"))
-    definition = (
-        "median over runs of tr CRLB (J1 + J2, at the truth) at the last step, per policy, against the UAA bound "
-        "tr CRLB(UAA of M on R_l) of the study's noise model; holds if planned_horizon (this suite's default "
-        "method) is ≤ 1.5× the bound, else differs."
-    )
+    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
+    rule = RULES["limit"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
-    # the bound of the scenario planned_horizon ran on (config.json's policy table), else the first one
-    ran_on = (sd.config.get("policies") or {}).get("planned_horizon", {}).get("scenarios") or list(sd.scenarios)
-    label = next((k for k in ran_on if isinstance(sd.scenarios.get(k, {}).get("noise"), dict)), None)
+        return _not_run(key, where, statement, sd, links, rule)
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
-    if label is None or "planned_horizon" not in set(last["policy"]):
-        return Claim(key, where, statement, "no planned_horizon policy or no scenario.", "not run", links, None)
-    scen = scenario_from_dict(sd.scenarios[label])
-    bound = float(crlb_trace(uaa(scen.M, scen.planner.R_l), np.zeros(2), scen.noise))
+    if "planned_horizon" not in set(last["policy"]):
+        return Claim(key, where, statement, "no planned_horizon policy in the results.", "not run", links, None, rule)
+    bound = uaa_limit(sd)
+    per_run = last[last["policy"] == "planned_horizon"].groupby("run")["crlb_trace"].first().to_numpy(float)
+    iv = bootstrap(median_of, per_run)
+    verdict = interval_verdict(iv, LIMIT_MARGIN * bound)
     med = last.groupby("policy", sort=False)["crlb_trace"].median()
-    within = last.groupby("policy", sort=False)["crlb_trace"].agg(lambda c: int((c <= 1.5 * bound).sum()))
-    parts = [f"{p} {num(v)} m² ({within[p]}/{int((last['policy'] == p).sum())} runs ≤ 1.5×)" for p, v in med.items()]
-    measured = f"UAA bound {num(bound)} m²; median at step K: " + "; ".join(parts) + f" ({_size(sd)})."
-    verdict = "holds" if med["planned_horizon"] <= 1.5 * bound else "differs"
-    return Claim(key, where, statement, measured, verdict, links, sd.runs, definition)
+    others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "planned_horizon")
+    measured = (
+        f"median tr CRLB of planned_horizon at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
+        f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({_size(sd)})."
+    )
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
 @_guarded
@@ -269,51 +331,79 @@ def _swarm(sd: StudyData) -> Claim:
     key, where = "S53_M", "§5.3, Fig 6"
     statement = "As M becomes larger, a lower and more stable RMSE is obtained (M = 3, 4, 5)."
     links = (("Fig 6", "#swarm_size_rmse"),)
-    definition = f"{_LATE}, planned policy, per M; stability = std over late steps of the per-step RMSE; " + (
-        "holds if both fall strictly with M; RMSE rising strictly: false; else differs."
-    )
+    rule = RULES["swarm"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, definition)
+        return _not_run(key, where, statement, sd, links, rule)
     df = sd.df[sd.df["policy"] == "planned"]
-    st = late_stats(df, ("M",)).sort_values("M")
-    if len(st) < 2:
-        return Claim(key, where, statement, "fewer than two swarm sizes.", "not run", links, None, definition)
-    r, s = st["rmse_late"].to_numpy(), st["rmse_std_late"].to_numpy()
-    parts = [f"M = {int(m)}: RMSE {num(a)} m, std {num(b)} m" for m, a, b in zip(st["M"], r, s, strict=True)]
-    dec_r, dec_s = bool(np.all(np.diff(r) < 0)), bool(np.all(np.diff(s) < 0))
-    verdict = "holds" if dec_r and dec_s else "false" if np.all(np.diff(r) > 0) else "differs"
-    return Claim(key, where, statement, "; ".join(parts) + f" ({_size(sd)}).", verdict, links, sd.runs, definition)
+    Ms = sorted(int(m) for m in df["M"].unique())
+    if len(Ms) < 2:
+        return Claim(key, where, statement, "fewer than two swarm sizes.", "not run", links, None, rule)
+    per = {m: df[df["M"] == m] for m in Ms}
+    med = {m: late_medians(g, "planned") for m, g in per.items()}
+    std = {m: _late_std(g, "planned", np.array(sorted(set(g["run"])))) for m, g in per.items()}
+    parts, verdicts = [], []
+    for m0, m1 in itertools.pairwise(Ms):
+        e = bootstrap(median_ratio, med[m1], med[m0], paired=False)
+        s = bootstrap(median_ratio, std[m1], std[m0], paired=False)
+        verdicts += [interval_verdict(e, 1.0), interval_verdict(s, 1.0)]
+        parts.append(f"M = {m1}/{m0}: error ratio {e.text()}, std ratio {s.text()}")
+    values = ", ".join(f"M = {m}: {num(np.median(med[m]))} m" for m in Ms)
+    measured = "; ".join(parts) + f". Median late error {values} ({_size(sd)})."
+    return Claim(key, where, statement, measured, combine(verdicts), links, sd.runs, rule, (sd.seed,))
+
+
+def _across_seeds(fn, sd: StudyData, *args, **kw) -> Claim:
+    """``fn(sd, *args, **kw)`` on the study's primary results and on each extra seed (``sd.replicas``).
+
+    One seed: its row. Several: every seed's verdict and decisive numbers are listed; equal verdicts
+    stand, differing ones give "inconclusive across seeds" (seeds without results do not vote).
+    """
+    primary = fn(sd, *args, **kw)
+    if not sd.replicas:
+        return primary
+    others = [fn(r, *args, **kw) for r in sd.replicas]
+    votes = {c.verdict for c in (primary, *others) if c.verdict != "not run"}
+    verdict = "not run" if not votes else votes.pop() if len(votes) == 1 else "inconclusive across seeds"
+    per_seed = " ".join(f"Seed {r.seed}: {c.verdict}, {c.measured.split('. ')[0]}." for r, c in zip(sd.replicas, others,
+                        strict=True))  # fmt: skip
+    seeds = (sd.seed, *(r.seed for r in sd.replicas))
+    measured = f"Seed {sd.seed} ({primary.verdict}): {primary.measured} {per_seed}"
+    return Claim(primary.key, primary.where, primary.statement, measured, verdict, primary.links, primary.runs,
+                 primary.rule, seeds)  # fmt: skip
 
 
 def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
     """The §5 rows, in paper order."""
     ar, dr = studies["angle_rule"], studies["distance_rule"]
     return [
-        _spread(ar),
-        _drop(ar),
-        _beats(
+        _across_seeds(_spread, ar),
+        _across_seeds(_drop, ar),
+        _across_seeds(
+            _beats,
+            ar,
             "S51_BEATS",
             "§5.1, Fig 4d",
             "The angle rule (CRLB planning) reduces the error; with straight-line paths it is large and uncertain.",
-            ar,
             (("Fig 4d", "#angle_rule_rmse"),),
         ),
-        _orbit(dr),
-        _beats(
+        _across_seeds(_orbit, dr),
+        _across_seeds(
+            _beats,
+            dr,
             "S52_BEATS",
             "§5.2, Fig 5c",
             "With all constraints, path optimisation localises much better than straight-line paths.",
-            dr,
             (("Fig 5c", "#distance_rule_rmse"),),
         ),
-        _ablation(dr),
-        _limit(dr),
-        _swarm(studies["swarm_size"]),
-        _beats(
+        _across_seeds(_ablation, dr),
+        _across_seeds(_limit, dr),
+        _across_seeds(_swarm, studies["swarm_size"]),
+        _across_seeds(
+            _beats,
+            studies["dynamic_emitter"],
             "S54_TRACK",
             "§5.4, Fig 7b",
             "Moving emitter: the accuracy after path optimisation stays high and stable, unlike straight-line paths.",
-            studies["dynamic_emitter"],
             (("Fig 7a", "#dynamic_emitter_paths"), ("Fig 7b", "#dynamic_emitter_rmse")),
             stability=True,
         ),

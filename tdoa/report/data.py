@@ -4,12 +4,18 @@ The report reads ``RESULTS/<study>/results.parquet``, ``config.json`` and ``mani
 (written by :func:`tdoa.io.save_results`) and nothing else; it never simulates. A study
 whose folder is missing, or whose files cannot be read or lack the columns the report
 needs, is recorded as not run (with the reason) instead of failing the build.
+
+Several seeds of a study: ``RESULTS/<study>/`` holds the primary run (any seed, usually 0)
+and ``RESULTS/seeds/<seed>/<study>/`` one more run each, e.g. written by
+``tdoa study distance_rule --seed 1 --out results/seeds/1``. They become the primary's
+:attr:`StudyData.replicas`; the §5 claims judge every seed and report a verdict that
+changes between seeds as such. Figures show the primary run only.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +65,7 @@ class StudyData:
     config: dict[str, Any] = field(default_factory=dict)
     manifest: dict[str, Any] = field(default_factory=dict)
     reason: str | None = None  # why the study counts as not run
+    replicas: tuple[StudyData, ...] = ()  # the same study at other seeds (RESULTS/seeds/<seed>/<study>/)
 
     @property
     def name(self) -> str:
@@ -67,6 +74,15 @@ class StudyData:
     @property
     def ok(self) -> bool:
         return self.df is not None
+
+    @property
+    def seed(self) -> int | str:
+        """The root seed of the run (the manifest's, else the ``seeds/<seed>`` folder name, else "?")."""
+        value = self.manifest.get("seed")
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        parent = self.folder.parent
+        return parent.name if parent.parent.name == "seeds" else "?"
 
     @property
     def scenarios(self) -> dict[str, dict[str, Any]]:
@@ -149,5 +165,16 @@ def load_study(results_dir: str | Path, name: str) -> StudyData:
 
 
 def load_studies(results_dir: str | Path) -> dict[str, StudyData]:
-    """Every registered study (missing ones included, as not run), in report order."""
-    return {name: load_study(results_dir, name) for name in STUDIES}
+    """Every registered study (missing ones included, as not run), in report order.
+
+    Extra seeds under ``results_dir/seeds/<seed>/<study>/`` that loaded are attached to the
+    primary as :attr:`StudyData.replicas` (ordered by seed); a seed folder without the study is skipped.
+    """
+    root = Path(results_dir)
+    seed_dirs = sorted((p for p in (root / "seeds").glob("*") if p.is_dir()), key=lambda p: (len(p.name), p.name))
+    out = {}
+    for name in STUDIES:
+        primary = load_study(root, name)
+        extra = tuple(sd for d in seed_dirs if (d / name).is_dir() for sd in [load_study(d, name)] if sd.ok)
+        out[name] = replace(primary, replicas=extra) if extra and primary.ok else primary
+    return out

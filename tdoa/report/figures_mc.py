@@ -14,7 +14,18 @@ import pandas as pd
 
 from ..metrics import bearings_deg, orbit_onsets, representative_run, rmse_per_step, spread_index, uav_positions
 from .data import StudyData
-from .plotting import FigureItem, guarded, km, missing, new_figure, policy_color, save_png, uav_color
+from .plotting import (
+    FigureItem,
+    guarded,
+    km,
+    legend_below,
+    legend_right,
+    missing,
+    new_figure,
+    policy_color,
+    save_png,
+    uav_color,
+)
 
 __all__ = ["paths_figure", "bearings_figure", "bounds_figure", "rmse_figure", "ranges_figure", "ablation_figure"]
 
@@ -99,7 +110,7 @@ def paths_figure(
             ax.set_xlabel("x [km]")
             ax.set_ylabel("y [km]")
             ax.set_title(f"{label} (run {int(run['run'].iloc[0])})" + (", zoom" if row else ""), fontsize=9)
-        axes[0, j].legend(fontsize=6, loc="upper left")
+    legend_below(fig, axes)
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
@@ -123,7 +134,6 @@ def bearings_figure(
         ax.set_title(f"{label} (run {int(run['run'].iloc[0])})", fontsize=9)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("bearing θ_i [deg]")
-        ax.legend(fontsize=6, loc="upper right")
     ax = axes[0, -1]
     groups = ("policy", "M") if by_M else ("policy",)
     for j, (gk, sub) in enumerate(df[df["policy"].isin(_policies(df, policies))].groupby(list(groups), sort=False)):
@@ -137,7 +147,8 @@ def bearings_figure(
     ax.set_xlabel("t [s]")
     ax.set_ylabel("median over runs of S₁ = |Σ exp(jθ_i)|/M")
     ax.set_title("angular spread (0 = balanced)", fontsize=9)
-    ax.legend(fontsize=7, loc="lower left")
+    legend_right(ax)
+    legend_below(fig, axes[0, :-1])
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
@@ -161,9 +172,9 @@ def bounds_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: st
                 axes[0, 1].semilogy(m["t"], m["v"].where(m["v"] > 0), ls, color=c, label=f"{pol}, {col[8:]}")
     axes[0, 0].set_ylabel("median tr CRLB at the truth [m²]")
     axes[0, 1].set_ylabel("median eigenvalue of J [1/m²]")
-    for ax, loc in zip(axes[0], ("upper right", "lower right"), strict=True):
+    for ax in axes[0]:
         ax.set_xlabel("t [s]")
-        ax.legend(fontsize=6, loc=loc)
+        legend_right(ax)
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
@@ -194,7 +205,7 @@ def rmse_figure(
     ax.set_xlabel("t [s]")
     ax.set_ylabel("RMSE [m]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    legend_right(ax, fontsize=7)
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
@@ -224,7 +235,7 @@ def ranges_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: st
     ax.set_xlabel("t [s]")
     ax.set_ylabel("range to the true emitter [km]")
     ax.set_title(f"{policy}, run {int(run['run'].iloc[0])} (dotted: detected orbit onset)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    legend_right(ax, fontsize=7)
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
@@ -252,5 +263,5 @@ def ablation_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: 
     axes[0, 1].set_ylabel("median tr CRLB at the truth [m²]")
     for ax in axes[0]:
         ax.set_xlabel("t [s]")
-        ax.legend(fontsize=6, loc="upper right")
+        legend_right(ax)
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))

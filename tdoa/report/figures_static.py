@@ -13,20 +13,36 @@ import numpy as np
 import pandas as pd
 
 from .data import StudyData
-from .plotting import FigureItem, blank_figure, guarded, km, missing, new_figure, policy_color, save_png, uav_color
+from .plotting import (
+    FigureItem,
+    blank_figure,
+    guarded,
+    km,
+    legend_right,
+    missing,
+    new_figure,
+    policy_color,
+    save_png,
+    uav_color,
+)
+from .theory import grid_maxima
 
 __all__ = [
     "surface_grid",
-    "surface_maxima",
     "fig1_figure",
     "fig2_figure",
     "crlb_map_figure",
     "efficiency_figure",
     "efficiency_thresholds",
+    "mse_ratio",
+    "target_bound",
 ]
 
-#: Efficient band of RMSE / sqrt(tr CRLB_J1); the threshold σ0 is the first σ0 outside it.
+#: Efficient band of MSE / tr CRLB (each estimator against its own bound, :func:`target_bound`): within a
+#: factor 2 of the bound in mean-square error. The threshold σ0 is the first σ0 outside it.
 EFFICIENT_BAND = (0.5, 2.0)
+#: Estimators that maximise the full likelihood (mean and covariance of z): their bound is J1 + J2.
+FULL_LIKELIHOOD = ("ml",)
 _EST_COLORS = {"sdp": "#1f77b4", "closed_form": "#ff7f0e", "ml": "#2ca02c"}
 
 
@@ -66,19 +82,6 @@ def surface_grid(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return grid.index.to_numpy(float), grid.columns.to_numpy(float), grid.to_numpy(float)
 
 
-def surface_maxima(A: np.ndarray, B: np.ndarray, V: np.ndarray, *, sep: float = 10.0) -> list[tuple[float, float]]:
-    """Grid points attaining the maximum (to 1e-9 relative), merged when closer than ``sep`` degrees."""
-    finite = np.where(np.isfinite(V), V, -np.inf)
-    top = finite.max()
-    ii, jj = np.nonzero(finite >= top - 1e-9 * abs(top))
-    peaks: list[tuple[float, float]] = []
-    for i, j in zip(ii, jj, strict=True):
-        p = (float(A[i]), float(B[j]))
-        if all(np.hypot(p[0] - q[0], p[1] - q[1]) > sep for q in peaks):
-            peaks.append(p)
-    return peaks
-
-
 @guarded
 def fig1_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: str) -> FigureItem:
     """Fig 1: Tr J for M = 3 over (A, B) as a 3-D surface (a) and contours (b), maxima marked."""
@@ -87,7 +90,7 @@ def fig1_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: str)
         return missing(key, title, caption, sd.name, sd.reason or "no trj_surface panel")
     layout = "M3" if (rows["layout"] == "M3").any() else rows["layout"].iloc[0]
     A, B, V = surface_grid(rows[rows["layout"] == layout])
-    peaks = surface_maxima(A, B, V)
+    peaks = grid_maxima(A, B, V)
     fig = blank_figure(10.0, 4.2)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     AA, BB = np.meshgrid(A, B, indexing="ij")
@@ -174,7 +177,7 @@ def crlb_map_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: 
         sensors = _map_sensors(sd, layout, g)
         if sensors is not None and len(sensors):
             ax.plot(*km(sensors).T, "c^", ms=5, mec="k", mew=0.4, label="sensors")
-            ax.legend(fontsize=7, loc="upper right")
+            legend_right(ax, fontsize=7)
         ax.set_aspect("equal")
         ax.set_title(layout, fontsize=9)
         ax.set_xlabel("emitter x [km]")
@@ -182,47 +185,66 @@ def crlb_map_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: 
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
+def target_bound(estimator: str) -> str:
+    """The bound an estimator can reach: ``"j1"`` for the mean-only estimators (least squares, closed form,
+    SDP use only the mean structure of z and cannot exploit J2), ``"j1j2"`` for the full-likelihood ML."""
+    return "j1j2" if estimator in FULL_LIKELIHOOD else "j1"
+
+
+def mse_ratio(frame: pd.DataFrame) -> np.ndarray:
+    """MSE / tr CRLB of each row against its estimator's own bound (:func:`target_bound`)."""
+    j1 = frame["crlb_rmse_j1"] if "crlb_rmse_j1" in frame.columns else frame["crlb_rmse"]
+    own = np.where([target_bound(e) == "j1j2" for e in frame["estimator"]], frame["crlb_rmse"], j1)
+    return (frame["rmse"].to_numpy(float) / np.asarray(own, float)) ** 2
+
+
 def efficiency_thresholds(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (geometry, estimator): ``threshold_sigma0``, the smallest σ0 whose RMSE / sqrt(tr CRLB_J1) lies
+    """Per (geometry, estimator): ``threshold_sigma0``, the smallest σ0 whose MSE / tr CRLB (own bound) lies
     outside :data:`EFFICIENT_BAND` (NaN: efficient over the whole sweep), and ``text`` describing it."""
     rows = []
     lo, hi = EFFICIENT_BAND
     for (geom, est), g in df.groupby(["geometry", "estimator"], sort=False):
         g = g.sort_values("sigma0")
-        bound = g["crlb_rmse_j1"] if "crlb_rmse_j1" in g.columns else g["crlb_rmse"]
-        ratio = (g["rmse"] / bound).to_numpy(float)
+        ratio = mse_ratio(g)
         sig = g["sigma0"].to_numpy(float)
+        bound = "J1 + J2" if target_bound(est) == "j1j2" else "J1"
         out = ~((ratio >= lo) & (ratio <= hi))
         if not out.any():
-            thr, text = np.nan, f"{geom}/{est}: efficient (ratio in [{lo:g}, {hi:g}]) up to σ0 = {sig.max():g} m"
+            thr, text = np.nan, f"{geom}/{est}: MSE/CRLB({bound}) in [{lo:g}, {hi:g}] up to σ0 = {sig.max():g} m"
         elif out[0]:
-            thr, text = sig[0], f"{geom}/{est}: threshold region already at σ0 = {sig[0]:g} m (ratio {ratio[0]:.3g})"
+            thr, text = (
+                sig[0],
+                f"{geom}/{est}: outside the band already at σ0 = {sig[0]:g} m (MSE ratio {ratio[0]:.3g})",
+            )
         else:
             k = int(np.argmax(out))
-            thr, text = sig[k], f"{geom}/{est}: leaves the band at σ0 = {sig[k]:g} m (ratio {ratio[k]:.3g})"
+            thr, text = sig[k], f"{geom}/{est}: leaves the band at σ0 = {sig[k]:g} m (MSE ratio {ratio[k]:.3g})"
         rows.append({"geometry": geom, "estimator": est, "threshold_sigma0": thr, "text": text})
     return pd.DataFrame(rows, columns=["geometry", "estimator", "threshold_sigma0", "text"])
 
 
 @guarded
 def efficiency_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: str) -> FigureItem:
-    """RMSE / sqrt(tr CRLB) against σ0 (log x), per estimator and geometry; threshold marked."""
+    """MSE / tr CRLB against σ0 (log axes), one panel per geometry, each estimator against its own bound."""
     if not sd.ok:
         return missing(key, title, caption, sd.name, sd.reason or "not run")
     df = sd.df
     geoms = list(dict.fromkeys(df["geometry"].tolist()))
-    fig, axes = new_figure(1, len(geoms), width=4.4, height=3.6)
+    ncols = min(3, len(geoms))
+    nrows = -(-len(geoms) // ncols)
+    fig, axes = new_figure(nrows, ncols, width=4.2, height=3.3)
     thr = efficiency_thresholds(df)
-    notes = []
-    for ax, geom in zip(axes[0], geoms, strict=True):
+    notes, handles = [], {}
+    for ax, geom in zip(axes.flat, geoms, strict=False):
         g = df[df["geometry"] == geom]
-        ax.axhspan(*EFFICIENT_BAND, color="grey", alpha=0.15, label=f"efficient band {EFFICIENT_BAND}")
+        band = ax.axhspan(*EFFICIENT_BAND, color="grey", alpha=0.15, lw=0)
+        handles.setdefault(f"band: MSE/CRLB in [{EFFICIENT_BAND[0]:g}, {EFFICIENT_BAND[1]:g}]", band)
         for j, (est, e) in enumerate(g.groupby("estimator", sort=False)):
             e = e.sort_values("sigma0")
             c = _EST_COLORS.get(est, policy_color(est, j))
-            if "crlb_rmse_j1" in e.columns:
-                ax.loglog(e["sigma0"], e["rmse"] / e["crlb_rmse_j1"], "o-", color=c, label=f"{est} / √CRLB(J1)")
-            ax.loglog(e["sigma0"], e["rmse"] / e["crlb_rmse"], "s:", color=c, ms=3, label=f"{est} / √CRLB(J1+J2)")
+            bound = "J1 + J2" if target_bound(est) == "j1j2" else "J1"
+            (line,) = ax.loglog(e["sigma0"], mse_ratio(e), "o-" if bound == "J1" else "s-", color=c, ms=4)
+            handles.setdefault(f"{est}: MSE / tr CRLB({bound})", line)
             t = thr[(thr["geometry"] == geom) & (thr["estimator"] == est)]
             if len(t):
                 notes.append(t["text"].iloc[0])
@@ -230,7 +252,10 @@ def efficiency_figure(sd: StudyData, out: Path, *, key: str, title: str, caption
                     ax.axvline(t["threshold_sigma0"].iloc[0], color=c, ls="--", lw=0.8)
         ax.axhline(1.0, color="k", lw=0.8)
         ax.set_xlabel("σ0 [m]")
-        ax.set_ylabel("RMSE / √tr CRLB")
+        ax.set_ylabel("MSE / tr CRLB")
         ax.set_title(f"{geom} (M = {int(g['M'].iloc[0]) if 'M' in g else '?'})", fontsize=9)
-        ax.legend(fontsize=5.5, loc="upper right")
+    for ax in list(axes.flat)[len(geoms) :]:
+        ax.set_visible(False)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center", ncols=min(4, len(handles)),
+               fontsize=7, frameon=False)  # fmt: skip
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key), "; ".join(notes))

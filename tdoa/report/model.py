@@ -8,8 +8,17 @@ from .plotting import FigureItem
 
 __all__ = ["VERDICTS", "Claim", "Link", "Table", "Section", "Report"]
 
-#: The allowed verdicts, strongest agreement first.
-VERDICTS = ("holds", "holds with correction", "differs", "false", "not run")
+#: The allowed verdicts, strongest agreement first. "inconclusive": the 95% interval straddles the rule's
+#: threshold; "inconclusive across seeds": the seeds of a study give different verdicts.
+VERDICTS = (
+    "holds",
+    "holds with correction",
+    "inconclusive",
+    "inconclusive across seeds",
+    "differs",
+    "false",
+    "not run",
+)
 
 
 @dataclass(frozen=True)
@@ -22,7 +31,12 @@ class Link:
 
 @dataclass(frozen=True)
 class Claim:
-    """One row of the claims table (``links``: tests and figures that back the verdict)."""
+    """One row of the claims table.
+
+    ``measured`` holds the numbers (with their 95% intervals for Monte Carlo rows), ``rule`` the
+    stated rule that turns them into ``verdict``; ``links`` the tests and figures behind it;
+    ``seeds`` the root seeds of the results the row was measured on (empty: no simulation).
+    """
 
     key: str
     where: str
@@ -31,7 +45,8 @@ class Claim:
     verdict: str
     links: tuple[Link, ...] = ()
     runs: int | None = None
-    definition: str = ""
+    rule: str = ""
+    seeds: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
@@ -76,3 +91,4 @@ class Report:
     definitions: tuple[str, ...] = field(default_factory=tuple)
     faults: Table | None = None  # the "Numerical faults" table (tdoa.report.faults)
     fault_notes: tuple[tuple[str, str], ...] = ()  # (fault kind, what it counts)
+    screenshots: tuple[str, ...] = ()  # screenshots/*.png under the output folder (nox -s screenshots)

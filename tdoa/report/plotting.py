@@ -25,6 +25,8 @@ __all__ = [
     "missing",
     "km",
     "guarded",
+    "legend_right",
+    "legend_below",
 ]
 
 DPI = 100
@@ -73,6 +75,22 @@ def save_png(fig: Figure, out_dir: Path, key: str) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, format="png", metadata={"Software": None})
     return rel
+
+
+def legend_right(ax, *, fontsize: float = 6.5) -> None:
+    """The axes' legend outside them, on the right (constrained layout makes room): it never covers data."""
+    ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, frameon=False)
+
+
+def legend_below(fig: Figure, axes, *, fontsize: float = 7.0, ncols: int = 6) -> None:
+    """One legend for the whole figure, below the panels, with every distinct label of ``axes`` once."""
+    handles: dict[str, object] = {}
+    for ax in np.ravel(axes):
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="outside lower center",
+                   ncols=min(ncols, len(handles)), fontsize=fontsize, frameon=False)  # fmt: skip
 
 
 def policy_color(policy: str, order: int = 0) -> str:

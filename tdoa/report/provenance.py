@@ -2,8 +2,8 @@
 
 Parameters are the scenarios of each study's ``config.json`` flattened to dotted keys
 (``planner.u_max``); each key gets a source: ``paper`` (with the place), ``paper silent``
-(a default this suite chose where the paper gives nothing, MATH.md "What the paper leaves
-unspecified") or ``implementation`` (a solver or filter detail outside the paper's model).
+(a default this suite chose where the paper gives nothing; docs/math.md, "What the paper
+leaves unspecified") or ``implementation`` (a solver or filter detail outside the paper's model).
 """
 
 from __future__ import annotations
@@ -109,8 +109,8 @@ def parameter_table(studies: dict[str, StudyData]) -> Table:
         rows.append((key, cell, kind, note))
     caption = (
         "Every parameter of every saved scenario (config.json). Source “paper silent”: the paper gives no value and "
-        "this suite chose the default (MATH.md, “What the paper leaves unspecified”); “implementation”: a detail of "
-        "the solver or filter outside the paper's model."
+        "this suite chose the default (docs/math.md, “What the paper leaves unspecified”); “implementation”: a "
+        "detail of the solver or filter outside the paper's model."
     )
     return Table(("parameter", "value [SI]", "source", "note"), tuple(rows), caption)
 

@@ -1,109 +1,440 @@
-"""Closed-form numbers quoted in the theorem rows, evaluated by the engine at build time.
+"""The theorem rows of the claims table: evidence computed by the engine, and the rule that turns it into a verdict.
 
-These are deterministic evaluations of :mod:`tdoa.fim` and :mod:`tdoa.equal_range` at the
-paper's geometries (no simulation); the theorem verdicts themselves come from MATH.md and the
-tests in ``tests/theorems/`` (each row links its test file). A failure here is reported in the
-row instead of stopping the build.
+Each ``*_evidence()`` evaluates :mod:`tdoa.fim`, :mod:`tdoa.equal_range`, :mod:`tdoa.printed`
+and :mod:`tdoa.static_geometry` at the paper's geometries and at seeded random ones (no
+simulation; deterministic), and returns an :class:`Evidence`: the numbers and a sentence.
+Each ``*_verdict(numbers)`` applies the rule stated in :data:`RULES` to those numbers only,
+so a changed number changes the verdict. The tests in ``tests/theorems/`` call the same
+functions; ``docs/math.md`` derives the statements. The evaluations are deterministic and
+cached per process (one report build evaluates each once).
 """
 
 from __future__ import annotations
 
-import numpy as np
+import functools
+from dataclasses import dataclass, field
 
-from ..equal_range import equal_range_min_crlb_trace, posterior_trace_bound
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..equal_range import (
+    eq46_residuals,
+    eq48_targets,
+    equal_range_eta,
+    equal_range_min_crlb_trace,
+    posterior_trace_bound,
+)
 from ..fim import crlb_trace, fim, posterior_covariance
 from ..geometry import uaa
 from ..measurement import difference_matrix
-from ..noise import DistanceDependentNoise, paper_noise
+from ..noise import DistanceDependentNoise, NoiseModel, paper_noise
 from ..paper import TABLE1_EMITTER, TABLE1_UAV_START
-from ..printed import printed_eq30_bound
+from ..printed import printed_eq30_bound, printed_eq46_residuals, printed_eq48_targets
+from ..static_geometry import equal_range_sensors, numeric_optimum
 from .fmt import num
 
-__all__ = ["theorem_numbers"]
+__all__ = [
+    "RULES",
+    "TOL",
+    "Evidence",
+    "reference_fim",
+    "move_uav4",
+    "fig1_surface",
+    "grid_maxima",
+    "theorem1_evidence",
+    "theorem1_verdict",
+    "theorem2_evidence",
+    "theorem2_verdict",
+    "theorem3_evidence",
+    "theorem3_verdict",
+    "figure1_evidence",
+    "figure1_verdict",
+    "eq37_evidence",
+    "eq37_verdict",
+    "theorem4_evidence",
+    "theorem4_verdict",
+]
+
+#: Relative tolerance for "equal" in exact evaluations: rounding of the 2x2 FIM is ~1e-13.
+TOL = 1e-9
+R_EQ = 2000.0  # common range of the equal-range checks [m], beyond r0 = 1 km so J2 is active
+NOISE_EQ = DistanceDependentNoise.from_sigma0(10.0, 1000.0)  # beta = 1e-4
 
 
-def _slepian_bangs(sensors: np.ndarray, emitter: np.ndarray, noise, ref: int) -> np.ndarray:
-    """J = ∂μᵀ Σ⁻¹ ∂μ + ½ tr(Σ⁻¹ ∂Σ Σ⁻¹ ∂Σ) built explicitly from the difference matrix T of ``ref`` (eq 9–14)."""
-    d = emitter - sensors
+@dataclass(frozen=True)
+class Evidence:
+    """What the engine computed for one theorem row: ``numbers`` (decided on) and ``text`` (shown)."""
+
+    numbers: dict[str, float] = field(default_factory=dict)
+    text: str = ""
+
+
+RULES = {
+    "T1": f"holds if, at the Table 1 start and 20 seeded random geometries (M = 3…8), the FIM built from the "
+    f"difference matrix T of every reference (eq 9–14) agrees between references and with the reference-free "
+    f"closed form to a relative {TOL:g}; else false.",
+    "T2": "the theorem says tr CRLB cannot rise when one range shrinks at fixed bearings; false if the paper's own "
+    f"move (UAV4 alone from 3060 m to r0 at the Table 1 start) raises tr CRLB(J1 + J2) by more than {TOL:g} "
+    "relative; else holds. Reported beside it: the same move with J1 alone and the share of 400 seeded random "
+    "one-sensor shrinks that raise the bound (J1 + J2, and J1 alone).",
+    "T3": f"holds with correction if a UAA attains the corrected bound 4/(Mη1) to {TOL:g}, no one of 20 000 seeded "
+    "random equal-range layouts per M = 3…6 at β = 1e-4 beats it, and the printed bound η1/4 differs from it; "
+    "holds if the printed bound is the attained one; false if a layout beats the UAA at β ≤ M/2.",
+    "FIG1": "Tr J of M = 3 at equal range on a 1° grid (engine FIM). holds if, with B = θ3 − θ1 as printed, the "
+    "maximum is unique (grid maxima merged within 10°) and at (120°, 120°) within 2°; holds with correction if "
+    "not, but with B = θ3 − θ2 it is; else false.",
+    "EQ37": f"holds with correction if the UAA's tr CRLB does not depend on θ0 or the centre (to {TOL:g}; the "
+    "printed interval for θ0 is then needless), every numerical optimum found for M = 4, 5 is a UAA, and for "
+    "M = 6 a non-UAA layout ties with it; false if an optimum for M = 4, 5 is not a UAA; else differs.",
+    "T4": "eq (45) must hold for 200 seeded random priors and geometries (tr P⁺ ≥ bound to 1e-12) and be an "
+    f"equality when P⁻¹ + J ∝ I (to {TOL:g}); false if violated. Then holds with correction if the corrected "
+    "eq (48) angles attain the bound and the printed ones miss it by more than 1e-6; holds if the printed ones "
+    "attain it too.",
+}
+
+
+# --- Theorem 1 ------------------------------------------------------------------------------
+
+
+def reference_fim(sensors: np.ndarray, emitter: np.ndarray, noise: NoiseModel, ref: int) -> np.ndarray:
+    """Theorem 1's object: the Slepian–Bangs FIM built from the difference matrix T of ``ref`` (eq 9–14).
+
+    ``J = (T U)ᵀ Σ⁻¹ (T U) + ½ tr(Σ⁻¹ ∂_k Σ Σ⁻¹ ∂_l Σ)`` with ``Σ = T diag(σ²) Tᵀ`` and
+    ``∂_k Σ = T diag(∂σ_i²/∂x_k) Tᵀ``; dense algebra on one geometry, shape (2, 2) [1/m²].
+    :func:`tdoa.fim.fim` is the reference-free closed form of the same matrix.
+
+    Parameters
+    ----------
+    sensors : ndarray (M, 2)
+        Sensor positions [m].
+    emitter : ndarray (2,)
+        Emitter position [m].
+    noise : NoiseModel
+    ref : int
+        Reference sensor of T, in [0, M).
+    """
+    d = np.asarray(emitter, float) - np.asarray(sensors, float)
     r = np.hypot(d[:, 0], d[:, 1])
     U = d / r[:, None]
-    T = difference_matrix(len(sensors), ref)
+    T = difference_matrix(len(r), ref)
     var = np.asarray(noise.variance(r), dtype=float)
     slope = noise.dlog_variance(r)
-    dvar = (np.zeros_like(r) if slope is None else var * np.asarray(slope, dtype=float))[:, None] * U  # ∂σ_i²/∂x
+    dvar = (np.zeros_like(r) if slope is None else var * np.asarray(slope, dtype=float))[:, None] * U
     S_inv = np.linalg.inv(T @ np.diag(var) @ T.T)
     G = T @ U
-    dS = [T @ np.diag(dvar[:, k]) @ T.T for k in range(2)]
-    J2 = np.array([[0.5 * np.trace(S_inv @ dS[a] @ S_inv @ dS[b]) for b in range(2)] for a in range(2)])
+    dS = [S_inv @ T @ np.diag(dvar[:, k]) @ T.T for k in range(2)]
+    J2 = np.array([[0.5 * np.trace(dS[a] @ dS[b]) for b in range(2)] for a in range(2)])
     return G.T @ S_inv @ G + J2
 
 
-def _t1() -> str:
+def _random_geometries(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        M = int(rng.integers(3, 9))
+        emitter = rng.uniform(-1000.0, 1000.0, 2)
+        r = rng.uniform(300.0, 8000.0, M)
+        phi = rng.uniform(0.0, 2.0 * np.pi, M)
+        out.append((emitter + r[:, None] * np.stack([np.cos(phi), np.sin(phi)], -1), emitter))
+    return out
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+@functools.cache
+def theorem1_evidence() -> Evidence:
+    """Spread of the FIM over the references, and its distance from the closed form."""
     noise = paper_noise()
-    traces = np.array(
-        [np.trace(np.linalg.inv(_slepian_bangs(TABLE1_UAV_START, TABLE1_EMITTER, noise, k))) for k in range(4)]
+    cases = [(TABLE1_UAV_START, TABLE1_EMITTER), *_random_geometries(20, seed=1)]
+    spread, closed = 0.0, 0.0
+    for sensors, emitter in cases:
+        Js = [reference_fim(sensors, emitter, noise, k) for k in range(len(sensors))]
+        spread = max(spread, max(_rel(J, Js[0]) for J in Js))
+        closed = max(closed, _rel(Js[0], fim(sensors, emitter, noise)))
+    traces = [np.trace(np.linalg.inv(reference_fim(TABLE1_UAV_START, TABLE1_EMITTER, noise, k))) for k in range(4)]
+    text = (
+        f"Table 1 start: tr CRLB from T of reference UAV1…UAV4 = {num(traces[0], 6)} m² for all four; over 21 "
+        f"geometries the largest relative FIM difference between references is {spread:.1e}, and from the "
+        f"reference-free closed form {closed:.1e}"
     )
-    engine = float(crlb_trace(TABLE1_UAV_START, TABLE1_EMITTER, noise))
-    rel = float(np.ptp(traces) / traces.mean())
-    return (
-        f"Table 1 start, J1 + J2 built from T for reference UAV1…UAV4: tr CRLB = {num(traces[0], 6)} m², max rel. "
-        f"diff over references {rel:.1e}; the engine's reference-free closed form gives {num(engine, 6)} m²"
-    )
+    return Evidence({"ref_spread": spread, "closed_gap": closed}, text)
 
 
-def _move_uav4(r: float) -> np.ndarray:
-    s = TABLE1_UAV_START.copy()
+def theorem1_verdict(n: dict[str, float]) -> str:
+    return "holds" if n["ref_spread"] <= TOL and n["closed_gap"] <= TOL else "false"
+
+
+# --- Theorem 2 ------------------------------------------------------------------------------
+
+
+def move_uav4(r: float) -> np.ndarray:
+    """The Table 1 start with UAV4 moved along its own bearing to range ``r`` [m] from the emitter."""
+    s = np.array(TABLE1_UAV_START, dtype=float)
     s[3] = r * s[3] / np.linalg.norm(s[3])
     return s
 
 
-def _t2() -> str:
+def _shrink_cases(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` random M = 4 geometries and the same with one sensor moved toward the emitter at its bearing."""
+    rng = np.random.default_rng(seed)
+    emitter = rng.uniform(-1000.0, 1000.0, (n, 2))
+    r = rng.uniform(200.0, 20000.0, (n, 4))
+    phi = rng.uniform(0.0, 2.0 * np.pi, (n, 4))
+    u = np.stack([np.cos(phi), np.sin(phi)], -1)
+    before = emitter[:, None, :] + r[..., None] * u
+    after = before.copy()
+    i = rng.integers(0, 4, n)
+    factor = rng.uniform(0.01, 1.0, n)
+    after[np.arange(n), i] = emitter + (factor * r[np.arange(n), i])[:, None] * u[np.arange(n), i]
+    return before, after, emitter
+
+
+@functools.cache
+def theorem2_evidence() -> Evidence:
+    """The paper's counterexample move, and how often random shrinks raise the bound."""
     noise = paper_noise()
-    far, near = (float(crlb_trace(_move_uav4(r), TABLE1_EMITTER, noise)) for r in (3060.0, 1000.0 * (1 + 1e-9)))
+    near_r = 1000.0 * (1 + 1e-9)
+    far, near = (float(crlb_trace(move_uav4(r), TABLE1_EMITTER, noise)) for r in (3060.0, near_r))
     far1, near1 = (
-        float(crlb_trace(_move_uav4(r), TABLE1_EMITTER, noise, variance_term=False))
-        for r in (3060.0, 1000.0 * (1 + 1e-9))
+        float(crlb_trace(move_uav4(r), TABLE1_EMITTER, noise, variance_term=False)) for r in (3060.0, near_r)
     )
-    return (
-        f"UAV4 flown alone (fixed bearing) from 3060 m to r0: tr CRLB(J1+J2) {num(far, 4)} → {num(near, 4)} m² "
-        f"({100 * (near / far - 1):+.0f}%); J1 only {num(far1, 4)} → {num(near1, 4)} m² "
-        f"({100 * (near1 / far1 - 1):+.0f}%)"
+    before, after, emitter = _shrink_cases(400, seed=2)
+    share = {}
+    for vt in (True, False):
+        b = crlb_trace(before, emitter, noise, variance_term=vt)
+        a = crlb_trace(after, emitter, noise, variance_term=vt)
+        share[vt] = float(np.mean(a > b * (1 + TOL)))
+    n = {"change": near / far - 1, "change_j1": near1 / far1 - 1, "share": share[True], "share_j1": share[False]}
+    text = (
+        f"UAV4 flown alone (fixed bearing) from 3060 m to r0: tr CRLB(J1 + J2) {num(far, 4)} → {num(near, 4)} m² "
+        f"({100 * n['change']:+.0f}%); J1 alone {num(far1, 4)} → {num(near1, 4)} m² ({100 * n['change_j1']:+.0f}%). "
+        f"Random one-sensor shrinks that raise the bound: {100 * share[True]:.1f}% with J1 + J2, "
+        f"{100 * share[False]:.1f}% with J1 alone"
     )
+    return Evidence(n, text)
 
 
-def _t3() -> str:
-    noise = DistanceDependentNoise.from_sigma0(10.0, 1000.0)  # beta = 1e-4
-    r = 2000.0
-    got = float(crlb_trace(uaa(4, r), np.zeros(2), noise))
-    bound = equal_range_min_crlb_trace(4, r, noise.beta)
-    printed = printed_eq30_bound(4, r, noise.beta)
-    return (
-        f"UAA, M = 4, r = 2 km, β = 1e-4: tr CRLB = {got:.6f} m² = corrected bound 4/(Mη1) = {bound:.6f} m²; "
-        f"printed bound η1/4 = {num(printed, 4)} m²"
+def theorem2_verdict(n: dict[str, float]) -> str:
+    return "false" if n["change"] > TOL else "holds"
+
+
+# --- Theorem 3 and eq (37) ------------------------------------------------------------------
+
+
+def _noise_beta(beta: float) -> DistanceDependentNoise:
+    return DistanceDependentNoise.from_sigma0(np.sqrt(beta) * 1000.0, 1000.0)
+
+
+@functools.cache
+def theorem3_evidence() -> Evidence:
+    """UAA against the corrected and printed bounds and random layouts; the picture above β = M/2."""
+    rng = np.random.default_rng(3)
+    gap, worst, printed_ratio = 0.0, np.inf, []
+    for M in (3, 4, 5, 6):
+        for vt in (True, False):
+            t_uaa = float(crlb_trace(uaa(M, R_EQ), np.zeros(2), NOISE_EQ, variance_term=vt))
+            bound = equal_range_min_crlb_trace(M, R_EQ, NOISE_EQ.beta, variance_term=vt)
+            gap = max(gap, abs(t_uaa / bound - 1))
+            theta = rng.uniform(0, 2 * np.pi, (20_000, M))
+            t_rand = crlb_trace(equal_range_sensors(theta, R_EQ), np.zeros(2), NOISE_EQ, variance_term=vt)
+            worst = min(worst, float(t_rand.min()) / t_uaa)
+            if vt:
+                printed_ratio.append(printed_eq30_bound(M, R_EQ, NOISE_EQ.beta) / t_uaa)
+    high = _noise_beta(1.1 * 4 / 2)  # beta = 2.2 > M/2 for M = 4
+    above = {}
+    for vt in (True, False):
+        t_uaa = float(crlb_trace(uaa(4, R_EQ), np.zeros(2), high, variance_term=vt))
+        best, _ = numeric_optimum(4, R_EQ, high, rng=np.random.default_rng(4), n_starts=6, variance_term=vt)
+        above[vt] = best / t_uaa
+    n = {
+        "bound_gap": gap,
+        "random_min_ratio": worst,
+        "printed_ratio": float(max(printed_ratio, key=lambda v: abs(np.log(v)))),
+        "above_ratio": above[True],
+        "above_ratio_j1": above[False],
+    }
+    t4 = float(crlb_trace(uaa(4, R_EQ), np.zeros(2), NOISE_EQ))
+    text = (
+        f"UAA, M = 4, r = 2 km, β = 1e-4: tr CRLB = {t4:.6f} m² = 4/(Mη1) (largest gap over M = 3…6, with and "
+        f"without J2: {gap:.1e}); best of 20 000 random layouts per case / UAA = {worst:.6f}; printed bound η1/4 "
+        f"/ UAA up to {num(n['printed_ratio'], 3)}. Above β = M/2 (M = 4, β = 2.2): best layout found / UAA = "
+        f"{above[True]:.3f} with J1 + J2 (the UAA is no longer optimal), {above[False]:.6f} with J1 alone"
     )
+    return Evidence(n, text)
 
 
-def _t4() -> str:
-    noise = paper_noise()
-    P = np.array([[4.0e4, 1.0e4], [1.0e4, 2.0e4]])
-    J = fim(TABLE1_UAV_START, TABLE1_EMITTER, noise)
-    post = float(np.trace(posterior_covariance(P, J)))
-    bound = float(posterior_trace_bound(P, J))
+def theorem3_verdict(n: dict[str, float]) -> str:
+    if n["random_min_ratio"] < 1 - TOL:
+        return "false"
+    if n["bound_gap"] > TOL:
+        return "differs"
+    return "holds" if abs(n["printed_ratio"] - 1) <= TOL else "holds with correction"
+
+
+def _is_uaa(theta: np.ndarray, M: int, tol: float = 1e-4) -> bool:
+    t = np.sort(np.mod(theta, 2 * np.pi))
+    return bool(np.allclose(np.diff(t, append=t[0] + 2 * np.pi), 2 * np.pi / M, atol=tol))
+
+
+@functools.cache
+def eq37_evidence() -> Evidence:
+    """θ0 and centre invariance of the UAA, uniqueness for M = 4, 5 (local optima), the M = 6 tie."""
+    ref = float(crlb_trace(uaa(4, R_EQ), np.zeros(2), NOISE_EQ))
+    centre = np.array([350.0, -1200.0])
+    shift = max(
+        abs(float(crlb_trace(uaa(4, R_EQ, theta0=t0, center=centre), centre, NOISE_EQ)) / ref - 1)
+        for t0 in (0.0, 0.3, 1.234, -2.5, 5.9)
+    )
+    non_uaa = 0
+    reached = 0
+    for M in (4, 5):
+        t_uaa = float(crlb_trace(uaa(M, R_EQ), np.zeros(2), NOISE_EQ))
+        for s in range(6):
+            value, theta = numeric_optimum(M, R_EQ, NOISE_EQ, rng=np.random.default_rng(100 + 10 * M + s), n_starts=1)
+            if value <= t_uaa * (1 + 1e-8):
+                reached += 1
+                non_uaa += not _is_uaa(theta, M)
+    tri = 2 * np.pi * np.arange(3) / 3
+    t6 = float(crlb_trace(uaa(6, R_EQ), np.zeros(2), NOISE_EQ))
+    theta6 = np.concatenate([tri, tri + 0.5])
+    tie = float(crlb_trace(equal_range_sensors(theta6, R_EQ), np.zeros(2), NOISE_EQ)) / t6 - 1
+    n = {"theta0_gap": shift, "non_uaa_optima": float(non_uaa), "optima": float(reached), "m6_tie_gap": abs(tie)}
+    text = (
+        f"UAA tr CRLB over θ0 ∈ {{0, 0.3, 1.234, −2.5, 5.9}} and a shifted centre: largest relative change "
+        f"{shift:.1e}; M = 4, 5: {reached} of 12 local searches reach the optimum, {non_uaa} of them not a UAA; "
+        f"M = 6: two interleaved triangles (offset 0.5 rad) / UAA − 1 = {tie:.1e}"
+    )
+    return Evidence(n, text)
+
+
+def eq37_verdict(n: dict[str, float]) -> str:
+    if n["non_uaa_optima"] > 0:
+        return "false"
+    if n["theta0_gap"] <= TOL and n["optima"] > 0 and n["m6_tie_gap"] <= TOL:
+        return "holds with correction"
+    return "differs"
+
+
+# --- Figure 1 -------------------------------------------------------------------------------
+
+
+def fig1_surface(convention: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tr J (J1 + J2) of three sensors at range 2 km, β = 1e-4, on a 1° grid; NaN where A + B > 360°.
+
+    ``convention`` is ``"theta3-theta2"`` (bearings 0, A, A + B) or ``"theta3-theta1"``
+    (as printed: bearings 0, A, B). Returns ``(A_deg, B_deg, trace)``, trace[i, j] at (A_i, B_j).
+    """
+    if convention not in ("theta3-theta2", "theta3-theta1"):
+        raise ValueError(f"convention must be 'theta3-theta2' or 'theta3-theta1'; got {convention!r}")
+    grid = np.arange(361.0)
+    a, b = np.meshgrid(grid, grid, indexing="ij")
+    third = a + b if convention == "theta3-theta2" else b
+    theta = np.radians(np.stack([np.zeros_like(a), a, third], -1))
+    J = fim(equal_range_sensors(theta, R_EQ), np.zeros(2), NOISE_EQ)
+    return grid, grid, np.where(a + b <= 360.0, J[..., 0, 0] + J[..., 1, 1], np.nan)
+
+
+def grid_maxima(A: np.ndarray, B: np.ndarray, V: np.ndarray, *, sep: float = 10.0) -> list[tuple[float, float]]:
+    """Grid points attaining the maximum of ``V`` (to 1e-9 relative), merged when closer than ``sep`` degrees."""
+    finite = np.where(np.isfinite(V), V, -np.inf)
+    top = finite.max()
+    ii, jj = np.nonzero(finite >= top - 1e-9 * abs(top))
+    peaks: list[tuple[float, float]] = []
+    for i, j in zip(ii, jj, strict=True):
+        p = (float(A[i]), float(B[j]))
+        if all(np.hypot(p[0] - q[0], p[1] - q[1]) > sep for q in peaks):
+            peaks.append(p)
+    return peaks
+
+
+def _unique_at_120(peaks: list[tuple[float, float]], tol: float = 2.0) -> bool:
+    return len(peaks) == 1 and max(abs(peaks[0][0] - 120), abs(peaks[0][1] - 120)) <= tol
+
+
+@functools.cache
+def figure1_evidence() -> Evidence:
+    """Where Tr J peaks under the printed and the corrected definition of B."""
+    printed = grid_maxima(*fig1_surface("theta3-theta1"))
+    corrected = grid_maxima(*fig1_surface("theta3-theta2"))
+    fmt = ", ".join
+    text = (
+        "Engine FIM, M = 3, r = 2 km, β = 1e-4, 1° grid: with B = θ3 − θ1 (printed) the maximum of Tr J is at "
+        + fmt(f"({a:.0f}°, {b:.0f}°)" for a, b in printed)
+        + "; with B = θ3 − θ2 at "
+        + fmt(f"({a:.0f}°, {b:.0f}°)" for a, b in corrected)
+    )
+    n = {"printed_unique_120": float(_unique_at_120(printed)), "corrected_unique_120": float(_unique_at_120(corrected))}
+    return Evidence(n, text)
+
+
+def figure1_verdict(n: dict[str, float]) -> str:
+    if n["printed_unique_120"]:
+        return "holds"
+    return "holds with correction" if n["corrected_unique_120"] else "false"
+
+
+# --- Theorem 4 ------------------------------------------------------------------------------
+
+P_SKEW = np.array([[400.0, 150.0], [150.0, 900.0]])  # a prior with correlation: the eq (48) targets are not 0
+
+
+def _eq48_layout(c: float, s: float, M: int = 4) -> np.ndarray:
+    """Bearings with Σ e^{iθ} = 0 and Σ e^{2iθ} = c + i s (least squares from seeded starts)."""
+    rng = np.random.default_rng(5)
+
+    def res(th):
+        return [np.cos(th).sum(), np.sin(th).sum(), np.cos(2 * th).sum() - c, np.sin(2 * th).sum() - s]
+
+    fits = [least_squares(res, rng.uniform(0, 2 * np.pi, M), xtol=1e-15, ftol=1e-15, gtol=1e-15) for _ in range(8)]
+    return min(fits, key=lambda f: f.cost).x
+
+
+def _posterior_gap(P: np.ndarray, theta: np.ndarray) -> float:
+    J = fim(equal_range_sensors(theta, R_EQ), np.zeros(2), NOISE_EQ)
+    return float(np.trace(posterior_covariance(P, J)) / posterior_trace_bound(P, J) - 1)
+
+
+@functools.cache
+def theorem4_evidence() -> Evidence:
+    """Eq (45) on random cases, its equality case, and the corrected vs printed eq (46)/(48)."""
+    rng = np.random.default_rng(6)
+    worst = np.inf
+    for sensors, emitter in _random_geometries(200, seed=7):
+        A = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(0, 3)
+        P = A @ A.T + 1e-3 * np.eye(2)
+        J = fim(sensors, emitter, NOISE_EQ)
+        worst = min(worst, float(np.trace(posterior_covariance(P, J)) / posterior_trace_bound(P, J)))
+    Ju = fim(uaa(4, R_EQ), np.zeros(2), NOISE_EQ)
     Pi = 400.0 * np.eye(2)
-    Ju = fim(uaa(4, 2000.0), np.zeros(2), noise)
-    post_eq, bound_eq = float(np.trace(posterior_covariance(Pi, Ju))), float(posterior_trace_bound(Pi, Ju))
-    return (
-        f"Table 1 start, P = [[4e4, 1e4], [1e4, 2e4]] m²: tr P+ = {post:.5g} ≥ bound {bound:.5g} m²; "
-        f"UAA at 2 km with P = 400 I (P⁻¹ + J ∝ I): tr P+ = {post_eq:.6g} = bound {bound_eq:.6g} m²"
+    equality = abs(float(np.trace(posterior_covariance(Pi, Ju)) / posterior_trace_bound(Pi, Ju)) - 1)
+    c, s, _ = eq48_targets(P_SKEW, 4, R_EQ, NOISE_EQ.beta)
+    theta_c = _eq48_layout(c, s)
+    eta1, _ = equal_range_eta(4, R_EQ, NOISE_EQ.beta)
+    theta_p = _eq48_layout(*printed_eq48_targets(P_SKEW, eta1))
+    Jc = fim(equal_range_sensors(theta_c, R_EQ), np.zeros(2), NOISE_EQ)
+    n = {
+        "min_ratio": worst,
+        "equality_gap": equality,
+        "corrected_gap": abs(_posterior_gap(P_SKEW, theta_c)),
+        "printed_gap": _posterior_gap(P_SKEW, theta_p),
+    }
+    printed46 = abs(float(printed_eq46_residuals(P_SKEW, Jc)[1])) / abs(float(Jc[0, 0]))
+    corrected46 = max(abs(float(v)) for v in eq46_residuals(P_SKEW, Jc)) * np.linalg.det(P_SKEW)
+    text = (
+        f"200 random priors and geometries: min tr P⁺ / bound = {worst:.6f}; UAA at 2 km with P = 400 I "
+        f"(P⁻¹ + J ∝ I): |tr P⁺ / bound − 1| = {equality:.1e}. P = [[400, 150], [150, 900]] m², M = 4: the "
+        f"corrected eq (48) angles give tr P⁺ / bound − 1 = {n['corrected_gap']:.1e} (corrected eq 46 residual "
+        f"× det P {corrected46:.1e}, printed second condition off by {printed46:.2f} J11); the printed eq (48) "
+        f"angles give {n['printed_gap']:.1e}"
     )
+    return Evidence(n, text)
 
 
-def theorem_numbers() -> dict[str, str]:
-    """``{"T1": text, ..., "T4": text}``; an evaluation error becomes its own message."""
-    out = {}
-    for key, fn in (("T1", _t1), ("T2", _t2), ("T3", _t3), ("T4", _t4)):
-        try:
-            out[key] = fn()
-        except Exception as exc:  # a broken engine function must not stop the report
-            out[key] = f"not evaluated ({type(exc).__name__}: {exc})"
-    return out
+def theorem4_verdict(n: dict[str, float]) -> str:
+    if n["min_ratio"] < 1 - 1e-12 or n["equality_gap"] > TOL:
+        return "false"
+    if n["corrected_gap"] > 1e-8:
+        return "differs"
+    return "holds" if n["printed_gap"] <= 1e-8 else "holds with correction" if n["printed_gap"] > 1e-6 else "differs"
