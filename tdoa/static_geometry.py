@@ -4,7 +4,7 @@ Three computations, each on the exact FIM of :mod:`tdoa.fim` (J1 + J2, or J1 alo
 
 * :func:`trace_surface` -- Figure 1: ``Tr J`` for M = 3 sensors at one common range ``r``
   from the emitter, over the angle separations ``A = theta2 - theta1`` and
-  ``B = theta3 - theta2`` (MATH.md: the reading with a unique maximum, at A = B = 120 deg,
+  ``B = theta3 - theta2`` (docs/math.md: the reading with a unique maximum, at A = B = 120 deg,
   and the one that fits the printed domain ``A + B <= 2 pi``). At equal ranges
   ``Tr J = M eta1 - eta2 |sum u_i|^2`` (eq 35, corrected), maximal where ``sum u_i = 0``.
 * :func:`optimal_geometry` -- Figure 2: the uniform angular array (eq 37) of M sensors at
@@ -213,7 +213,7 @@ def optimal_geometry(
 ) -> OptimalGeometry:
     """Figure 2: the uniform angular array (eq 37) of ``M`` sensors at range ``r`` around ``emitter``.
 
-    Theorem 3 (MATH.md): at equal ranges it minimises tr CRLB whenever ``beta <= M/2``;
+    Theorem 3 (docs/math.md): at equal ranges it minimises tr CRLB whenever ``beta <= M/2`` (with J1 alone at any beta);
     for M = 4, 5 it is the unique minimiser (up to rotation), for M = 3 too.
 
     Parameters

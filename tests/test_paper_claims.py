@@ -3,10 +3,16 @@
 Each fixture runs the study's own scenario (``studies.<name>``) for a few runs x 150 steps,
 so a change in the engine that breaks a claim fails here, not only in the report.
 Robust statistics (medians over runs and steps) are used where a single lost track would
-decide a mean over 4-6 runs; the report measures the paper's RMSE at 50 runs.
+decide a mean over 4-6 runs. The headline claims (planned vs straight, the J1 + J2 vs J1
+objective ablation, the physical limit) are judged at three seeds by the report's own rules
+(:mod:`tdoa.report.claims_sim`, 95% bootstrap intervals), through the same multi-seed path
+the report uses (:attr:`tdoa.report.data.StudyData.replicas`).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,15 +21,19 @@ import pytest
 from studies import angle_rule, distance_rule, dynamic_emitter, swarm_size
 from studies._cli import StudyArgs, run_arms
 from tdoa.metrics import orbit_onsets, spread_index
+from tdoa.report.claims_sim import LIMIT_MARGIN, simulation_claims
+from tdoa.report.data import STUDIES, StudyData
 
 N_RUNS = 4
 STEPS = 150
+SEEDS = (0, 1, 2)
+HEADLINE_RUNS = 6
 
 
-def _run(study, arms) -> pd.DataFrame:
-    args = StudyArgs(runs=N_RUNS, steps=STEPS, seed=11, out=None, smoke=False, executor=None, rerun=None)
-    df, _, _ = run_arms(study, arms, args, progress=False)
-    return df
+def _run(study, arms, *, seed=11, runs=N_RUNS, config=False):
+    args = StudyArgs(runs=runs, steps=STEPS, seed=seed, out=None, smoke=False, executor=None, rerun=None)
+    df, cfg, _ = run_arms(study, arms, args, progress=False)
+    return (df, cfg) if config else df
 
 
 def _late_median_error(df: pd.DataFrame, by: str = "policy") -> pd.Series:
@@ -38,8 +48,86 @@ def angle():
 
 
 @pytest.fixture(scope="module")
-def distance():
-    return _run("distance_rule", distance_rule.arms()[:1])
+def distance_seeds() -> dict[int, StudyData]:
+    """distance_rule, every arm (planned, straight, planned_j1, planned_horizon), HEADLINE_RUNS runs x 150 steps
+    at each of SEEDS, as the report loads it (seed in the manifest)."""
+    out = {}
+    for seed in SEEDS:
+        df, cfg = _run("distance_rule", distance_rule.arms(), seed=seed, runs=HEADLINE_RUNS, config=True)
+        out[seed] = StudyData(STUDIES["distance_rule"], Path("distance_rule"), df, cfg, {"seed": seed})
+    return out
+
+
+@pytest.fixture(scope="module")
+def distance(distance_seeds):
+    return distance_seeds[0].df
+
+
+def _headline(distance_seeds, key):
+    """The report's claim ``key`` at each seed alone, and across the three seeds (replicas)."""
+    studies = {name: StudyData(spec, Path(name), None, reason="not in this test") for name, spec in STUDIES.items()}
+    per_seed = {}
+    for seed, sd in distance_seeds.items():
+        studies["distance_rule"] = sd
+        per_seed[seed] = next(c for c in simulation_claims(studies) if c.key == key)
+    first, *rest = distance_seeds.values()
+    studies["distance_rule"] = dataclasses.replace(first, replicas=tuple(rest))
+    return per_seed, next(c for c in simulation_claims(studies) if c.key == key)
+
+
+def _ratio(claim) -> float:
+    """The point estimate of the first ratio in a claim's measured text ("... ratio a/b = 0.123 (95% CI ...")."""
+    return float(claim.measured.split(" = ", 1)[1].split(" ", 1)[0])
+
+
+def _combined(per_seed) -> str:
+    votes = {c.verdict for c in per_seed.values()}
+    return votes.pop() if len(votes) == 1 else "inconclusive across seeds"
+
+
+def test_headline_planned_beats_straight_at_three_seeds(distance_seeds):
+    """§5.2 headline, by the report's rule (tracking-window median error ratio planned/straight, paired 95% CI):
+    at 6 runs per seed the point ratio is <= 0.2 at every seed (measured 0.008-0.065: a 3x margin) and no seed
+    finds planned worse (differs); whether the interval clears 1 depends on the seed at this run count (a lost
+    planned track widens it), and the three-seed row then says "inconclusive across seeds"."""
+    per_seed, combined = _headline(distance_seeds, "S52_BEATS")
+    for seed, claim in per_seed.items():
+        assert claim.verdict in ("holds", "inconclusive"), (seed, claim.measured)
+        assert _ratio(claim) <= 0.2, (seed, claim.measured)
+    assert combined.verdict == _combined(per_seed) and combined.seeds == SEEDS
+
+
+def test_headline_ablation_at_three_seeds(distance_seeds):
+    """Ablation headline (J1 + J2 objective vs J1 objective, tracking-window median error ratio, paired 95% CI):
+    at 6 runs per seed the interval contains 1 at every seed (measured points 0.76-0.99): the J2 term of the
+    objective makes no difference detectable at this run count, so the row is "inconclusive" at each seed and
+    across seeds; the point ratio stays within [0.5, 2]."""
+    per_seed, combined = _headline(distance_seeds, "ABL_J2")
+    for seed, claim in per_seed.items():
+        assert claim.verdict == "inconclusive", (seed, claim.measured)
+        assert 0.5 <= _ratio(claim) <= 2.0, (seed, claim.measured)
+    assert combined.verdict == "inconclusive"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the current default planner (planned_horizon) ends at a median tr CRLB of 152-211 m² at step 150 "
+    "(6 runs, seeds 0-2) against the rule's 1.1 x 100 m²; the planner that replaces it must meet the rule, and then "
+    "this mark is removed (strict: a pass fails until it is).",
+)
+def test_headline_physical_limit_at_three_seeds(distance_seeds):
+    """Physical limit, rule: per run tr CRLB (J1 + J2, truth) at step 150 of the default method (planned_horizon);
+    holds if the 95% bootstrap CI of the median over runs is <= LIMIT_MARGIN x tr CRLB of a UAA of M = 4 on R_l
+    (100 m² for the Table 1 noise), i.e. <= 110 m². Asserted: "holds" at every one of three seeds at 6 runs.
+
+    Re-deriving the margin for a new planner: run ``tdoa study distance_rule --runs 50 --seed S`` for S = 0, 1, 2
+    (extra seeds under results/seeds/S/), read the LIMIT_UAA row (the CI of each seed), and set LIMIT_MARGIN in
+    tdoa/report/claims_sim.py to a round value above the largest upper CI end over the seeds divided by 100 m²;
+    then check that this test's 6-run CIs clear it too (they are wider: about 1.5x at these run counts)."""
+    assert LIMIT_MARGIN == 1.1
+    per_seed, combined = _headline(distance_seeds, "LIMIT_UAA")
+    assert all(c.verdict == "holds" for c in per_seed.values()), {s: c.measured for s, c in per_seed.items()}
+    assert combined.verdict == "holds"
 
 
 @pytest.fixture(scope="module")

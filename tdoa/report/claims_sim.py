@@ -29,7 +29,15 @@ from .data import StudyData
 from .fmt import num
 from .model import Claim
 
-__all__ = ["LIMIT_MARGIN", "RULES", "late_medians", "simulation_claims"]
+__all__ = [
+    "LATE_WINDOW",
+    "LIMIT_MARGIN",
+    "RULES",
+    "TRACK_WINDOW",
+    "simulation_claims",
+    "uaa_limit",
+    "window_medians",
+]
 
 #: The physical-limit row holds if the median tr CRLB of the default method at the last step is at most
 #: this multiple of the UAA-on-R_l bound (100 m² for the Table 1 noise, M = 4).
@@ -37,9 +45,15 @@ LIMIT_MARGIN = 1.1
 DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
 ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
 
+#: Windows as fractions of the episode length K: the tracking window (k > K/5: after the first fix and the
+#: filter's start-up, including the approach, where the paths differ most) for "localises better" claims;
+#: the late window (k > K/2, the steady state) for "lower and stable" claims.
+TRACK_WINDOW = 0.2
+LATE_WINDOW = 0.5
+_TRACK = "per run: median of err over the tracking window k > K/5 (a run with no track there counts as +∞)"
 _LATE = "per run: median of err over the late window k > K/2 (a run with no track there counts as +∞)"
 RULES = {
-    "beats": f"{_LATE}; ratio = median over runs (planned) / median over runs (straight), paired bootstrap over "
+    "beats": f"{_TRACK}; ratio = median over runs (planned) / median over runs (straight), paired bootstrap over "
     "run ids (common random numbers). holds if the 95% CI of the ratio is below 1; differs if above 1; else "
     "inconclusive. Late RMSE and lost tracks are shown, not decided on (lost tracks dominate an RMSE).",
     "spread": "S_1(k) = |Σ_i exp(jθ_i(k))|/M per run (θ_i the bearing of the true emitter from UAV i). holds if the "
@@ -53,7 +67,7 @@ RULES = {
     "of the share of planned runs in which UAV1 orbits lies above 0.5 and that of UAV1's median onset inside "
     f"[{ORBIT_T[0]:g}, {ORBIT_T[1]:g}] s; false if no UAV orbits in any run; differs if a CI lies wholly on the "
     "wrong side; else inconclusive.",
-    "ablation": f"{_LATE}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
+    "ablation": f"{_TRACK}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
     "objective), paired bootstrap. holds if the 95% CI is below 1; differs if above 1; else inconclusive.",
     "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of planned_horizon (this suite's "
     "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
@@ -93,17 +107,17 @@ def _not_run(key, where, statement, sd: StudyData, links, rule="") -> Claim:
     return Claim(key, where, statement, f"{sd.name} not run ({sd.reason}).", "not run", links, None, rule)
 
 
-def _late_window(df: pd.DataFrame) -> pd.DataFrame:
-    return df[df["step"] > int(df["step"].max()) / 2]
+def _window(df: pd.DataFrame, after: float) -> pd.DataFrame:
+    return df[df["step"] > after * int(df["step"].max())]
 
 
-def late_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None) -> np.ndarray:
-    """Per run (in ``runs`` order, default sorted ids) the median of err over the late window; +∞ without a track.
+def window_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None, *, after: float = LATE_WINDOW):
+    """Per run (in ``runs`` order, default sorted ids) the median of err over steps k > after·K; +∞ without a track.
 
-    NaN for a run id absent from the policy's rows.
+    NaN for a run id absent from the policy's rows. Returns ndarray (n_runs,) [m].
     """
-    late = _late_window(df)
-    sub = late[late["policy"] == policy]
+    sub = _window(df, after)
+    sub = sub[sub["policy"] == policy]
     med = sub.groupby("run")["err"].median().reindex(sorted(set(sub["run"])) if runs is None else runs)
     has = sub.groupby("run").size().reindex(med.index)
     out = med.to_numpy(dtype=float, copy=True)
@@ -112,7 +126,7 @@ def late_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None) 
 
 
 def _late_std(df: pd.DataFrame, policy: str, runs: np.ndarray) -> np.ndarray:
-    late = _late_window(df)
+    late = _window(df, LATE_WINDOW)
     sub = late[late["policy"] == policy]
     return sub.groupby("run")["err"].std().reindex(runs).to_numpy(dtype=float)
 
@@ -125,7 +139,7 @@ def _context(sd: StudyData, a: str, b: str) -> str:
     st = late_stats(sd.df[sd.df["policy"].isin([a, b])], ("policy",)).set_index("policy")
     pa, pb = st.loc[a], st.loc[b]
     return (
-        f"For reference, late RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; lost tracks "
+        f"For reference, late-window RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; lost tracks "
         f"(final error > 10× median) {pa['lost']}/{pa['runs']} vs {pb['lost']}/{pb['runs']} ({_size(sd)})."
     )
 
@@ -139,9 +153,10 @@ def _beats(sd: StudyData, key, where, statement, links, a="planned", b="straight
     if runs.size == 0:
         return Claim(key, where, statement, f"policies {a!r} and {b!r} not both in the results.", "not run", links,
                      None, rule)  # fmt: skip
-    err = bootstrap(median_ratio, late_medians(sd.df, a, runs), late_medians(sd.df, b, runs))
+    after = LATE_WINDOW if stability else TRACK_WINDOW
+    err = bootstrap(median_ratio, *(window_medians(sd.df, p, runs, after=after) for p in (a, b)))
     verdicts = [interval_verdict(err, 1.0)]
-    measured = f"late median error ratio {a}/{b} = {err.text()}"
+    measured = f"{'late' if stability else 'tracking'}-window median error ratio {a}/{b} = {err.text()}"
     if stability:
         jit = bootstrap(median_ratio, _late_std(sd.df, a, runs), _late_std(sd.df, b, runs))
         verdicts.append(interval_verdict(jit, 1.0))
@@ -221,9 +236,11 @@ def _share(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def _finite_median(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Median of the finite entries (the runs that orbit); +∞ for a resample in which none does."""
     with np.errstate(all="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a resample without any orbit gives NaN
-        return np.nanmedian(np.where(np.isfinite(x), x, np.nan), axis=axis)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(np.where(np.isfinite(x), x, np.nan), axis=axis)
+    return np.where(np.isnan(med), np.inf, med)
 
 
 @_guarded
@@ -279,12 +296,15 @@ def _ablation(sd: StudyData) -> Claim:
     runs = _common_runs(sd.df, "planned", "planned_j1")
     if runs.size == 0:
         return Claim(key, where, statement, "no planned_j1 policy in the results.", "not run", links, None, rule)
-    iv = bootstrap(median_ratio, late_medians(sd.df, "planned", runs), late_medians(sd.df, "planned_j1", runs))
+    iv = bootstrap(
+        median_ratio, *(window_medians(sd.df, p, runs, after=TRACK_WINDOW) for p in ("planned", "planned_j1"))
+    )
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
     crlb = {p: float(np.nanmedian(last.loc[last["policy"] == p, "crlb_trace"])) for p in ("planned", "planned_j1")}
     measured = (
-        f"late median error ratio J1 + J2 / J1 objective = {iv.text()}. Median tr CRLB (J1 + J2, truth) at step K "
-        f"{num(crlb['planned'])} vs {num(crlb['planned_j1'])} m². {_context(sd, 'planned', 'planned_j1')}"
+        f"tracking-window median error ratio J1 + J2 / J1 objective = {iv.text()}. Median tr CRLB (J1 + J2, "
+        f"truth) at step K {num(crlb['planned'])} vs {num(crlb['planned_j1'])} m². "
+        + _context(sd, "planned", "planned_j1")
     )
     return Claim(key, where, statement, measured, interval_verdict(iv, 1.0), links, sd.runs, rule, (sd.seed,))
 
@@ -339,7 +359,7 @@ def _swarm(sd: StudyData) -> Claim:
     if len(Ms) < 2:
         return Claim(key, where, statement, "fewer than two swarm sizes.", "not run", links, None, rule)
     per = {m: df[df["M"] == m] for m in Ms}
-    med = {m: late_medians(g, "planned") for m, g in per.items()}
+    med = {m: window_medians(g, "planned") for m, g in per.items()}
     std = {m: _late_std(g, "planned", np.array(sorted(set(g["run"])))) for m, g in per.items()}
     parts, verdicts = [], []
     for m0, m1 in itertools.pairwise(Ms):

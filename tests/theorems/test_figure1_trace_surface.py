@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tdoa import DistanceDependentNoise, equal_range_trace_fim, fim
+from tdoa.report.theory import fig1_surface, figure1_evidence, figure1_verdict
 from tests.oracle import equal_range_sensors
 
 R = 2000.0
@@ -53,3 +54,14 @@ def test_two_maxima_with_b_from_theta1_as_printed():
     near_second = np.hypot(pts[:, 0] - 240, pts[:, 1] - 120) <= 10.0
     assert near_first.any() and near_second.any()
     assert np.all(near_first | near_second)
+
+
+def test_report_row_uses_the_same_surfaces():
+    """The report's Figure 1 row (tdoa.report.theory.fig1_surface) evaluates these surfaces and finds these maxima."""
+    for convention, theirs in (("B = theta3 - theta2", "theta3-theta2"), ("B = theta3 - theta1", "theta3-theta1")):
+        _, _, ours = _surface(convention)
+        _, _, row = fig1_surface(theirs)
+        np.testing.assert_allclose(row, ours, rtol=1e-12)
+    ev = figure1_evidence()
+    assert ev.numbers == {"printed_unique_120": 0.0, "corrected_unique_120": 1.0}
+    assert figure1_verdict(ev.numbers) == "holds with correction"

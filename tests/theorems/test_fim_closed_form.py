@@ -54,7 +54,7 @@ def test_closed_form_either_side_of_r0(side):
 
 
 def test_fim_jumps_at_r0():
-    """J2 switches on beyond r0: the FIM is discontinuous at r = r0 (MATH.md)."""
+    """J2 switches on beyond r0: the FIM is discontinuous at r = r0."""
     noise = paper_noise()
     emitter = np.zeros(2)
     base = np.array([[0.0, 2500.0], [-1800.0, -900.0], [700.0, -2100.0]])
@@ -70,7 +70,7 @@ def test_fim_jumps_at_r0():
 
 
 def test_table1_values():
-    """tr CRLB at the paper's start: 2.998e7 (J1+J2), 1.703e11 (J1), 1.383e9 m^2 (constant noise) (MATH.md)."""
+    """tr CRLB at the paper's start: 2.998e7 (J1+J2), 1.703e11 (J1), 1.383e9 m^2 (constant noise)."""
     from tdoa import crlb_trace
     from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
 

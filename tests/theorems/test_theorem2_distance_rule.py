@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from tdoa import ConstantNoise, DistanceDependentNoise, crlb_trace, fim, paper_noise
 from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
+from tdoa.report.theory import move_uav4, theorem2_evidence, theorem2_verdict
 
 NOISES = [paper_noise(), DistanceDependentNoise.from_sigma0(3.0, 300.0), ConstantNoise(10.0)]
 
@@ -45,24 +46,24 @@ def test_shrinking_a_range_never_increases_j1_crlb(case, noise_idx):
     assert t_after <= t_before * (1.0 + 1e-10)
 
 
-def _move_uav4(r):
-    sensors = TABLE1_UAV_START.copy()
-    sensors[3] = r * sensors[3] / np.linalg.norm(sensors[3])
-    return sensors
-
-
 def test_counterexample_at_paper_start_geometry():
-    """With J1 + J2, flying UAV4 alone from 3060 m to r0(1+1e-9) raises tr CRLB from 1.862e7 to 2.086e7 m^2."""
+    """With J1 + J2, flying UAV4 alone from 3060 m to r0(1+1e-9) raises tr CRLB from 1.862e7 to 2.086e7 m^2;
+    the report's Theorem 2 row (tdoa.report.theory) computes the same move and calls the theorem false."""
     noise = paper_noise()
-    far = crlb_trace(_move_uav4(3060.0), TABLE1_EMITTER, noise)
-    near = crlb_trace(_move_uav4(1000.0 * (1 + 1e-9)), TABLE1_EMITTER, noise)
+    far = crlb_trace(move_uav4(3060.0), TABLE1_EMITTER, noise)
+    near = crlb_trace(move_uav4(1000.0 * (1 + 1e-9)), TABLE1_EMITTER, noise)
     assert far == pytest.approx(1.862e7, rel=5e-4)
     assert near == pytest.approx(2.086e7, rel=5e-4)
     assert near > 1.10 * far  # +12%: the printed theorem is false for the paper's own model
     # The same move with J1 alone obeys the distance rule.
-    assert crlb_trace(_move_uav4(1000.0 * (1 + 1e-9)), TABLE1_EMITTER, noise, variance_term=False) < crlb_trace(
-        _move_uav4(3060.0), TABLE1_EMITTER, noise, variance_term=False
+    assert crlb_trace(move_uav4(1000.0 * (1 + 1e-9)), TABLE1_EMITTER, noise, variance_term=False) < crlb_trace(
+        move_uav4(3060.0), TABLE1_EMITTER, noise, variance_term=False
     )
+    ev = theorem2_evidence()
+    assert ev.numbers["change"] == pytest.approx(near / far - 1, rel=1e-12)
+    assert ev.numbers["change_j1"] < 0 and ev.numbers["share_j1"] == 0.0  # J1: no random shrink raises the bound
+    assert theorem2_verdict(ev.numbers) == "false"
+    assert theorem2_verdict({**ev.numbers, "change": -0.12}) == "holds"
 
 
 def test_j1_plus_j2_crlb_along_the_ray_has_an_interior_minimum():

@@ -1,4 +1,5 @@
-"""Theorem 3 (angle rule): at equal ranges a uniform angular array minimises tr CRLB iff beta <= M/2."""
+"""Theorem 3 (angle rule): at equal ranges a uniform angular array minimises tr CRLB; with J2 iff beta <= M/2,
+with J1 alone at every beta."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import pytest
 from scipy.optimize import minimize
 
 from tdoa import DistanceDependentNoise, crlb_trace, equal_range_min_crlb_trace, uaa
+from tdoa.report.theory import eq37_evidence, eq37_verdict, theorem3_evidence, theorem3_verdict
 from tests.oracle import equal_range_sensors
 
 R = 2000.0  # common range, beyond r0 so that sigma^2 = beta r^2 and J2 is active
@@ -100,8 +102,34 @@ def test_uaa_bound_does_not_depend_on_theta0(theta0):
     assert float(crlb_trace(uaa(4, R, theta0=theta0, center=centre), centre, noise)) == pytest.approx(ref, rel=1e-12)
 
 
-def test_uaa_value_from_math_md():
+def test_uaa_value_at_2km():
     """UAA, M = 4, r = 2000 m, beta = 1e-4: tr CRLB = 399.960004 m^2 (400 without J2)."""
     noise = _noise(1e-4)
     assert float(crlb_trace(uaa(4, R), EMITTER, noise)) == pytest.approx(399.960004, abs=1e-6)
     assert float(crlb_trace(uaa(4, R), EMITTER, noise, variance_term=False)) == pytest.approx(400.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("M", [3, 4, 5, 6])
+@pytest.mark.parametrize("factor", [1.1, 2.0, 10.0])
+def test_j1_alone_uaa_is_optimal_at_every_beta(M, factor):
+    """For J1 alone eta2 = eta1/M > 0 at every beta: above beta = M/2 the UAA still attains 4/(M eta1) and nothing
+    (local optima from many starts, 20 000 random layouts) beats it. Theorem 3 fails above M/2 only with J2."""
+    beta = factor * M / 2
+    noise = _noise(beta)
+    t_uaa = float(crlb_trace(uaa(M, R), EMITTER, noise, variance_term=False))
+    assert t_uaa == pytest.approx(equal_range_min_crlb_trace(M, R, beta, variance_term=False), rel=1e-12)
+    best = min(v for v, _ in _local_optima(M, noise, False, seed=3))
+    assert best >= t_uaa * (1 - 1e-10)
+    theta = np.random.default_rng(200 + M).uniform(0, 2 * np.pi, (20_000, M))
+    assert _tr(theta, noise, False).min() >= t_uaa * (1 - 1e-12)
+
+
+def test_report_rows_for_theorem3_and_eq37():
+    """The report's rows (tdoa.report.theory) reach the verdicts these tests establish."""
+    t3 = theorem3_evidence()
+    assert t3.numbers["bound_gap"] <= 1e-12 and t3.numbers["random_min_ratio"] >= 1.0
+    assert t3.numbers["above_ratio"] < 0.995 and t3.numbers["above_ratio_j1"] >= 1 - 1e-9
+    assert theorem3_verdict(t3.numbers) == "holds with correction"
+    e37 = eq37_evidence()
+    assert e37.numbers["non_uaa_optima"] == 0 and e37.numbers["optima"] >= 6
+    assert eq37_verdict(e37.numbers) == "holds with correction"

@@ -21,6 +21,7 @@ from tdoa import (
     printed_eq48_targets,
     uaa,
 )
+from tdoa.report.theory import theorem4_evidence, theorem4_verdict
 from tests.oracle import equal_range_sensors, rel_err
 
 R = 2000.0
@@ -112,3 +113,13 @@ def test_m3_attains_the_bound_only_for_isotropic_prior():
     assert resid > 1e-3
     c0, s0, feasible0 = eq48_targets(300.0 * np.eye(2), 3, R, NOISE.beta)
     assert feasible0 and c0 == 0.0 and s0 == 0.0
+
+
+def test_report_row_for_theorem4():
+    """The report's Theorem 4 row: eq (45) never violated, equality at P^-1 + J ∝ I, corrected eq (48) attains the
+    bound and the printed one misses it, so the verdict is "holds with correction"."""
+    ev = theorem4_evidence()
+    assert ev.numbers["min_ratio"] >= 1 - 1e-12 and ev.numbers["equality_gap"] <= 1e-12
+    assert ev.numbers["corrected_gap"] <= 1e-10 and ev.numbers["printed_gap"] > 1e-6
+    assert theorem4_verdict(ev.numbers) == "holds with correction"
+    assert theorem4_verdict({**ev.numbers, "min_ratio": 0.99}) == "false"
