@@ -140,7 +140,8 @@ def _context(sd: StudyData, a: str, b: str) -> str:
     pa, pb = st.loc[a], st.loc[b]
     return (
         f"For reference, late-window RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; lost tracks "
-        f"(final error > 10× median) {pa['lost']}/{pa['runs']} vs {pb['lost']}/{pb['runs']} ({_size(sd)})."
+        f"(final error > 10× median) {int(pa['lost'])}/{int(pa['runs'])} vs {int(pb['lost'])}/{int(pb['runs'])} "
+        f"({_size(sd)})."
     )
 
 

@@ -115,8 +115,9 @@ def _markdown_parser(out_dir: Path) -> MarkdownIt:
         if src.startswith("figures/") and path.is_file():
             tok.attrSet("data-file", src)
             tok.attrSet("src", "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii"))
-        else:
+        else:  # a screenshot: linked, shown as a thumbnail, not embedded
             tok.attrSet("loading", "lazy")
+            tok.attrSet("class", "shot")
         return self.image(tokens, idx, options, env)
 
     def table_open(self, tokens, idx, options, env):
