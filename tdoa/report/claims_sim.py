@@ -1,19 +1,19 @@
 """Claims of §5, measured from the saved Monte Carlo results, each with a 95% bootstrap interval over runs.
 
-Every row reduces each run to one number (definitions in :mod:`tdoa.metrics` and below),
-takes a median over runs, and decides by :func:`tdoa.report.bootstrap.interval_verdict`:
-*holds* if the 95% interval clears the rule's threshold on the claimed side, *differs* if it
-clears it on the other side, *inconclusive* if it straddles it. The rule text of each row
-(:data:`RULES`) is shown next to it. Errors are compared by medians, not RMSE: a handful of
-lost tracks (errors of kilometres) decides an RMSE over 50 runs, so the RMSE is reported for
-reference but does not decide. When a study has results for several seeds
-(:func:`tdoa.report.data.load_studies`), each seed is judged alone and a verdict that
-changes between seeds becomes "inconclusive across seeds".
+Every row reduces each run to one number (definitions in :mod:`tdoa.metrics` and
+:mod:`.claims_rules`), takes a median over runs, and decides by
+:func:`tdoa.report.bootstrap.interval_verdict`: *holds* if the 95% interval clears the
+rule's threshold on the claimed side, *differs* if it clears it on the other side,
+*inconclusive* if it straddles it. The rule text of each row (:data:`RULES`) is shown next
+to it. Errors are compared by medians, not RMSE: a handful of lost tracks (errors of
+kilometres) decides an RMSE over 50 runs, so the RMSE is reported for reference but does
+not decide. When a study has results for several seeds (:func:`tdoa.report.data.load_studies`),
+each seed is judged alone and a verdict that changes between seeds becomes "inconclusive
+across seeds".
 """
 
 from __future__ import annotations
 
-import functools
 import itertools
 import warnings
 
@@ -22,9 +22,23 @@ import pandas as pd
 
 from ..fim import crlb_trace
 from ..geometry import uaa
-from ..metrics import ORBIT_BAND, ORBIT_SWEEP_DEG, ORBIT_WINDOW, late_stats, orbit_onsets, spread_index, uav_columns
+from ..metrics import ORBIT_WINDOW, late_stats, orbit_onsets, spread_index, uav_columns
 from ..scenario import scenario_from_dict
 from .bootstrap import bootstrap, combine, interval_verdict, median_diff, median_of, median_ratio
+from .claims_rules import (
+    DROP_RANGE,
+    LATE_WINDOW,
+    LIMIT_MARGIN,
+    ORBIT_T,
+    RULES,
+    TRACK_WINDOW,
+    common_runs,
+    guarded_claim,
+    late_std,
+    not_run_claim,
+    size_text,
+    window_medians,
+)
 from .data import StudyData
 from .fmt import num
 from .model import Claim
@@ -39,101 +53,6 @@ __all__ = [
     "window_medians",
 ]
 
-#: The physical-limit row holds if the median tr CRLB of the default method at the last step is at most
-#: this multiple of the UAA-on-R_l bound (100 m² for the Table 1 noise, M = 4).
-LIMIT_MARGIN = 1.1
-DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
-ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
-
-#: Windows as fractions of the episode length K: the tracking window (k > K/5: after the first fix and the
-#: filter's start-up, including the approach, where the paths differ most) for "localises better" claims;
-#: the late window (k > K/2, the steady state) for "lower and stable" claims.
-TRACK_WINDOW = 0.2
-LATE_WINDOW = 0.5
-_TRACK = "per run: median of err over the tracking window k > K/5 (a run with no track there counts as +∞)"
-_LATE = "per run: median of err over the late window k > K/2 (a run with no track there counts as +∞)"
-RULES = {
-    "beats": f"{_TRACK}; ratio = median over runs (planned) / median over runs (straight), paired bootstrap over "
-    "run ids (common random numbers). holds if the 95% CI of the ratio is below 1; differs if above 1; else "
-    "inconclusive. Late RMSE and lost tracks are shown, not decided on (lost tracks dominate an RMSE).",
-    "spread": "S_1(k) = |Σ_i exp(jθ_i(k))|/M per run (θ_i the bearing of the true emitter from UAV i). holds if the "
-    "95% CIs of median(S_1(K) − S_1(1)) (planned) and of median S_1(K) planned − median S_1(K) straight (paired) "
-    "are both below 0; differs if either is above 0; else inconclusive.",
-    "drop": "per step the median over planned runs of err; k_drop = first step where it is ≤ 10% of its value at "
-    f"the first step with a track; CI by resampling runs. holds if the 95% CI of k_drop lies in "
-    f"[{DROP_RANGE[0]}, {DROP_RANGE[1]}]; differs if it lies wholly outside; else inconclusive.",
-    "orbit": f"orbit onset of a UAV = first t from which, for {ORBIT_WINDOW} consecutive steps, its true range stays "
-    f"in [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and its bearing sweeps ≥ {ORBIT_SWEEP_DEG:g}°. holds if the 95% CI "
-    "of the share of planned runs in which UAV1 orbits lies above 0.5 and that of UAV1's median onset inside "
-    f"[{ORBIT_T[0]:g}, {ORBIT_T[1]:g}] s; false if no UAV orbits in any run; differs if a CI lies wholly on the "
-    "wrong side; else inconclusive.",
-    "ablation": f"{_TRACK}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
-    "objective), paired bootstrap. holds if the 95% CI is below 1; differs if above 1; else inconclusive.",
-    "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of planned_horizon (this suite's "
-    "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
-    f"median over runs is ≤ {LIMIT_MARGIN:g} × bound; differs if its lower end is above; else inconclusive.",
-    "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
-    "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
-    "is above 1; else inconclusive.",
-    "track": f"{_LATE}; stability per run = std of err over the late window. Paired ratios planned/straight of "
-    "both medians. holds if both 95% CIs are below 1; differs if either is above 1; else inconclusive.",
-}
-
-
-def _guarded(fn):
-    """An exception while measuring becomes a "not run" row naming the error (the build goes on)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kw) -> Claim:
-        try:
-            return fn(*args, **kw)
-        except Exception as exc:
-            texts = [a for a in args if isinstance(a, str)]
-            where = next((a for a in texts if a.startswith("§")), fn.__name__)
-            key = texts[0] if texts and not texts[0].startswith("§") else fn.__name__.strip("_").upper()
-            why = f"measurement failed: {type(exc).__name__}: {exc}"
-            return Claim(key, where, "(see the figure)", why, "not run")
-
-    return wrapper
-
-
-def _size(sd: StudyData) -> str:
-    K = int(sd.df["step"].max())
-    smoke = " [smoke results]" if sd.manifest.get("smoke") else ""
-    return f"{sd.runs} runs × {K} steps, seed {sd.seed}{smoke}"
-
-
-def _not_run(key, where, statement, sd: StudyData, links, rule="") -> Claim:
-    return Claim(key, where, statement, f"{sd.name} not run ({sd.reason}).", "not run", links, None, rule)
-
-
-def _window(df: pd.DataFrame, after: float) -> pd.DataFrame:
-    return df[df["step"] > after * int(df["step"].max())]
-
-
-def window_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None, *, after: float = LATE_WINDOW):
-    """Per run (in ``runs`` order, default sorted ids) the median of err over steps k > after·K; +∞ without a track.
-
-    NaN for a run id absent from the policy's rows. Returns ndarray (n_runs,) [m].
-    """
-    sub = _window(df, after)
-    sub = sub[sub["policy"] == policy]
-    med = sub.groupby("run")["err"].median().reindex(sorted(set(sub["run"])) if runs is None else runs)
-    has = sub.groupby("run").size().reindex(med.index)
-    out = med.to_numpy(dtype=float, copy=True)
-    out[np.isnan(out) & (has.to_numpy() > 0)] = np.inf
-    return out
-
-
-def _late_std(df: pd.DataFrame, policy: str, runs: np.ndarray) -> np.ndarray:
-    late = _window(df, LATE_WINDOW)
-    sub = late[late["policy"] == policy]
-    return sub.groupby("run")["err"].std().reindex(runs).to_numpy(dtype=float)
-
-
-def _common_runs(df: pd.DataFrame, a: str, b: str) -> np.ndarray:
-    return np.array(sorted(set(df.loc[df["policy"] == a, "run"]) & set(df.loc[df["policy"] == b, "run"])))
-
 
 def _context(sd: StudyData, a: str, b: str) -> str:
     st = late_stats(sd.df[sd.df["policy"].isin([a, b])], ("policy",)).set_index("policy")
@@ -141,16 +60,16 @@ def _context(sd: StudyData, a: str, b: str) -> str:
     return (
         f"For reference, late-window RMSE {a} {num(pa['rmse_late'])} m vs {b} {num(pb['rmse_late'])} m; lost tracks "
         f"(final error > 10× median) {int(pa['lost'])}/{int(pa['runs'])} vs {int(pb['lost'])}/{int(pb['runs'])} "
-        f"({_size(sd)})."
+        f"({size_text(sd)})."
     )
 
 
-@_guarded
+@guarded_claim
 def _beats(sd: StudyData, key, where, statement, links, a="planned", b="straight", *, stability=False) -> Claim:
     rule = RULES["track" if stability else "beats"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
-    runs = _common_runs(sd.df, a, b)
+        return not_run_claim(key, where, statement, sd, links, rule)
+    runs = common_runs(sd.df, a, b)
     if runs.size == 0:
         return Claim(key, where, statement, f"policies {a!r} and {b!r} not both in the results.", "not run", links,
                      None, rule)  # fmt: skip
@@ -159,7 +78,7 @@ def _beats(sd: StudyData, key, where, statement, links, a="planned", b="straight
     verdicts = [interval_verdict(err, 1.0)]
     measured = f"{'late' if stability else 'tracking'}-window median error ratio {a}/{b} = {err.text()}"
     if stability:
-        jit = bootstrap(median_ratio, _late_std(sd.df, a, runs), _late_std(sd.df, b, runs))
+        jit = bootstrap(median_ratio, late_std(sd.df, a, runs), late_std(sd.df, b, runs))
         verdicts.append(interval_verdict(jit, 1.0))
         measured += f", late error std ratio = {jit.text()}"
     return Claim(key, where, statement, f"{measured}. {_context(sd, a, b)}", combine(verdicts), links, sd.runs, rule,
@@ -172,14 +91,14 @@ def _s1(df: pd.DataFrame, policy: str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["run", "first", "last"]).set_index("run")
 
 
-@_guarded
+@guarded_claim
 def _spread(sd: StudyData) -> Claim:
     key, where = "S51_SPREAD", "§5.1, Fig 4a–b"
     statement = "With constant noise the UAVs fly away from each other, spreading the bearings θ_i (angle rule)."
     links = (("Fig 4a, c", "#angle_rule_paths"), ("Fig 4b", "#angle_rule_bearings"))
     rule = RULES["spread"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
+        return not_run_claim(key, where, statement, sd, links, rule)
     pols = set(sd.df["policy"])
     if not {"planned", "straight"} <= pols or not uav_columns(sd.df):
         return Claim(key, where, statement, "no planned and straight runs with UAV positions.", "not run", links,
@@ -192,7 +111,7 @@ def _spread(sd: StudyData) -> Claim:
     measured = (
         f"median S_1(K) − S_1(1), planned = {fall.text()}; median S_1(K) planned − straight = {gap.text()}. "
         f"Median S_1 planned {np.median(p['first']):.3f} → {np.median(p['last']):.3f}, straight "
-        f"{np.median(s['first']):.3f} → {np.median(s['last']):.3f} ({_size(sd)})."
+        f"{np.median(s['first']):.3f} → {np.median(s['last']):.3f} ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
@@ -209,14 +128,14 @@ def _k_drop(E: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return k.astype(float)
 
 
-@_guarded
+@guarded_claim
 def _drop(sd: StudyData) -> Claim:
     key, where = "S51_DROP", "§5.1, Fig 4d"
     statement = "After the 10th time step the localization error drops sharply."
     links = (("Fig 4d", "#angle_rule_rmse"),)
     rule = RULES["drop"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
+        return not_run_claim(key, where, statement, sd, links, rule)
     df = sd.df[sd.df["policy"] == "planned"]
     if df.empty or not np.isfinite(df["err"]).any():
         return Claim(key, where, statement, "no planned runs with a track.", "not run", links, None, rule)
@@ -228,7 +147,7 @@ def _drop(sd: StudyData) -> Claim:
     lo, hi = np.quantile(boot, [0.025, 0.975])
     a, b = DROP_RANGE
     verdict = "holds" if a <= lo and hi <= b else "differs" if hi < a or lo > b else "inconclusive"
-    measured = f"k_drop = {num(k)} (95% CI {num(lo)}–{num(hi)}, {M.shape[0]} runs) ({_size(sd)})."
+    measured = f"k_drop = {num(k)} (95% CI {num(lo)}–{num(hi)}, {M.shape[0]} runs) ({size_text(sd)})."
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
@@ -244,18 +163,18 @@ def _finite_median(x: np.ndarray, axis: int = -1) -> np.ndarray:
     return np.where(np.isnan(med), np.inf, med)
 
 
-@_guarded
+@guarded_claim
 def _orbit(sd: StudyData) -> Claim:
     key, where = "S52_ORBIT", "§5.2, Fig 5a"
     statement = "UAV1 flies towards the emitter and starts to rotate around it (lower limit R_l) at about t = 63 s."
     links = (("Fig 5a", "#distance_rule_paths"), ("ranges", "#distance_rule_ranges"))
     rule = RULES["orbit"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
+        return not_run_claim(key, where, statement, sd, links, rule)
     df = sd.df[sd.df["policy"] == "planned"]
     t_end = float(df["t"].max()) if len(df) else 0.0
     if t_end < ORBIT_T[1] + ORBIT_WINDOW:
-        measured = f"episodes end at t = {t_end:g} s, too short to test an onset near 63 s ({_size(sd)})."
+        measured = f"episodes end at t = {t_end:g} s, too short to test an onset near 63 s ({size_text(sd)})."
         return Claim(key, where, statement, measured, "not run", links, sd.runs, rule, (sd.seed,))
     R_l = float(sd.scenario_value("planner", "R_l", default=1000.0))
     on = orbit_onsets(df, R_l)
@@ -279,12 +198,12 @@ def _orbit(sd: StudyData) -> Claim:
     firsts = ", ".join(f"UAV{int(u) + 1} in {c}" for u, c in first.value_counts().sort_index().items()) or "none"
     measured = (
         f"share of planned runs in which UAV1 orbits = {share.text()}; UAV1's median onset = {onset.text(unit='s')}. "
-        f"First UAV to orbit: {firsts}; any UAV orbits in {first.size}/{runs} runs ({_size(sd)})."
+        f"First UAV to orbit: {firsts}; any UAV orbits in {first.size}/{runs} runs ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
-@_guarded
+@guarded_claim
 def _ablation(sd: StudyData) -> Claim:
     key, where = "ABL_J2", "§4 eq (51), ablation (this suite)"
     statement = (
@@ -293,8 +212,8 @@ def _ablation(sd: StudyData) -> Claim:
     links = (("ablation", "#distance_rule_ablation"),)
     rule = RULES["ablation"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
-    runs = _common_runs(sd.df, "planned", "planned_j1")
+        return not_run_claim(key, where, statement, sd, links, rule)
+    runs = common_runs(sd.df, "planned", "planned_j1")
     if runs.size == 0:
         return Claim(key, where, statement, "no planned_j1 policy in the results.", "not run", links, None, rule)
     iv = bootstrap(
@@ -320,7 +239,7 @@ def uaa_limit(sd: StudyData, policy: str = "planned_horizon") -> float:
     return float(crlb_trace(uaa(scen.M, scen.planner.R_l), np.zeros(2), scen.noise))
 
 
-@_guarded
+@guarded_claim
 def _limit(sd: StudyData) -> Claim:
     key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)"
     statement = (
@@ -330,7 +249,7 @@ def _limit(sd: StudyData) -> Claim:
     links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
     rule = RULES["limit"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
+        return not_run_claim(key, where, statement, sd, links, rule)
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
     if "planned_horizon" not in set(last["policy"]):
         return Claim(key, where, statement, "no planned_horizon policy in the results.", "not run", links, None, rule)
@@ -342,26 +261,26 @@ def _limit(sd: StudyData) -> Claim:
     others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "planned_horizon")
     measured = (
         f"median tr CRLB of planned_horizon at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
-        f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({_size(sd)})."
+        f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
-@_guarded
+@guarded_claim
 def _swarm(sd: StudyData) -> Claim:
     key, where = "S53_M", "§5.3, Fig 6"
     statement = "As M becomes larger, a lower and more stable RMSE is obtained (M = 3, 4, 5)."
     links = (("Fig 6", "#swarm_size_rmse"),)
     rule = RULES["swarm"]
     if not sd.ok:
-        return _not_run(key, where, statement, sd, links, rule)
+        return not_run_claim(key, where, statement, sd, links, rule)
     df = sd.df[sd.df["policy"] == "planned"]
     Ms = sorted(int(m) for m in df["M"].unique())
     if len(Ms) < 2:
         return Claim(key, where, statement, "fewer than two swarm sizes.", "not run", links, None, rule)
     per = {m: df[df["M"] == m] for m in Ms}
     med = {m: window_medians(g, "planned") for m, g in per.items()}
-    std = {m: _late_std(g, "planned", np.array(sorted(set(g["run"])))) for m, g in per.items()}
+    std = {m: late_std(g, "planned", np.array(sorted(set(g["run"])))) for m, g in per.items()}
     parts, verdicts = [], []
     for m0, m1 in itertools.pairwise(Ms):
         e = bootstrap(median_ratio, med[m1], med[m0], paired=False)
@@ -369,7 +288,7 @@ def _swarm(sd: StudyData) -> Claim:
         verdicts += [interval_verdict(e, 1.0), interval_verdict(s, 1.0)]
         parts.append(f"M = {m1}/{m0}: error ratio {e.text()}, std ratio {s.text()}")
     values = ", ".join(f"M = {m}: {num(np.median(med[m]))} m" for m in Ms)
-    measured = "; ".join(parts) + f". Median late error {values} ({_size(sd)})."
+    measured = "; ".join(parts) + f". Median late error {values} ({size_text(sd)})."
     return Claim(key, where, statement, measured, combine(verdicts), links, sd.runs, rule, (sd.seed,))
 
 

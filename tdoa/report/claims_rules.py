@@ -1,0 +1,129 @@
+"""The rules of the §5 claims (thresholds, windows, the rule texts) and the per-run reductions they share.
+
+Used by :mod:`tdoa.report.claims_sim`; ``docs/math.md`` (§9) says how the report decides.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pandas as pd
+
+from ..metrics import ORBIT_BAND, ORBIT_SWEEP_DEG, ORBIT_WINDOW
+from .data import StudyData
+from .model import Claim
+
+__all__ = [
+    "DROP_RANGE",
+    "LATE_WINDOW",
+    "LIMIT_MARGIN",
+    "ORBIT_T",
+    "RULES",
+    "TRACK_WINDOW",
+    "common_runs",
+    "guarded_claim",
+    "late_std",
+    "not_run_claim",
+    "size_text",
+    "window_medians",
+]
+
+#: The physical-limit row holds if the median tr CRLB of the default method at the last step is at most
+#: this multiple of the UAA-on-R_l bound (100 m² for the Table 1 noise, M = 4).
+LIMIT_MARGIN = 1.1
+DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
+ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
+
+#: Windows as fractions of the episode length K: the tracking window (k > K/5: after the first fix and the
+#: filter's start-up, including the approach, where the paths differ most) for "localises better" claims;
+#: the late window (k > K/2, the steady state) for "lower and stable" claims.
+TRACK_WINDOW = 0.2
+LATE_WINDOW = 0.5
+_TRACK = "per run: median of err over the tracking window k > K/5 (a run with no track there counts as +∞)"
+_LATE = "per run: median of err over the late window k > K/2 (a run with no track there counts as +∞)"
+RULES = {
+    "beats": f"{_TRACK}; ratio = median over runs (planned) / median over runs (straight), paired bootstrap over "
+    "run ids (common random numbers). holds if the 95% CI of the ratio is below 1; differs if above 1; else "
+    "inconclusive. Late RMSE and lost tracks are shown, not decided on (lost tracks dominate an RMSE).",
+    "spread": "S_1(k) = |Σ_i exp(jθ_i(k))|/M per run (θ_i the bearing of the true emitter from UAV i). holds if the "
+    "95% CIs of median(S_1(K) − S_1(1)) (planned) and of median S_1(K) planned − median S_1(K) straight (paired) "
+    "are both below 0; differs if either is above 0; else inconclusive.",
+    "drop": "per step the median over planned runs of err; k_drop = first step where it is ≤ 10% of its value at "
+    f"the first step with a track; CI by resampling runs. holds if the 95% CI of k_drop lies in "
+    f"[{DROP_RANGE[0]}, {DROP_RANGE[1]}]; differs if it lies wholly outside; else inconclusive.",
+    "orbit": f"orbit onset of a UAV = first t from which, for {ORBIT_WINDOW} consecutive steps, its true range stays "
+    f"in [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and its bearing sweeps ≥ {ORBIT_SWEEP_DEG:g}°. holds if the 95% CI "
+    "of the share of planned runs in which UAV1 orbits lies above 0.5 and that of UAV1's median onset inside "
+    f"[{ORBIT_T[0]:g}, {ORBIT_T[1]:g}] s; false if no UAV orbits in any run; differs if a CI lies wholly on the "
+    "wrong side; else inconclusive.",
+    "ablation": f"{_TRACK}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
+    "objective), paired bootstrap. holds if the 95% CI is below 1; differs if above 1; else inconclusive.",
+    "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of planned_horizon (this suite's "
+    "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
+    f"median over runs is ≤ {LIMIT_MARGIN:g} × bound; differs if its lower end is above; else inconclusive.",
+    "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
+    "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
+    "is above 1; else inconclusive.",
+    "track": f"{_LATE}; stability per run = std of err over the late window. Paired ratios planned/straight of "
+    "both medians. holds if both 95% CIs are below 1; differs if either is above 1; else inconclusive.",
+}
+
+
+def guarded_claim(fn):
+    """An exception while measuring becomes a "not run" row naming the error (the build goes on)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kw) -> Claim:
+        try:
+            return fn(*args, **kw)
+        except Exception as exc:
+            texts = [a for a in args if isinstance(a, str)]
+            where = next((a for a in texts if a.startswith("§")), fn.__name__)
+            key = texts[0] if texts and not texts[0].startswith("§") else fn.__name__.strip("_").upper()
+            why = f"measurement failed: {type(exc).__name__}: {exc}"
+            return Claim(key, where, "(see the figure)", why, "not run")
+
+    return wrapper
+
+
+def size_text(sd: StudyData) -> str:
+    """``"<runs> runs × <K> steps, seed <s>"`` (and a smoke flag) for the end of a measured text."""
+    K = int(sd.df["step"].max())
+    smoke = " [smoke results]" if sd.manifest.get("smoke") else ""
+    return f"{sd.runs} runs × {K} steps, seed {sd.seed}{smoke}"
+
+
+def not_run_claim(key, where, statement, sd: StudyData, links, rule="") -> Claim:
+    """The row of a study without results."""
+    return Claim(key, where, statement, f"{sd.name} not run ({sd.reason}).", "not run", links, None, rule)
+
+
+def _window(df: pd.DataFrame, after: float) -> pd.DataFrame:
+    return df[df["step"] > after * int(df["step"].max())]
+
+
+def window_medians(df: pd.DataFrame, policy: str, runs: np.ndarray | None = None, *, after: float = LATE_WINDOW):
+    """Per run (in ``runs`` order, default sorted ids) the median of err over steps k > after·K; +∞ without a track.
+
+    NaN for a run id absent from the policy's rows. Returns ndarray (n_runs,) [m].
+    """
+    sub = _window(df, after)
+    sub = sub[sub["policy"] == policy]
+    med = sub.groupby("run")["err"].median().reindex(sorted(set(sub["run"])) if runs is None else runs)
+    has = sub.groupby("run").size().reindex(med.index)
+    out = med.to_numpy(dtype=float, copy=True)
+    out[np.isnan(out) & (has.to_numpy() > 0)] = np.inf
+    return out
+
+
+def late_std(df: pd.DataFrame, policy: str, runs: np.ndarray) -> np.ndarray:
+    """Per run (``runs`` order) the standard deviation of err over the late window [m]."""
+    late = _window(df, LATE_WINDOW)
+    sub = late[late["policy"] == policy]
+    return sub.groupby("run")["err"].std().reindex(runs).to_numpy(dtype=float)
+
+
+def common_runs(df: pd.DataFrame, a: str, b: str) -> np.ndarray:
+    """Sorted run ids present for both policies (the pairs of a paired comparison)."""
+    return np.array(sorted(set(df.loc[df["policy"] == a, "run"]) & set(df.loc[df["policy"] == b, "run"])))
