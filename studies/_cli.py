@@ -5,6 +5,9 @@ does the rest: Monte Carlo (:func:`tdoa.simulate.run_monte_carlo`), ``results.pa
 ``config.json`` + ``manifest.json`` (:mod:`tdoa.io`), then ``DIR/<study>/<study>.rrd``
 (:mod:`tdoa.rerun_log`), and the live viewer chosen by Rerun's standard script arguments.
 
+Where no viewer can be spawned (no ``rerun`` on PATH, no display), the study says so in
+one line, with where the recording is and how to open it, and still exits 0.
+
 The reproducible artefact is ``DIR/<study>/<study>.rrd`` (fixed recording id, no
 ``log_time``, no recording properties). Rerun's script arguments get a second, live copy
 through ``rr.script_setup``: as in Rerun's own examples, a viewer is spawned unless
@@ -17,6 +20,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
+import shlex
+import shutil
+import sys
 import time
 import uuid
 from collections.abc import Callable, Mapping, Sequence
@@ -28,7 +35,14 @@ import rerun as rr
 
 from tdoa.executors import ProcessExecutor
 from tdoa.io import manifest, save_results
-from tdoa.rerun_log import close_file_recording, log_study, open_file_recording, series_names, study_blueprint
+from tdoa.rerun_log import (
+    close_file_recording,
+    log_study,
+    map_bounds,
+    open_file_recording,
+    series_names,
+    study_blueprint,
+)
 from tdoa.scenario import Scenario, scenario_to_dict
 from tdoa.simulate import run_monte_carlo
 
@@ -39,11 +53,14 @@ __all__ = [
     "StudyArgs",
     "build_parser",
     "parse_args",
+    "open_hint",
     "record",
     "recording_id",
     "run_arms",
     "run_study",
     "study_main",
+    "viewer_problem",
+    "wants_spawn",
     "write_recording",
 ]
 
@@ -132,6 +149,36 @@ def recording_id(study: str, args: StudyArgs) -> str:
 def wants_live(ns: argparse.Namespace) -> bool:
     """Whether Rerun's script arguments ask for a viewer, a server, stdout or an extra file."""
     return bool(ns.stdout or ns.serve or ns.connect or ns.save is not None or not ns.headless)
+
+
+def wants_spawn(ns: argparse.Namespace) -> bool:
+    """Whether Rerun's script arguments ask for a native viewer to be spawned (no other sink given)."""
+    return not (ns.stdout or ns.serve or ns.connect or ns.save is not None or ns.headless)
+
+
+def viewer_problem(env: Mapping[str, str] | None = None, platform: str | None = None) -> str | None:
+    """Why no native viewer can be spawned here (no ``rerun`` on PATH, no display), or None.
+
+    ``rr.spawn`` looks the viewer up on PATH; on Linux and the BSDs its window needs an X11
+    or Wayland display (``DISPLAY`` or ``WAYLAND_DISPLAY``).
+    """
+    env = os.environ if env is None else env
+    platform = sys.platform if platform is None else platform
+    if shutil.which("rerun", path=env.get("PATH", os.defpath)) is None:
+        return "the Rerun viewer `rerun` is not on PATH"
+    if platform.startswith(("linux", "freebsd", "openbsd", "netbsd")) and not (
+        env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")
+    ):
+        return "there is no display (DISPLAY and WAYLAND_DISPLAY are unset)"
+    return None
+
+
+def open_hint(rrd: Path) -> str:
+    """How to open ``rrd``: the native viewer, or the web viewer in a browser (one line)."""
+    beside = Path(sys.executable).with_name("rerun")
+    cli = "rerun" if shutil.which("rerun") or not beside.exists() else str(beside)
+    path = shlex.quote(str(rrd))
+    return f"open it with `{shlex.quote(cli)} {path}`, or in a browser with `{shlex.quote(cli)} --web-viewer {path}`"
 
 
 @dataclass(frozen=True)
@@ -242,28 +289,40 @@ def study_main(
 def write_recording(study: str, df: pd.DataFrame, config: dict, args: StudyArgs, *, description_md: str) -> Path:
     """``args.out/study/study.rrd`` of a Monte Carlo results frame (and the live copy Rerun's arguments ask for)."""
     names = list(dict.fromkeys(series_names(df).tolist()))
-    return record(
-        study, args, study_blueprint(names), lambda rec: log_study(rec, df, config, description_md=description_md)
-    )
+    blueprint = study_blueprint(names, map_bounds(df, config))
+    return record(study, args, blueprint, lambda rec: log_study(rec, df, config, description_md=description_md))
 
 
-def record(study: str, args: StudyArgs, blueprint, log: Callable[[rr.RecordingStream], None]) -> Path:
+def record(
+    study: str, args: StudyArgs, blueprint, log: Callable[[rr.RecordingStream], None], *, rec_id: str | None = None
+) -> Path:
     """Write ``args.out/study/study.rrd`` by calling ``log(rec)``, then the live copy if Rerun's arguments ask.
 
-    The file recording has a recording id fixed by the study and its options, no
-    ``log_time`` and no recording properties, so equal inputs give equal files.
+    The file recording has a recording id fixed by the study and its options
+    (``rec_id``, default :func:`recording_id`), no ``log_time`` and no recording
+    properties, so equal inputs give equal files. When a viewer is asked for but cannot be
+    spawned (:func:`viewer_problem`), one line says where the file is and how to open it.
     """
-    rec_id = recording_id(study, args)
+    rec_id = recording_id(study, args) if rec_id is None else rec_id
     app_id = f"tdoa_{study}"
     rrd = args.out / study / f"{study}.rrd"
     rec = open_file_recording(app_id, rec_id, rrd, blueprint)
     log(rec)
     close_file_recording(rec, rrd)
 
-    if wants_live(args.rerun):
-        live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
-        live.set_log_time_enabled(False)
-        log(live)
-        live.flush()
-        rr.script_teardown(args.rerun)
+    if not wants_live(args.rerun):
+        return rrd
+    problem = viewer_problem() if wants_spawn(args.rerun) else None
+    if problem is None:
+        try:
+            live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
+        except RuntimeError as exc:  # the viewer could not be spawned after all
+            problem = " ".join(str(exc).split())[:120]
+    if problem is not None:
+        print(f"{study}: no viewer opened ({problem}); recording saved: {rrd}; {open_hint(rrd)}", flush=True)
+        return rrd
+    live.set_log_time_enabled(False)
+    log(live)
+    live.flush()
+    rr.script_teardown(args.rerun)
     return rrd

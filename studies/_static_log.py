@@ -12,7 +12,7 @@ path                                archetype     content
 ``trj_surface/L/argmax``            Points2D      the grid maximum (pixel coordinates)
 ``trj_surface/L/axes``              Points2D      corner labels (pixel coordinates)
 ``optimal_geometry/K/sensors``      Points2D      UAA sensors [m], display (x, -y): north up
-``optimal_geometry/K/emitter``      Points2D      emitter [m], label with tr CRLB
+``optimal_geometry/K/emitter``      Points2D      emitter [m] (tr CRLB in the view's name)
 ``optimal_geometry/K/bearings``     LineStrips2D  sensor -> emitter lines
 ``optimal_geometry/K/range``        LineStrips2D  the circle r = R_l
 ``crlb_map/G/image``                Image (RGB)   log10 tr CRLB [m^2] over the emitter grid, viridis,
@@ -54,7 +54,7 @@ VIRIDIS = np.array(
 INVALID_COLOR = (110, 110, 110)
 EMITTER_COLOR = (214, 39, 40)  # the paper's red triangle
 LINE_COLOR = (180, 180, 180)
-LABEL_COLOR = (230, 230, 230)
+LABEL_COLOR = (40, 40, 40)  # dark: readable on the viewer's light label boxes
 
 
 def colorize(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -106,16 +106,12 @@ def _log_geometry(rec, geo: OptimalGeometry, r_l: float) -> None:
     s = _display(geo.sensors)
     e = _display(geo.emitter)
     colors = [UAV_COLORS[i % len(UAV_COLORS)] for i in range(geo.M)]
-    labels = [f"UAV {i}" for i in range(geo.M)]
+    labels = [f"U{i}" for i in range(geo.M)]
     rec.log(
         f"{base}/sensors", rr.Points2D(s, colors=colors, labels=labels, radii=rr.Radius.ui_points(6.0)), static=True
     )
-    label = f"emitter: tr CRLB = {geo.crlb_trace:.4g} m²"
-    rec.log(
-        f"{base}/emitter",
-        rr.Points2D([e], colors=EMITTER_COLOR, labels=label, radii=rr.Radius.ui_points(6.0)),
-        static=True,
-    )
+    # tr CRLB is in the view's name and the description: a label here would cover the bearing lines.
+    rec.log(f"{base}/emitter", rr.Points2D([e], colors=EMITTER_COLOR, radii=rr.Radius.ui_points(6.0)), static=True)
     strips = [np.stack([s[i], e]) for i in range(geo.M)]
     rec.log(
         f"{base}/bearings",
@@ -124,11 +120,7 @@ def _log_geometry(rec, geo: OptimalGeometry, r_l: float) -> None:
     )
     phi = np.linspace(0.0, 2.0 * np.pi, 181)
     circle = e + r_l * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    rec.log(
-        f"{base}/range",
-        rr.LineStrips2D([circle], colors=LINE_COLOR, radii=rr.Radius.ui_points(0.75), labels="R_l"),
-        static=True,
-    )
+    rec.log(f"{base}/range", rr.LineStrips2D([circle], colors=LINE_COLOR, radii=rr.Radius.ui_points(0.75)), static=True)
 
 
 def _pixels(m: CrlbMap, xy: np.ndarray) -> np.ndarray:
@@ -148,13 +140,9 @@ def _log_map(rec, name: str, m: CrlbMap, emitter: np.ndarray, emitter_label: str
     rec.log(f"{base}/image", rr.Image(np.ascontiguousarray(img), color_model="RGB"), static=True)
     M = m.sensors.shape[0]
     colors = [UAV_COLORS[i % len(UAV_COLORS)] for i in range(M)]
-    rec.log(
-        f"{base}/sensors",
-        rr.Points2D(
-            _pixels(m, m.sensors), colors=colors, labels=[f"UAV {i}" for i in range(M)], radii=rr.Radius.ui_points(4.0)
-        ),
-        static=True,
-    )
+    # The Table 1 UAVs are 400 m apart on a 30 km map: labels would pile up; colours as in Fig 2.
+    sensors = rr.Points2D(_pixels(m, m.sensors), colors=colors, radii=rr.Radius.ui_points(4.0))
+    rec.log(f"{base}/sensors", sensors, static=True)
     rec.log(
         f"{base}/emitter",
         rr.Points2D(_pixels(m, emitter), colors=EMITTER_COLOR, labels=emitter_label, radii=rr.Radius.ui_points(5.0)),
@@ -209,18 +197,34 @@ def _ranges_md(ranges: dict[str, tuple[float, float]]) -> str:
     return "\n".join(rows) + "\n"
 
 
-def static_geometry_blueprint(surfaces: list[str], Ms: list[int], maps: list[str]) -> rrb.Blueprint:
-    """Default layout: Fig 2 layouts and the description left; Fig 1 surfaces and the CRLB maps right."""
+def static_geometry_blueprint(
+    surfaces: list[str], geometries: dict[int, OptimalGeometry], maps: list[str], *, r_l: float
+) -> rrb.Blueprint:
+    """Default layout: Fig 2 layouts and the Fig 1 surfaces on top; the CRLB maps and the description below.
+
+    Each Fig 2 view is named with its tr CRLB [m^2] and framed on its R_l circle (``r_l`` [m])
+    around the emitter, with a 30% border for the labels.
+    """
     map_names = {"cluster": "log10 tr CRLB: Table 1 cluster", "uaa": "log10 tr CRLB: UAA M = 4 at R_l"}
     surface_names = {"M3": "Fig 1: Tr J, M = 3 (J1 + J2)", "M3_j1": "Fig 1: Tr J, M = 3 (J1 only)"}
-    geometry = [rrb.Spatial2DView(origin=f"optimal_geometry/M{M}", name=f"Fig 2: optimal, M = {M}") for M in Ms]
-    left = rrb.Vertical(
-        rrb.Horizontal(*geometry),
-        rrb.TextDocumentView(origin="description", name="description"),
-        row_shares=[2, 3],
-    )
-    right = rrb.Vertical(
+    geometry = []
+    for M, geo in geometries.items():
+        x, y = _display(geo.emitter)
+        frame = rrb.VisualBounds2D(x_range=(x - 1.3 * r_l, x + 1.3 * r_l), y_range=(y - 1.3 * r_l, y + 1.3 * r_l))
+        name = f"Fig 2: M = {M}, tr CRLB {geo.crlb_trace:.4g} m²"
+        geometry.append(rrb.Spatial2DView(origin=f"optimal_geometry/M{M}", name=name, visual_bounds=frame))
+    top = rrb.Horizontal(
+        *geometry,
         rrb.Tabs(*[rrb.Spatial2DView(origin=f"trj_surface/{s}", name=surface_names.get(s, s)) for s in surfaces]),
-        rrb.Horizontal(*[rrb.Spatial2DView(origin=f"crlb_map/{g}", name=map_names.get(g, g)) for g in maps]),
+        column_shares=[1] * len(geometry) + [1.5],
     )
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), rrb.TimePanel(state="collapsed"))
+    bottom = rrb.Horizontal(
+        *[rrb.Spatial2DView(origin=f"crlb_map/{g}", name=map_names.get(g, g)) for g in maps],
+        rrb.TextDocumentView(origin="description", name="description"),
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(top, bottom),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed"),
+    )

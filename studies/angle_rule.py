@@ -35,8 +35,9 @@ CRLB-driven planner (`planned`) and the straight-line baseline (`straight`);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
-- *map*: the representative run (run 0) of each policy — UAV waypoints and trails,
-  the true emitter (black), the EKF estimate (magenta) and the SDP fix (grey).
+- *map* (north up, one scale for both maps): the representative run (run 0) of each
+  policy — UAV waypoints and trails (U0..U3 = the paper's UAV1..UAV4), the true emitter
+  (black), the EKF estimate (magenta) and the SDP fix (grey).
 - *bearings θ_i*: Fig 4b — under `planned` the bearings of the emitter seen from the UAVs
   spread apart (towards 90° spacing for M = 4, Theorem 3); under `straight` they stay bunched.
 - *RMSE over runs*: Fig 4d — planned should fall below straight-line.

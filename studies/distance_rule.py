@@ -43,9 +43,10 @@ uncertainty-widened range margins, SDP + ML fixes);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
-- *map*: run 0 of each policy — UAV trails, the true emitter (black), the EKF estimate
-  (magenta) with its 95% covariance ellipse, the SDP fix (grey). The paper: UAVs first
-  spread in angle, then close in; UAV1 starts to orbit the emitter on R_l at about t = 63 s.
+- *map* (north up, one scale for all four): run 0 of each policy — UAV trails (U0..U3 =
+  the paper's UAV1..UAV4), the true emitter (black) inside the grey circle R_l, the EKF
+  estimate (magenta) with its 95% covariance ellipse, the SDP fix (grey). The paper: UAVs
+  first spread in angle, then close in; UAV1 starts to orbit the emitter on R_l at about t = 63 s.
 - *bearings θ_i*: Fig 5b.
 - *RMSE over runs* (log10 and linear tabs): Fig 5c — planned below straight-line; the
   ablation shows what the J2 term of the objective does to the path and the error.

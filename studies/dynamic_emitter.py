@@ -31,8 +31,9 @@ distance-dependent noise and every constraint as in §5.2; constant-velocity EKF
 Policies: `planned` and `straight`; {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
-- *map*: Fig 7a — the emitter's track (black trail) and the swarm following it; the EKF
-  estimate (magenta) with its 95% covariance ellipse.
+- *map* (north up): Fig 7a — the emitter's track (black trail) with the grey circle R_l
+  around it, and the swarm (U0..U3) following it; the EKF estimate (magenta) with its 95%
+  covariance ellipse.
 - *RMSE over runs*: Fig 7b — the paper: planned tracking stays "high and stable" compared
   with straight-line paths.
 """

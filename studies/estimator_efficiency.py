@@ -61,7 +61,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     save_results(folder, df, config, meta)
     text = DESCRIPTION.format(trials=trials, seed=args.seed)
     geometries = list(dict.fromkeys(df["geometry"].tolist()))
-    record(STUDY, args, efficiency_blueprint(geometries), lambda rec: log_efficiency(rec, df, description_md=text))
+    blueprint = efficiency_blueprint(geometries, sorted(set(df["sigma0"])))
+    record(STUDY, args, blueprint, lambda rec: log_efficiency(rec, df, description_md=text))
     print(f"{STUDY}: wrote {folder}")
     return 0
 

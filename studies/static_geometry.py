@@ -45,16 +45,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import rerun as rr
 
 from tdoa.equal_range import equal_range_eta
 from tdoa.io import manifest, save_results
 from tdoa.paper import TABLE1_EMITTER, TABLE1_R_L, TABLE1_UAV_START
-from tdoa.rerun_log import close_file_recording, open_file_recording
 from tdoa.scenario import paper_scenario
 from tdoa.static_geometry import crlb_map, numeric_optimum, optimal_geometry, pixel_grid, trace_surface
 
-from ._cli import build_parser, parse_args, wants_live
+from ._cli import build_parser, parse_args, record
 from ._static_log import log_static_geometry, static_geometry_blueprint
 
 STUDY = "static_geometry"
@@ -291,20 +289,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     save_results(folder, df, config, meta)
 
     text = description(res, grids, seed=args.seed)
-    blueprint = static_geometry_blueprint(list(res["surfaces"]), list(MS), list(res["maps"]))
+    blueprint = static_geometry_blueprint(list(res["surfaces"]), res["geometries"], list(res["maps"]), r_l=TABLE1_R_L)
     rec_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"tdoa/{STUDY}?smoke={args.smoke}&seed={args.seed}"))
-    app_id = f"tdoa_{STUDY}"
-    rrd = folder / f"{STUDY}.rrd"
-    rec = open_file_recording(app_id, rec_id, rrd, blueprint)
-    _log(rec, res, text)
-    close_file_recording(rec, rrd)
-
-    if wants_live(args.rerun):
-        live = rr.script_setup(args.rerun, app_id, recording_id=rec_id, default_blueprint=blueprint)
-        live.set_log_time_enabled(False)
-        _log(live, res, text)
-        live.flush()
-        rr.script_teardown(args.rerun)
+    record(STUDY, args, blueprint, lambda rec: _log(rec, res, text), rec_id=rec_id)
     print(f"{STUDY}: wrote {folder} in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -37,7 +37,8 @@ for every M.
 **What to look at.**
 - *RMSE over runs*: Fig 6 — the paper: "as M becomes larger, a lower and more stable
   RMSE is obtained".
-- *map*: run 0 for each M; the bearings spread towards 120°, 90°, 72° spacing (UAA).
+- *map* (north up, one scale): run 0 for each M — UAV trails (U0, U1, ...), the emitter
+  (black) inside the grey circle R_l; the bearings spread towards 120°, 90°, 72° spacing (UAA).
 - *tr CRLB*: at the true emitter; the floor is the UAA on R_l = 1 km.
 """
 

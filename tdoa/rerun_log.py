@@ -10,7 +10,8 @@ Timelines: ``step`` (sequence, the paper's k = 1..n) and ``sim_time`` (duration,
 
 Entity paths (``P`` a series: the policy name, or ``policy_M{M}`` when the frame holds
 several swarm sizes; ``i`` = 0..M-1 a UAV; the map and the per-run series are those of
-the representative run of each series):
+the representative run of each series). Map positions are in the display frame (x, -y) [m]:
+a 2-D view's y axis points down, so this puts north up as in the paper's figures.
 
 =======================  ==================  ==============================================
 path                     archetype           content
@@ -24,6 +25,8 @@ path                     archetype           content
 ``map/P/ekf_cov``        LineStrips2D        95% ellipse of the EKF covariance P(k) around
                                              x_hat(k) (chi-square 2 dof, 5.991) [m]
 ``map/P/fix``            Points2D            SDP fix [m] (steps with a fix)
+``map/P/range_low``      LineStrips2D        the circle R_l around the true emitter, eq (54)
+                                             (when the range constraint is in force) [m]
 ``bearing/P/uav{i}``     Scalars             theta_i(k) [deg], bearing of the emitter seen
                                              from UAV i, unwrapped over time
 ``fim_eig/P/min``, max   Scalars             eigenvalues of J at the truth [1/m^2]
@@ -33,6 +36,9 @@ path                     archetype           content
 ``rmse/P``               Scalars             sqrt(mean over runs of err^2) [m], all runs
 ``rmse_log10/P``         Scalars             log10 of the same (the RMSE spans 4 decades)
 =======================  ==================  ==============================================
+
+:func:`study_blueprint` frames each map (:func:`map_bounds`: UAVs, trails, emitter and the
+R_l circle of the representative run) and gives the maps most of the window.
 
 Non-finite values (no track yet, a singular FIM, a constraint not in force) are not
 logged: they show as gaps, and ``rerun rrd compare`` does not treat NaN as equal to NaN.
@@ -58,6 +64,7 @@ __all__ = [
     "efficiency_blueprint",
     "log_efficiency",
     "log_study",
+    "map_bounds",
     "open_file_recording",
     "rmse_per_step",
     "series_names",
@@ -73,6 +80,11 @@ EMITTER_COLOR = (0, 0, 0)
 ELLIPSE_POINTS = 48
 EKF_COLOR = (255, 0, 255)
 FIX_COLOR = (128, 128, 128)
+RANGE_COLOR = (150, 150, 150)
+#: Points per R_l circle.
+CIRCLE_POINTS = 73
+#: Blank border of a framed map, as a fraction of the data's extent on each side.
+MAP_MARGIN = 0.08
 
 
 def _color(table: Sequence[tuple[int, int, int]], i: int) -> tuple[int, int, int]:
@@ -119,26 +131,96 @@ def _series(rec, path: str, step, t, values, *, name: str, color) -> None:
         rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.Scalars.columns(scalars=values[ok]))
 
 
-def _points(rec, path: str, step, t, xy, *, color, radius: float, label: str) -> None:
-    """One moving point (one per step, finite rows only), styling static."""
-    rec.log(path, rr.Points2D.from_fields(colors=color, radii=rr.Radius.ui_points(radius), labels=label), static=True)
+def _display(xy: np.ndarray) -> np.ndarray:
+    """Metres to the map's display frame (x, -y): a 2-D view's y axis points down, so north is up."""
+    out = np.array(xy, dtype=float)
+    out[..., 1] *= -1.0
+    return out
+
+
+def _points(rec, path: str, step, t, xy, *, color, radius: float, label: str | None = None) -> None:
+    """One moving point (one per step, finite rows only), styling static; ``xy`` in metres."""
+    style = rr.Points2D.from_fields(colors=color, radii=rr.Radius.ui_points(radius), labels=label)
+    rec.log(path, style, static=True)
     ok = np.isfinite(xy).all(axis=1)
     if ok.any():
-        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.Points2D.columns(positions=xy[ok]))
+        pos = _display(xy[ok])
+        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.Points2D.columns(positions=pos))
 
 
 def _trail(rec, path: str, step, t, xy, *, color) -> None:
-    """The path of one point up to each step (finite rows only), styling static."""
+    """The path of one point up to each step (finite rows only), styling static; ``xy`` in metres."""
     rec.log(path, rr.LineStrips2D.from_fields(colors=color, radii=rr.Radius.ui_points(1.0)), static=True)
     ok = np.isfinite(xy).all(axis=1)
     if ok.any():
-        pts = xy[ok]
+        pts = _display(xy[ok])
         strips = [pts[: k + 1] for k in range(len(pts))]
         rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=rr.LineStrips2D.columns(strips=strips))
 
 
-def _log_run(rec, run: pd.DataFrame, policy: str, M: int, color) -> None:
-    """The representative run of one policy: map entities and per-run series."""
+def _circles(centres: np.ndarray, radius: float) -> np.ndarray:
+    """Circles of ``radius`` [m] around each row of ``centres`` (n, 2): (n, CIRCLE_POINTS, 2) [m]."""
+    phi = np.linspace(0.0, 2.0 * np.pi, CIRCLE_POINTS)
+    ring = radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+    return centres[:, None, :] + ring[None, :, :]
+
+
+def range_low_radius(config: dict | None, series: str, M: int) -> float | None:
+    """R_l [m] of the scenario a series ran on when its range constraint (eq 54) is in force, else None.
+
+    ``config`` is a study's ``config.json`` content (``scenarios`` by arm label, ``policies``
+    naming each result policy's arms); the arm with ``M`` UAVs is chosen when there are several.
+    """
+    if not config or "scenarios" not in config:
+        return None
+    policy = series.rsplit("_M", 1)[0] if series not in config.get("policies", {}) else series
+    labels = config.get("policies", {}).get(policy, {}).get("scenarios", list(config["scenarios"]))
+    scenarios = [config["scenarios"][a] for a in labels if a in config["scenarios"]]
+    scenarios = [sc for sc in scenarios if len(sc.get("uav_start", ())) == M] or scenarios
+    if not scenarios:
+        return None
+    planner = scenarios[0].get("planner", {})
+    return float(planner["R_l"]) if "range_low" in planner.get("constraints", ()) else None
+
+
+def map_bounds(
+    df: pd.DataFrame, config: dict | None = None, *, representative_run: int = 0
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The (x, y) ranges [m], in the display frame (x, -y), of one frame for every map of ``df``.
+
+    The frame holds, for every series, the representative run's UAV waypoints, the emitter's
+    path and the R_l circle around it (:func:`range_low_radius`), with a border of
+    :data:`MAP_MARGIN` of the extent (at least 100 m) on each side; one frame for all series
+    so that the maps compare at one scale.
+    """
+    series = series_names(df)
+    pts = []
+    for name in dict.fromkeys(series.tolist()):
+        rows = df[(series == name) & (df["run"] == representative_run)]
+        M = int(rows["M"].iloc[0]) if "M" in rows.columns else _n_uavs(rows)
+        truth = rows[["x_true", "y_true"]].to_numpy(dtype=float)
+        pts += [truth, *(rows[[f"x_uav{i}", f"y_uav{i}"]].to_numpy(dtype=float) for i in range(M))]
+        r_l = range_low_radius(config, name, M)
+        if r_l is not None:
+            pts.append(_circles(truth[np.isfinite(truth).all(axis=1)], r_l).reshape(-1, 2))
+    xy = _display(np.concatenate(pts))
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = np.maximum(MAP_MARGIN * (hi - lo), 100.0)
+    return (float(lo[0] - pad[0]), float(hi[0] + pad[0])), (float(lo[1] - pad[1]), float(hi[1] + pad[1]))
+
+
+def _outlines(rec, path: str, step, t, outlines: np.ndarray, *, color) -> None:
+    """One closed outline per step (n, k, 2) [m] (steps with a finite outline), styling static."""
+    rec.log(path, rr.LineStrips2D.from_fields(colors=color, radii=rr.Radius.ui_points(1.0)), static=True)
+    ok = np.isfinite(outlines).all(axis=(1, 2))
+    if ok.any():
+        strips = rr.LineStrips2D.columns(strips=list(_display(outlines[ok])))
+        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=strips)
+
+
+def _log_run(rec, run: pd.DataFrame, policy: str, M: int, color, r_l: float | None = None) -> None:
+    """The representative run of one policy: map entities (the R_l circle when ``r_l``) and per-run series."""
     run = run.sort_values("step")
     step = run["step"].to_numpy(dtype=np.int64)
     t = run["t"].to_numpy(dtype=float)
@@ -147,21 +229,19 @@ def _log_run(rec, run: pd.DataFrame, policy: str, M: int, color) -> None:
     _trail(rec, f"map/{policy}/emitter_trail", step, t, truth, color=EMITTER_COLOR)
     for i in range(M):
         c = _color(UAV_COLORS, i)
-        _points(rec, f"map/{policy}/uav/{i}", step, t, uav[:, i], color=c, radius=5.0, label=f"UAV {i}")
+        _points(rec, f"map/{policy}/uav/{i}", step, t, uav[:, i], color=c, radius=5.0, label=f"U{i}")
         _trail(rec, f"map/{policy}/trail/{i}", step, t, uav[:, i], color=c)
-    _points(rec, f"map/{policy}/emitter", step, t, truth, color=EMITTER_COLOR, radius=6.0, label="emitter")
+    # The emitter, the estimate and the fix sit together once the track converges, with the UAVs
+    # near them on R_l: colours (the description names them), labels only on the UAVs.
+    _points(rec, f"map/{policy}/emitter", step, t, truth, color=EMITTER_COLOR, radius=6.0)
     ekf = run[["x_hat", "y_hat"]].to_numpy(dtype=float)
-    _points(rec, f"map/{policy}/ekf", step, t, ekf, color=EKF_COLOR, radius=4.0, label="EKF")
+    _points(rec, f"map/{policy}/ekf", step, t, ekf, color=EKF_COLOR, radius=4.0)
     cov = run[["P_xx", "P_xy", "P_xy", "P_yy"]].to_numpy(dtype=float).reshape(-1, 2, 2)
-    ellipse = covariance_ellipse(ekf, cov, n=ELLIPSE_POINTS)
-    ok = np.isfinite(ellipse).all(axis=(1, 2))
-    path = f"map/{policy}/ekf_cov"
-    rec.log(path, rr.LineStrips2D.from_fields(colors=EKF_COLOR, radii=rr.Radius.ui_points(1.0)), static=True)
-    if ok.any():
-        strips = rr.LineStrips2D.columns(strips=list(ellipse[ok]))
-        rec.send_columns(path, indexes=_index(step[ok], t[ok]), columns=strips)
+    _outlines(rec, f"map/{policy}/ekf_cov", step, t, covariance_ellipse(ekf, cov, n=ELLIPSE_POINTS), color=EKF_COLOR)
     fix = run[["x_fix", "y_fix"]].to_numpy(dtype=float)
-    _points(rec, f"map/{policy}/fix", step, t, fix, color=FIX_COLOR, radius=2.5, label="fix")
+    _points(rec, f"map/{policy}/fix", step, t, fix, color=FIX_COLOR, radius=2.5)
+    if r_l is not None:
+        _outlines(rec, f"map/{policy}/range_low", step, t, _circles(truth, r_l), color=RANGE_COLOR)
 
     theta = np.degrees(np.unwrap(bearings(uav, truth), axis=0))  # (n, M)
     for i in range(M):
@@ -195,8 +275,10 @@ def log_study(
         The tidy frame of :func:`tdoa.simulate.run_monte_carlo` (or as read back from
         ``results.parquet``).
     config
-        The scenario as :func:`tdoa.scenario.scenario_to_dict` gives it; appended to the
-        description as a JSON block (``None``: left out).
+        The study's ``config.json`` content (scenarios by arm label, as
+        :func:`tdoa.scenario.scenario_to_dict` gives them, and the arms of each policy):
+        appended to the description as a JSON block, and its R_l draws the range circle
+        (``None``: neither).
     description_md
         Markdown shown in the description panel.
     representative_run
@@ -219,7 +301,8 @@ def log_study(
         color = _color(POLICY_COLORS, k)
         rows = df[series == name]
         M = int(rows["M"].iloc[0]) if "M" in rows.columns else _n_uavs(rows)
-        _log_run(rec, rows[rows["run"] == representative_run], name, M, color)
+        run = rows[rows["run"] == representative_run]
+        _log_run(rec, run, name, M, color, r_l=range_low_radius(config, name, M))
         r = rmse[rmse["series"] == name]
         step, t, value = r["step"].to_numpy(dtype=np.int64), r["t"].to_numpy(dtype=float), r["rmse"].to_numpy()
         _series(rec, f"rmse/{name}", step, t, value, name=name, color=color)
@@ -227,27 +310,39 @@ def log_study(
             _series(rec, f"rmse_log10/{name}", step, t, np.log10(value), name=f"log10 {name}", color=color)
 
 
-def study_blueprint(policies: Sequence[str]) -> rrb.Blueprint:
-    """Default layout: a 2-D map per series and the description; RMSE, bearings, eigenvalues and bounds plots.
+def study_blueprint(
+    policies: Sequence[str], bounds: tuple[tuple[float, float], tuple[float, float]] | None = None
+) -> rrb.Blueprint:
+    """Default layout: the maps (a grid taking most of the window) left; RMSE, bearings and the rest right.
 
-    ``policies`` are the series names (:func:`series_names`), in display order.
+    ``policies`` are the series names (:func:`series_names`), in display order; ``bounds``
+    (:func:`map_bounds`: x and y ranges [m]) frames every map, else the viewer fits the data
+    it sees. Bearings get one tab per series (the UAV colours of its map); the description is a
+    tab beside the per-run plots; the side panels start collapsed.
     """
-    maps = [rrb.Spatial2DView(origin=f"map/{p}", name=f"map: {p} (run shown)") for p in policies]
-    left = rrb.Vertical(rrb.Horizontal(*maps), rrb.TextDocumentView(origin="description", name="description"))
+    frame = None if bounds is None else rrb.VisualBounds2D(x_range=bounds[0], y_range=bounds[1])
+    maps = [rrb.Spatial2DView(origin=f"map/{p}", name=f"map: {p} (run shown)", visual_bounds=frame) for p in policies]
+    grid = rrb.Grid(*maps, grid_columns=1 if len(maps) == 1 else 2 if len(maps) <= 4 else 3)
     right = rrb.Vertical(
         rrb.Tabs(
             rrb.TimeSeriesView(origin="rmse_log10", name="log10 RMSE over runs [m]"),
             rrb.TimeSeriesView(origin="rmse", name="RMSE over runs [m]"),
         ),
-        rrb.TimeSeriesView(origin="bearing", name="bearings θ_i [deg]"),
+        rrb.Tabs(*[rrb.TimeSeriesView(origin=f"bearing/{p}", name=f"bearings θ_i [deg]: {p}") for p in policies]),
         rrb.Tabs(
+            rrb.TextDocumentView(origin="description", name="description"),
             rrb.TimeSeriesView(origin="fim_eig", name="FIM eigenvalues [1/m²]"),
             rrb.TimeSeriesView(origin="crlb_trace", name="tr CRLB [m²]"),
             rrb.TimeSeriesView(origin="P_trace", name="tr P [m²]"),
             rrb.TimeSeriesView(origin="margin", name="constraint margins [m]"),
         ),
     )
-    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), rrb.TimePanel(timeline="step"))
+    return rrb.Blueprint(
+        rrb.Horizontal(grid, right, column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="step", state="collapsed"),
+    )
 
 
 def open_file_recording(app_id: str, recording_id: str, path: str | os.PathLike, blueprint: rrb.Blueprint):
@@ -259,7 +354,10 @@ def open_file_recording(app_id: str, recording_id: str, path: str | os.PathLike,
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False)
+    # No time-based batching: chunk boundaries and order then depend on the data alone, not
+    # on how fast it was logged (``rerun rrd compare`` compares chunk by chunk).
+    batcher = rr.ChunkBatcherConfig.NEVER()
+    rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     rec.save(path.with_name(f".{path.name}.tmp"), default_blueprint=blueprint)
@@ -311,14 +409,27 @@ def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md:
         rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=c["crlb_rmse"].to_numpy(dtype=float)))
 
 
-def efficiency_blueprint(geometries: Sequence[str]) -> rrb.Blueprint:
-    """Default layout of :func:`log_efficiency`: per geometry, the efficiency ratio and the RMSE against sigma0."""
+def efficiency_blueprint(geometries: Sequence[str], sigma0: Sequence[float] | None = None) -> rrb.Blueprint:
+    """Default layout of :func:`log_efficiency`: per geometry, the efficiency ratio and the RMSE against sigma0.
+
+    ``sigma0`` [m] (the swept values) fixes every plot's x range to the whole sweep; the side
+    panels start collapsed.
+    """
+    axis = None
+    if sigma0 is not None and len(sigma0):
+        mm = np.rint(np.asarray(sigma0, dtype=float) * 1e3).astype(np.int64)
+        lo, hi = int(mm.min()), int(mm.max())
+        pad = max((hi - lo) // 50, 1)
+        start = rrb.TimeRangeBoundary.absolute(seq=max(lo - pad, 0))
+        axis = rrb.TimeAxis(view_range=rr.TimeRange(start=start, end=rrb.TimeRangeBoundary.absolute(seq=hi + pad)))
     views = []
     for g in geometries:
-        views.append(rrb.TimeSeriesView(origin=f"efficiency/{g}", name=f"{g}: RMSE / sqrt(tr CRLB)"))
-        views.append(rrb.TimeSeriesView(origin=f"rmse/{g}", name=f"{g}: RMSE and sqrt(tr CRLB) [m]"))
+        views.append(rrb.TimeSeriesView(origin=f"efficiency/{g}", name=f"{g}: RMSE / sqrt(tr CRLB)", axis_x=axis))
+        views.append(rrb.TimeSeriesView(origin=f"rmse/{g}", name=f"{g}: RMSE and sqrt(tr CRLB) [m]", axis_x=axis))
     grid = rrb.Grid(*views)
     return rrb.Blueprint(
         rrb.Horizontal(grid, rrb.TextDocumentView(origin="description", name="description"), column_shares=[3, 1]),
-        rrb.TimePanel(timeline="sigma0_mm"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="sigma0_mm", state="collapsed"),
     )

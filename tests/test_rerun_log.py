@@ -115,7 +115,8 @@ def test_representative_run_positions(smoke_runs):
     run = df[(df["policy"] == "straight") & (df["run"] == 0)].sort_values("step")
     rows = pa_rows(_chunks(folder / "angle_rule.rrd"), "/map/straight/uav/2")
     logged = np.array([v[0] for _, v in rows])
-    np.testing.assert_allclose(logged, run[["x_uav2", "y_uav2"]].to_numpy(), rtol=1e-6)  # float32 in Rerun
+    expected = run[["x_uav2", "y_uav2"]].to_numpy() * [1.0, -1.0]  # display frame (x, -y): north up
+    np.testing.assert_allclose(logged, expected, rtol=1e-6)  # float32 in Rerun
 
 
 def test_log_study_rejects_bad_input(smoke_runs):

@@ -117,7 +117,7 @@ def test_covariance_ellipse_is_logged_around_the_estimate(smoke):
         outline = np.array(value[0], dtype=float)
         centre = outline[:-1].mean(axis=0)  # equally spaced parameter: the mean of the outline is the centre
         np.testing.assert_allclose(
-            centre, run.loc[step, ["x_hat", "y_hat"]].to_numpy(dtype=float), rtol=1e-5, atol=1e-3
+            centre, run.loc[step, ["x_hat", "y_hat"]].to_numpy(dtype=float) * [1.0, -1.0], rtol=1e-5, atol=1e-3
         )
 
 
@@ -184,3 +184,101 @@ def test_cli_study_runs_a_study(tmp_path):
     code = tdoa_main(["study", "angle_rule", "--smoke", "--headless", "--steps", "3", "--out", str(tmp_path)])
     assert code == 0
     assert len(pd.read_parquet(tmp_path / "angle_rule" / "results.parquet")) == 2 * _cli.SMOKE_RUNS * 3
+
+
+# ---------------------------------------------------------------- no viewer: saved, told how to open it, exit 0
+
+
+@pytest.mark.parametrize(
+    ("env", "platform", "reason"),
+    [
+        ({"PATH": "/nonexistent"}, "linux", "not on PATH"),
+        ({"PATH": str(_NEXT_TO_PYTHON.parent)}, "linux", "no display"),
+        ({"PATH": str(_NEXT_TO_PYTHON.parent), "DISPLAY": ":0"}, "linux", None),
+        ({"PATH": str(_NEXT_TO_PYTHON.parent), "WAYLAND_DISPLAY": "wayland-0"}, "linux", None),
+        ({"PATH": str(_NEXT_TO_PYTHON.parent)}, "darwin", None),  # macOS and Windows need no DISPLAY
+    ],
+)
+def test_viewer_problem(env, platform, reason):
+    if not _NEXT_TO_PYTHON.exists():
+        pytest.skip("the rerun CLI is not next to this interpreter")
+    problem = _cli.viewer_problem(env, platform)
+    assert (problem is None) if reason is None else (reason in problem), problem
+
+
+def _assert_told_how_to_open(text: str, rrd: Path) -> None:
+    (line,) = [x for x in text.splitlines() if "no viewer opened" in x]
+    assert str(rrd) in line and f" {rrd}`" in line and f"--web-viewer {rrd}`" in line, line
+
+
+@pytest.mark.parametrize("missing", ["viewer", "display"])
+def test_study_without_a_viewer_saves_says_how_to_open_and_exits_0(tmp_path, missing):
+    """`tdoa study angle_rule` (a viewer asked for: no --headless) where none can be spawned: the recording
+    is saved, one line says where and how to open it, no traceback, exit 0."""
+    path = "/usr/bin:/bin" if missing == "viewer" else f"{_NEXT_TO_PYTHON.parent}:/usr/bin:/bin"
+    env = {"PATH": path, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "HOME": str(tmp_path)}
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tdoa", "study", "angle_rule", "--smoke", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    rrd = out / "angle_rule" / "angle_rule.rrd"
+    assert rrd.is_file()
+    _assert_told_how_to_open(proc.stdout, rrd)
+    assert ("not on PATH" if missing == "viewer" else "no display") in proc.stdout
+
+
+def test_study_survives_a_viewer_that_fails_to_spawn(tmp_path, monkeypatch, capsys):
+    """A viewer that looks available but fails in rr.script_setup (RuntimeError): saved, told, exit 0."""
+    from studies import angle_rule
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("Failed to find Rerun Viewer executable in PATH.")
+
+    monkeypatch.setattr(_cli, "viewer_problem", lambda: None)
+    monkeypatch.setattr(_cli.rr, "script_setup", fail)
+    out = tmp_path / "my results"  # a space: the printed commands quote the path
+    assert angle_rule.main(["--smoke", "--out", str(out)]) == 0
+    rrd = out / "angle_rule" / "angle_rule.rrd"
+    assert rrd.is_file()
+    line = next(x for x in capsys.readouterr().out.splitlines() if "no viewer opened" in x)
+    assert "Failed to find Rerun Viewer" in line and f"'{rrd}'`" in line and "--web-viewer" in line
+
+
+# ---------------------------------------------------------------- framed maps
+
+
+def test_map_frame_holds_every_series_path_emitter_and_the_R_l_circle(smoke):
+    from tdoa.rerun_log import map_bounds, range_low_radius
+
+    folder, _ = smoke["distance_rule"]
+    df = pd.read_parquet(folder / "results.parquet")
+    config = json.loads((folder / "config.json").read_text())
+    (x0, x1), (y0, y1) = map_bounds(df, config)
+    run0 = df[df.run == 0]
+    r_l = range_low_radius(config, "planned", 4)
+    assert r_l == config["scenarios"]["default"]["planner"]["R_l"] == 1000.0
+    xs = np.concatenate([run0[f"x_uav{i}"] for i in range(4)] + [run0.x_true - r_l, run0.x_true + r_l])
+    ys = -np.concatenate([run0[f"y_uav{i}"] for i in range(4)] + [run0.y_true - r_l, run0.y_true + r_l])
+    assert x0 < xs.min() and xs.max() < x1 and y0 < ys.min() and ys.max() < y1
+    # tight: the border is MAP_MARGIN of the extent (or 100 m), not a blind zoom-out
+    for lo, hi, v in ((x0, x1, xs), (y0, y1, ys)):
+        assert (hi - lo) <= (v.max() - v.min()) * 1.2 + 200.0
+    circle = _rows(_chunks(folder / "distance_rule.rrd"), "/map/planned/range_low", "LineStrips2D:strips")
+    step, strips = max(circle.items())
+    ring = np.array(strips[0], dtype=float)
+    truth = run0[run0.policy == "planned"].set_index("step").loc[step, ["x_true", "y_true"]].to_numpy(float)
+    np.testing.assert_allclose(np.hypot(*(ring - truth * [1, -1]).T), r_l, rtol=1e-5)
+
+
+def test_no_R_l_circle_where_the_range_constraint_is_off(smoke):
+    """§5.1 runs with the turn-rate constraint only: no circle on its maps."""
+    folder, _ = smoke["angle_rule"]
+    paths = {c.entity_path for c in _chunks(folder / "angle_rule.rrd")}
+    assert not any(p.endswith("/range_low") for p in paths)
+    assert {"/map/planned/emitter", "/map/straight/emitter"} <= paths
