@@ -2,12 +2,14 @@
 
 The README's two commands are ``nox -s reproduce`` (the main job: every study, then the
 report) and ``nox -s tests`` (the whole test suite). ``report`` rebuilds the report from
-saved results; ``bench`` writes the benchmark JSON the report's performance table reads.
+saved results; ``bench`` writes the benchmark JSON the report's performance table reads;
+``screenshots`` renders the recordings and the report in headless Chromium.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 
 import nox
 
@@ -72,3 +74,20 @@ def report(session: nox.Session) -> None:
     """The report alone, from the saved results in results/ (it never re-simulates)."""
     session.install("-e", ".")
     session.run("tdoa", "report", *_bench_args(), *session.posargs)
+
+
+@nox.session
+def screenshots(session: nox.Session) -> None:
+    """PNGs of every results/*/*.rrd in the Rerun web viewer and of reports/out/index.html (desktop and narrow).
+
+    Writes reports/out/screenshots/. Needs Debian's chromium and chromedriver on PATH
+    (``apt-get install chromium chromium-driver``); skipped with a message without them.
+    ``nox -s screenshots -- --wait 60`` gives the viewer longer to load (default 30 s).
+    """
+    missing = [name for name in ("chromium", "chromedriver") if shutil.which(name) is None]
+    if "chromium" in missing and shutil.which("chromium-browser"):
+        missing.remove("chromium")
+    if missing:
+        session.skip(f"{' and '.join(missing)} not found on PATH; on Debian: apt-get install chromium chromium-driver")
+    session.install("-e", ".[screenshots]")
+    session.run("python", "-m", "tdoa.screenshots", *session.posargs)

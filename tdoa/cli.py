@@ -23,7 +23,7 @@ from .geometry import uaa
 from .noise import ConstantNoise, DistanceDependentNoise
 from .paper import TABLE1_EMITTER, TABLE1_R_L, TABLE1_UAV_START
 from .sweep import DESCRIPTION as SWEEP_DESCRIPTION
-from .sweep import add_sweep_arguments, sweep_from_args
+from .sweep import OneLineParser, add_sweep_arguments, sweep_from_args
 
 
 def _cmd_crlb(args: argparse.Namespace) -> int:
@@ -131,10 +131,8 @@ BENCH_HELP = "pytest-benchmark JSON for the performance table (default reports/b
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``tdoa`` command."""
-    parser = argparse.ArgumentParser(
-        prog="tdoa", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    """The argument parser of the ``tdoa`` command (usage errors: one line, exit 2; its subparsers too)."""
+    parser = OneLineParser(prog="tdoa", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("crlb", help="print the CRLB of the paper's Table 1 geometry")
     p.add_argument("--sigma0", type=float, default=10.0, help="range std. dev. [m] at r <= r0 (default 10)")

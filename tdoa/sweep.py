@@ -44,6 +44,7 @@ import contextlib
 import hashlib
 import io
 import json
+import shlex
 import signal
 import sys
 import time
@@ -64,6 +65,8 @@ from .scenario import Scenario, scenario_to_dict
 from .sweep_config import (
     BASES,
     KEYS,
+    MAX_EPISODES,
+    MAX_POINTS,
     SCENARIO_KEYS,
     SweepConfigError,
     SweepSpec,
@@ -97,6 +100,9 @@ __all__ = [
     "sweep_from_args",
     "add_sweep_arguments",
     "fault_summary",
+    "OneLineParser",
+    "MAX_POINTS",
+    "MAX_EPISODES",
 ]
 
 #: Columns that hold wall-clock timings: the only ones that differ between two runs of a sweep.
@@ -287,8 +293,8 @@ def _prepare(spec: SweepSpec, out: Path, resume: bool, chunk_size: int | None) -
         if diff:
             raise SweepConfigError(
                 [
-                    f"--resume into {str(out)!r}: its sweep.json holds a different sweep (differs: {', '.join(diff)}); "
-                    "allowed: the same config and options as the interrupted run, or a new --out folder"
+                    f"--resume into {str(out)!r}: a different sweep is there (differs: {', '.join(diff)[:60]}); "
+                    "allowed: the interrupted run's config and options, or a new --out"
                 ]
             )
         return saved
@@ -298,16 +304,28 @@ def _prepare(spec: SweepSpec, out: Path, resume: bool, chunk_size: int | None) -
         )
     cs = 4 if chunk_size is None else chunk_size
     if isinstance(cs, bool) or not isinstance(cs, int) or cs < 1:
-        raise SweepConfigError([f"chunk_size = {cs!r}: not an integer >= 1; allowed: integer chunk_size >= 1"])
+        raise SweepConfigError([f"--chunk-size = {cs!r}: not an integer >= 1; allowed: integer --chunk-size >= 1"])
     body = {"spec": spec.to_dict(), "chunk_size": cs}
     return {"format": FORMAT, **body, "spec_hash": hashlib.sha256(_canonical(body).encode()).hexdigest()[:16]}
 
 
-def _done_chunks(out: Path, spec_hash: str, n_chunks: int) -> set[int]:
-    """Chunk ids whose file exists, reads and belongs to this sweep; stray temporary files removed."""
-    folder = out / "chunks"
-    for tmp in folder.glob(".chunk-*.tmp"):
+#: The files a sweep writes in its folder (each through a temporary ``.NAME.*.tmp`` beside it).
+OWN_FILES = ("sweep.json", "results.parquet", "faults.parquet", "config.json", "manifest.json")
+
+
+def _remove_temporaries(out: Path) -> list[Path]:
+    """Delete the temporary files a killed run of this sweep may have left (a kill between the
+    write and the rename of :func:`tdoa.io.atomic_write_bytes`): ``.NAME.*.tmp`` of
+    :data:`OWN_FILES` in ``out``, and of the chunk files and ``index.json`` in ``out/chunks``."""
+    found = [t for name in OWN_FILES for t in out.glob(f".{name}.*.tmp")]
+    found += list((out / "chunks").glob(".chunk-*.parquet.*.tmp")) + list((out / "chunks").glob(".index.json.*.tmp"))
+    for tmp in found:
         tmp.unlink(missing_ok=True)
+    return found
+
+
+def _done_chunks(out: Path, spec_hash: str, n_chunks: int) -> set[int]:
+    """Chunk ids whose file exists, reads and belongs to this sweep."""
     done = set()
     for cid in range(n_chunks):
         path = _chunk_path(out, cid)
@@ -377,6 +395,7 @@ def run_sweep(
     if not (out / "sweep.json").exists():  # first, so that a folder with chunks always says what they are
         atomic_write_bytes(out / "sweep.json", (json.dumps(state, indent=2) + "\n").encode())
     (out / "chunks").mkdir(exist_ok=True)
+    _remove_temporaries(out)
     done = _done_chunks(out, state["spec_hash"], len(chunks))
     todo = [_Chunk(cid, chunks[cid]) for cid in range(len(chunks)) if cid not in done]
     _write_index(out, state, done, len(chunks))
@@ -390,6 +409,7 @@ def run_sweep(
                 if bar is not None:
                     bar.update(len(chunks[cid]))
     except KeyboardInterrupt:
+        _remove_temporaries(out)  # an interrupt between a temporary file's creation and its rename
         raise SweepInterrupted(out, len(done), len(chunks)) from None
     finally:
         if bar is not None:
@@ -442,7 +462,8 @@ def fault_summary(faults: pd.DataFrame) -> str:
 DESCRIPTION = (
     "Run a parameter sweep from a TOML config: a [grid] or [[points]] of overrides on a study's scenario, "
     "checkpointed in chunks (rerun with --resume after Ctrl-C or a crash). Exit codes: 0 done, 2 bad input "
-    f"(nothing written), 130 interrupted, 1 executor failure. Sweepable keys: {', '.join(KEYS)}."
+    f"(nothing written), 130 interrupted, 1 executor failure. At most {MAX_POINTS:,} points and "
+    f"{MAX_EPISODES:,} episodes (points x policies x runs) per sweep. Sweepable keys: {', '.join(KEYS)}."
 )
 
 
@@ -462,13 +483,22 @@ def add_sweep_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return p
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose usage errors are one line on stderr and exit 2
+    (``PROG: error: MESSAGE (see PROG --help)``), not the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The parser of ``tdoa sweep`` run on its own (``python -m tdoa.sweep``)."""
-    return add_sweep_arguments(argparse.ArgumentParser(prog="tdoa sweep", description=DESCRIPTION))
+    return add_sweep_arguments(OneLineParser(prog="tdoa sweep", description=DESCRIPTION))
 
 
 def _resume_hint(args: argparse.Namespace, out: Path) -> str:
-    parts = ["tdoa sweep", str(args.config), "--out", str(out)]
+    """The command that resumes this sweep, shell-quoted (:func:`shlex.join`): it pastes as is."""
+    parts = ["tdoa", "sweep", str(args.config), "--out", str(out)]
     for flag in ("runs", "seed", "steps", "chunk_size"):
         if getattr(args, flag) is not None:
             parts += [f"--{flag.replace('_', '-')}", str(getattr(args, flag))]
@@ -476,7 +506,7 @@ def _resume_hint(args: argparse.Namespace, out: Path) -> str:
         parts += ["--executor", args.executor]
     if args.scheduler:
         parts += ["--scheduler", args.scheduler]
-    return " ".join([*parts, "--resume"])
+    return shlex.join([*parts, "--resume"])
 
 
 def _sigterm(signum, frame):
@@ -493,6 +523,10 @@ def sweep_from_args(args: argparse.Namespace) -> int:
     1 when the executor failed (a worker or the cluster died; the finished chunks are kept)."""
     try:
         spec = load_sweep_toml(args.config, runs=args.runs, seed=args.seed, steps=args.steps)
+        if args.workers is not None and args.workers < 1:
+            raise SweepConfigError(
+                [f"--workers = {args.workers}: not an integer >= 1; allowed: integer --workers >= 1 (default: cores)"]
+            )
         if args.scheduler is not None and args.executor != "dask":
             raise SweepConfigError(
                 [f"--scheduler = {args.scheduler!r}: needs --executor dask; allowed: --executor dask --scheduler URL"]

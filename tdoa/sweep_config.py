@@ -20,18 +20,22 @@ A sweep's TOML file (``studies/sweeps/example.toml``)::
     # gate = 9.21               # and the closed loop's settings: estimator, sdp_reweight, gate, reinit_after, ...
 
 :func:`validate_sweep` checks everything before any work and reports every problem, one
-line each, naming the key, the value and the allowed range (:class:`SweepConfigError`).
+line each (under 200 characters), naming the key as written, the value and the allowed range
+(:class:`SweepConfigError`); an unknown key gets the nearest valid one (:func:`did_you_mean`).
+A sweep is counted before any point is built: more than :data:`MAX_POINTS` points or
+:data:`MAX_EPISODES` episodes is refused.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import itertools
 import math
 import re
 import tomllib
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +49,8 @@ from .scenario import ESTIMATORS, Scenario, paper_scenario, scenario_problems
 __all__ = [
     "BASES",
     "KEYS",
+    "MAX_EPISODES",
+    "MAX_POINTS",
     "POLICIES",
     "SCENARIO_KEYS",
     "Key",
@@ -55,6 +61,7 @@ __all__ = [
     "spec_from_dict",
     "load_sweep_toml",
     "point_scenario",
+    "did_you_mean",
 ]
 
 #: Policy names a sweep may use (:func:`tdoa.simulate.make_policy`).
@@ -199,6 +206,43 @@ SCENARIO_KEYS = ("estimator", "sdp_reweight", "gate", "max_fix_range", "reinit_a
 
 _TOP = ("name", "study", "policies", "runs", "seed", "steps", "grid", "points", "fixed")
 
+#: Most parameter points in one sweep: each point's scenario is built and checked before any work.
+MAX_POINTS = 10_000
+#: Most episodes (points x policies x runs) in one sweep.
+MAX_EPISODES = 1_000_000
+
+
+def did_you_mean(name: str, candidates: Sequence[str]) -> str | None:
+    """The candidate nearest to ``name``, or None: the one with the same last dotted part
+    (``sigma0`` -> ``noise.sigma0``), else the one that extends it (``planner.u_max`` ->
+    ``planner.u_max_deg``), else the closest by :func:`difflib.get_close_matches` over whole
+    names, then over last parts."""
+    tail = name.rsplit(".", 1)[-1]
+    same = [c for c in candidates if c.rsplit(".", 1)[-1] == tail]
+    if len(same) == 1:
+        return same[0]
+    longer = [c for c in candidates if c.startswith(name) or c.rsplit(".", 1)[-1].startswith(tail)]
+    if len(longer) == 1:  # planner.u_max -> planner.u_max_deg, reinit -> reinit_after
+        return longer[0]
+    close = difflib.get_close_matches(name, candidates, n=1, cutoff=0.6)
+    if close:
+        return close[0]
+    tails = {c.rsplit(".", 1)[-1]: c for c in candidates}
+    close = difflib.get_close_matches(tail, list(tails), n=1, cutoff=0.7)
+    return tails[close[0]] if close else None
+
+
+def _short(value: Any, width: int = 48) -> str:
+    """``repr(value)`` cut to ``width`` characters (a message stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _unknown(where: str, key: str, candidates: Sequence[str], allowed: str) -> str:
+    guess = did_you_mean(key, candidates)
+    hint = f"did you mean {guess}? " if guess else ""
+    return f"{where}{key}: unknown key; {hint}allowed: {allowed}"
+
 
 class SweepConfigError(ValueError):
     """Bad sweep input; ``problems`` holds one line per problem (each names key, value, allowed range)."""
@@ -266,14 +310,25 @@ class SweepSpec:
             return [k for k, _ in self.grid]
         return list(dict.fromkeys(k for p in self.points for k, _ in p))
 
-    def overrides(self) -> list[dict[str, Any]]:
-        """The swept overrides of each point, in point order (one empty point without grid or points)."""
+    @property
+    def n_points(self) -> int:
+        """The number of parameter points, counted without building them (product of the grid's lengths)."""
+        if self.grid:
+            return math.prod(len(v) for _, v in self.grid)
+        return len(self.points) if self.points else 1
+
+    def iter_overrides(self) -> Iterator[dict[str, Any]]:
+        """The swept overrides of each point, in point order, one at a time (one empty point without grid or points)."""
         if self.grid:
             keys = [k for k, _ in self.grid]
-            return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in self.grid))]
+            return (dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(v for _, v in self.grid)))
         if self.points:
-            return [dict(p) for p in self.points]
-        return [{}]
+            return (dict(p) for p in self.points)
+        return iter([{}])
+
+    def overrides(self) -> list[dict[str, Any]]:
+        """:meth:`iter_overrides` as a list (for a sweep that passed :func:`validate_sweep`: at most MAX_POINTS)."""
+        return list(self.iter_overrides())
 
     def to_dict(self) -> dict[str, Any]:
         """The spec in the TOML's shape (values coerced to their key's type): ``sweep.json``'s ``spec``."""
@@ -315,13 +370,21 @@ def _flatten(table: Any, prefix: str = "") -> Any:
 
 def spec_from_dict(data: Mapping[str, Any], *, name: str = "sweep") -> SweepSpec:
     """A validated :class:`SweepSpec` from TOML-shaped data (``runs``, ``seed``, ``steps``, ``[grid]``, ...)."""
-    problems = [f"{k} = {v!r}: unknown key; allowed: one of {list(_TOP)}" for k, v in data.items() if k not in _TOP]
+    allowed = f"one of {', '.join(_TOP)}"
+    problems = []
+    for k in data:
+        if k in _TOP:
+            continue
+        if k in KEYS or any(key.startswith(f"{k}.") for key in KEYS):  # M = 3, or noise.sigma0 = 1 (nests as noise)
+            problems.append(f"{k}: a sweep key at the top level; allowed: under [grid], [[points]] or [fixed]")
+        else:
+            problems.append(_unknown("", k, _TOP, allowed))
     for table in ("grid", "fixed"):
         if table in data and not isinstance(data[table], Mapping):
-            problems.append(f"{table} = {data[table]!r}: not a table; allowed: a table of key = value(s)")
+            problems.append(f"{table} = {_short(data[table])}: not a table; allowed: a table of key = value(s)")
     points = data.get("points", [])
     if not (isinstance(points, list) and all(isinstance(p, Mapping) for p in points)):
-        problems.append(f"points = {points!r}: not an array of tables; allowed: [[points]] entries of key = value")
+        problems.append(f"points = {_short(points)}: not an array of tables; allowed: [[points]] of key = value")
         points = []
     if problems:
         raise SweepConfigError(problems)
@@ -347,10 +410,22 @@ def load_sweep_toml(path: str | Path, **overrides: Any) -> SweepSpec:
     except FileNotFoundError:
         raise SweepConfigError([f"config = {str(path)!r}: no such file; allowed: a readable TOML file"]) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, IsADirectoryError) as exc:
-        msg = " ".join(str(exc).split())
-        raise SweepConfigError([f"config = {str(path)!r}: not valid TOML ({msg}); allowed: a TOML file"]) from None
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    return spec_from_dict(data, name=path.stem)
+        msg = " ".join(str(exc).split())[:80]
+        shown = str(path) if len(str(path)) <= 40 else f".../{path.name}"
+        raise SweepConfigError([f"config = {shown!r}: not valid TOML ({msg}); allowed: a TOML file"]) from None
+    flags = {k: v for k, v in overrides.items() if v is not None}
+    data.update(flags)
+    try:
+        return spec_from_dict(data, name=path.stem)
+    except SweepConfigError as exc:  # a value from a flag is named as the user wrote it: --runs, not runs
+        raise SweepConfigError([_flag_named(line, flags) for line in exc.problems]) from None
+
+
+def _flag_named(line: str, flags: Mapping[str, Any]) -> str:
+    for k in flags:
+        if line.startswith(f"{k} = "):
+            return f"--{k}{line[len(k) :]}".replace(f"integer {k} >=", f"integer --{k} >=")
+    return line
 
 
 def _top_problems(spec: SweepSpec) -> list[str]:
@@ -363,14 +438,17 @@ def _top_problems(spec: SweepSpec) -> list[str]:
     if not (isinstance(spec.name, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", spec.name)):
         out.append(f"name = {spec.name!r}: not a plain name; allowed: letters, digits, '_', '.', '-'")
     if spec.study not in BASES:
-        out.append(f"study = {spec.study!r}: unknown base scenario; allowed: one of {list(BASES)}")
+        guess = did_you_mean(spec.study, list(BASES)) if isinstance(spec.study, str) else None
+        hint = f"did you mean {guess}? " if guess else ""
+        out.append(f"study = {_short(spec.study)}: unknown base scenario; {hint}allowed: one of {list(BASES)}")
     pol = spec.policies
     if not (isinstance(pol, tuple) and pol and all(isinstance(p, str) for p in pol)):
         out.append(f"policies = {pol!r}: not a non-empty list of names; allowed: a list from {list(POLICIES)}")
     else:
         bad = [p for p in pol if p not in POLICIES]
         if bad or len(set(pol)) != len(pol):
-            why = f"unknown {bad}" if bad else "duplicate names"
+            guess = did_you_mean(bad[0], POLICIES) if bad else None
+            why = (f"unknown {bad}" + (f" (did you mean {guess}?)" if guess else "")) if bad else "duplicate names"
             out.append(f"policies = {list(pol)!r}: {why}; allowed: distinct names from {list(POLICIES)}")
     integer("runs", spec.n_runs, 1)
     integer("seed", spec.seed, 0)
@@ -381,13 +459,35 @@ def _top_problems(spec: SweepSpec) -> list[str]:
 
 def _value_problems(where: str, key: str, values: Sequence[Any]) -> list[str]:
     if key not in KEYS:
-        return [f"{where}{key}: unknown key; allowed: one of {list(KEYS)}"]
+        return [_unknown(where, key, list(KEYS), "a sweep key (tdoa sweep --help lists them)")]
     spec, out = KEYS[key], []
     for v in values:
         problem = spec.check(v)
         if problem:
-            out.append(f"{where}{key} = {v!r}: {problem}; allowed: {spec.allowed(key)}")
+            out.append(f"{where}{key} = {_short(v)}: {problem}; allowed: {spec.allowed(key)}")
     return out
+
+
+#: PlannerConfig speaks of ``u_max`` in degrees in its messages; the sweep key is ``planner.u_max_deg``.
+_U_MAX_DEG = re.compile(r"planner\.u_max (=|>=|<=) (\S+) deg")
+_TURN = re.compile(
+    r"(planner\.u_max_deg = \S+) with .*?: the tightest turn has radius (\S+) m > (planner\.R_h = \S+ m), "
+    r"so no UAV can stay within R_h \((.*?)\); allowed: .*?, i\.e\. (.*)"
+)
+
+
+_START_WORST = re.compile(r" m \(the (closest|farthest|widest) start (range|pair)\)")
+
+
+def _as_written(line: str) -> str:
+    """A scenario problem in the sweep's terms: ``planner.u_max_deg`` as the key is written, the
+    turn-radius explanation cut to its numbers (one short line)."""
+    line = _U_MAX_DEG.sub(r"planner.u_max_deg \1 \2", line)
+    line = _START_WORST.sub(" m", line)  # the line already names the UAV(s) and the distance
+    m = _TURN.fullmatch(line)
+    if m:
+        line = f"{m[1]}: tightest turn radius {m[2]} m > {m[3]} ({m[4]}); allowed: {m[5]}"
+    return line
 
 
 def _point_problems(spec: SweepSpec, ov: dict[str, Any]) -> list[str]:
@@ -420,8 +520,27 @@ def _point_problems(spec: SweepSpec, ov: dict[str, Any]) -> list[str]:
         m = re.fullmatch(r"PlannerConfig\.(\w+) must be (.+); got (.+)", msg)
         if m and f"planner.{m[1]}" in KEYS:  # a range PlannerConfig checks itself (e.g. refine_levels 0 or >= 2)
             return [f"planner.{m[1]} = {m[3]}: rejected by PlannerConfig; allowed: {m[2]}"]
-        return [msg]
-    return scenario_problems(sc)
+        return [_as_written(msg[:160])]
+    return [_as_written(line) for line in scenario_problems(sc)]
+
+
+def _size_problems(spec: SweepSpec) -> list[str]:
+    """The sweep's size against :data:`MAX_POINTS` and :data:`MAX_EPISODES`, counted, never built."""
+    n = spec.n_points
+    if n > MAX_POINTS:
+        shape = " x ".join(str(len(v)) for _, v in spec.grid) if spec.grid else "points"
+        what = f"grid: {n:,} points ({shape})" if spec.grid else f"points: {n:,} points"
+        what = what if len(what) <= 90 else f"grid: {n:,} points"
+        return [f"{what}; allowed: at most {MAX_POINTS:,} points per sweep (split it into several sweeps)"]
+    runs, policies = spec.n_runs, spec.policies
+    if isinstance(runs, int) and not isinstance(runs, bool) and runs > 0 and isinstance(policies, tuple):
+        episodes = n * len(policies) * runs
+        if episodes > MAX_EPISODES:
+            return [
+                f"runs = {runs}: {n:,} points x {len(policies)} policies x {runs:,} runs = {episodes:,} episodes; "
+                f"allowed: at most {MAX_EPISODES:,} episodes per sweep"
+            ]
+    return []
 
 
 def sweep_problems(spec: SweepSpec) -> list[str]:
@@ -440,11 +559,12 @@ def sweep_problems(spec: SweepSpec) -> list[str]:
         out.append("grid and points: both given; allowed: a [grid] table or [[points]] entries, not both")
         shape_ok = False
     if shape_ok:
+        out += _size_problems(spec)
         for key, values in grid:
             if not values:
                 out.append(f"grid.{key} = []: no values; allowed: a non-empty list")
             elif len({repr(_coerce(key, v)) for v in values}) != len(values):
-                out.append(f"grid.{key} = {list(values)!r}: duplicate values; allowed: distinct values")
+                out.append(f"grid.{key} = {_short(list(values))}: duplicate values; allowed: distinct values")
             out += _value_problems("grid.", key, values)
     for i, p in enumerate(points):
         if not p:
@@ -454,16 +574,18 @@ def sweep_problems(spec: SweepSpec) -> list[str]:
     for key, value in fixed:
         out += _value_problems("fixed.", key, [value])
         if shape_ok and key in spec.swept_keys:
-            out.append(f"fixed.{key} = {value!r}: also swept; allowed: a key in either fixed or the grid/points")
+            out.append(f"fixed.{key} = {_short(value)}: also swept; allowed: a key in either fixed or the grid/points")
     if out or spec.study not in BASES:
         return out
     seen = 0
-    for i, ov in enumerate(spec.overrides()):
+    for i, ov in enumerate(spec.iter_overrides()):
         for line in _point_problems(spec, {**dict(fixed), **ov}):
             seen += 1
             if seen <= 10:
-                label = ", ".join(f"{k}={v!r}" for k, v in ov.items())
-                out.append(f"point {i} ({label or 'base'}): {line}")
+                named = [k for k in ov if line.startswith(f"{k} = ")]
+                label = ", ".join(f"{k}={_short(v, 16)}" for k, v in ov.items() if k not in named)
+                label = label if len(label) <= 40 else label[:37] + "..."
+                out.append(f"point {i}{f' ({label})' if label else ''}: {line}")
     if seen > 10:
         out.append(f"... and {seen - 10} more point problems of the same kinds")
     return out

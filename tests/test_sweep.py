@@ -66,10 +66,45 @@ def _drop_timing(df: pd.DataFrame) -> pd.DataFrame:
 # ---------------------------------------------------------------- bad input: exit 2, one line, nothing written
 
 G = "[grid]\n"
+#: Nine keys of ten distinct valid values each: 10^9 points, to be counted, never built.
+HUGE_GRID = "".join(
+    f"{k} = {[float(v) for v in range(1, 11)]}\n"
+    for k in ("noise.sigma0", "planner.gamma", "planner.range_sigma", "gate", "init_std", "emitter_accel_std",
+              "planner.orbit_zone", "planner.range_margin_cap", "noise.r0")
+)  # fmt: skip
 BAD = [
     # (id, top-level overrides, tables, extra CLI args, substrings of one error line)
-    ("unknown-top-key", {"runz": "3"}, "", [], ["runz", "unknown key"]),
+    ("unknown-top-key", {"runz": "3"}, "", [], ["runz: unknown key", "did you mean runs?"]),
     ("unknown-sweep-key", {}, G + "planner.vmax = [1.0]\n", [], ["grid.planner.vmax", "unknown key"]),
+    ("key-without-prefix", {}, G + "sigma0 = [1.0]\n", [], ["grid.sigma0: unknown", "did you mean noise.sigma0?"]),
+    (
+        "u_max-without-deg",
+        {},
+        "[fixed]\nplanner.u_max = 20.0\n",
+        [],
+        ["fixed.planner.u_max: unknown", "did you mean planner.u_max_deg?"],
+    ),
+    ("typo-in-a-point", {}, "[[points]]\nplaner.horizon = 3\n", [], ["points[0].planer.horizon", "planner.horizon?"]),
+    ("typo-in-nested-table", {}, "[grid.noise]\nsigma = [1.0]\n", [], ["grid.noise.sigma", "noise.sigma0?"]),
+    ("sweep-key-at-top-level", {"M": "4"}, "", [], ["M: a sweep key at the top level", "[grid]"]),
+    ("dotted-key-at-top-level", {"noise.sigma0": "3.0"}, "", [], ["noise: a sweep key at the top level"]),
+    ("study-typo", {"study": '"table_1"'}, "", [], ["study = 'table_1'", "did you mean table1?"]),
+    ("policy-typo", {"policies": '["planed"]'}, "", [], ["policies = ['planed']", "did you mean planned?"]),
+    ("grid-not-a-table", {"grid": "3"}, "", [], ["grid = 3", "not a table"]),
+    ("points-not-tables", {"points": "[1, 2]"}, "", [], ["points = [1, 2]", "not an array of tables"]),
+    ("point-empty", {}, "[[points]]\n[[points]]\nM = 3\n", [], ["points[0] = {}", "empty point"]),
+    ("grid-1e9-points", {}, G + HUGE_GRID, [], ["grid: 1,000,000,000 points (10 x 10 x", "at most 10,000 points"]),
+    ("points-over-max", {}, "[[points]]\nM = 4\n" * 10_001, [], ["points: 10,001 points", "at most 10,000"]),
+    (
+        "episodes-over-max",
+        {"runs": "1001"},
+        G + f"noise.sigma0 = {[float(v) for v in range(1, 1001)]}\n",
+        [],
+        ["runs = 1001: 1,000 points x 1 policies x 1,001 runs = 1,001,000 episodes", "at most 1,000,000 episodes"],
+    ),
+    ("chunk-size-zero", {}, "", ["--chunk-size", "0"], ["--chunk-size = 0", "integer --chunk-size >= 1"]),
+    ("workers-zero", {}, "", ["--workers", "0"], ["--workers = 0", "integer --workers >= 1"]),
+    ("seed-from-flag", {}, "", ["--seed", "-2"], ["--seed = -2", "integer --seed >= 0"]),
     ("M-below-3", {}, G + "M = [2, 3]\n", [], ["grid.M = 2", "3 <= M <= 8"]),
     ("M-above-8", {}, G + "M = [9]\n", [], ["grid.M = 9", "3 <= M <= 8"]),
     ("M-not-integer", {}, G + "M = [3.5]\n", [], ["grid.M = 3.5", "not an integer", "integer 3 <= M <= 8"]),
@@ -94,7 +129,7 @@ BAD = [
         {},
         "[fixed]\nplanner.u_max_deg = 0.1\n",
         [],
-        ["planner.u_max = 0.1 deg", "tightest turn"],
+        ["planner.u_max_deg = 0.1: tightest turn radius", "planner.R_h = 30000 m", "planner.u_max_deg >= 0.2865"],
     ),
     ("c_l-above-start-pair", {}, "[fixed]\nplanner.c_l = 500.0\n", [], ["planner.c_l = 500 m", "planner.c_l <= 400.0"]),
     ("c_h-below-start-pair", {}, G + "planner.c_h = [300.0]\n", [], ["planner.c_h = 300 m", "planner.c_h >= 565.7"]),
@@ -117,7 +152,7 @@ BAD = [
         ["grid.start_distance = 0.0", "0 < start_distance"],
     ),
     ("runs-zero", {"runs": "0"}, "", [], ["runs = 0", "integer runs >= 1"]),
-    ("runs-from-flag", {}, "", ["--runs", "-1"], ["runs = -1", "integer runs >= 1"]),
+    ("runs-from-flag", {}, "", ["--runs", "-1"], ["--runs = -1", "integer --runs >= 1"]),
     ("seed-negative", {"seed": "-1"}, "", [], ["seed = -1", "integer seed >= 0"]),
     ("steps-zero", {"steps": "0"}, "", [], ["steps = 0", "integer steps >= 1"]),
     ("steps-float", {"steps": "2.5"}, "", [], ["steps = 2.5", "integer steps >= 1"]),
@@ -192,7 +227,8 @@ BAD = [
 
 @pytest.mark.parametrize(("top", "body", "cli", "expect"), [pytest.param(*c[1:], id=c[0]) for c in BAD])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, top, body, cli, expect):
-    """Each bad setting: exit code 2, an error line naming the key, the value and the allowed range, no --out."""
+    """Each malformed sweep: exit code 2, exactly one line on stderr, under 200 characters, naming the key
+    as the user wrote it, the value and the allowed range; nothing on stdout, no --out folder."""
     cfg = tmp_path / "bad.toml"
     if top is not None:
         cfg.write_text(_toml(top, body))
@@ -201,9 +237,82 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, to
     captured = capsys.readouterr()
     lines = captured.err.splitlines()
     assert rc == 2
-    assert lines and all(line.startswith("tdoa sweep: error: ") for line in lines), lines
-    assert any(all(e in line for e in expect) and "allowed" in line for line in lines), lines
+    assert len(lines) == 1, lines
+    (line,) = lines
+    assert line.startswith("tdoa sweep: error: ") and len(line) < 200, (len(line), line)
+    assert all(e in line for e in expect) and "allowed" in line, line
+    assert "planner.u_max " not in line  # the sweep key is planner.u_max_deg
     assert not out.exists() and captured.out == ""
+
+
+BAD_INVOCATIONS = [
+    # (id, arguments after the config path, substrings of the one line)
+    ("runs-not-int", ["--runs", "abc"], ["argument --runs: invalid int value: 'abc'"]),
+    ("chunk-size-not-int", ["--chunk-size", "1.5"], ["argument --chunk-size", "'1.5'"]),
+    ("executor-unknown", ["--executor", "gpu"], ["argument --executor: invalid choice: 'gpu'"]),
+    ("flag-unknown", ["--outdir", "x"], ["unrecognized arguments: --outdir x"]),
+    ("flag-without-value", ["--seed"], ["argument --seed: expected one argument"]),
+]
+
+
+@pytest.mark.parametrize(("argv", "expect"), [pytest.param(*c[1:], id=c[0]) for c in BAD_INVOCATIONS])
+def test_bad_invocation_exits_2_with_one_line(tmp_path, capsys, argv, expect):
+    """A malformed command line: exit 2 and one line under 200 characters (no usage block), naming the flag."""
+    cfg = tmp_path / "ok.toml"
+    cfg.write_text(_toml())
+    with pytest.raises(SystemExit) as info:
+        sweep_main([str(cfg), "--out", str(tmp_path / "out"), *argv])
+    captured = capsys.readouterr()
+    assert info.value.code == 2
+    (line,) = captured.err.splitlines()
+    assert line.startswith("tdoa sweep: error: ") and len(line) < 200 and "--help" in line, line
+    assert all(e in line for e in expect), line
+    assert not (tmp_path / "out").exists() and captured.out == ""
+
+
+def test_no_config_argument_through_the_tdoa_command():
+    """`tdoa sweep` without its config: one line, exit 2 (the tdoa command's subparser errors are one line too)."""
+    proc = subprocess.run([sys.executable, "-m", "tdoa", "sweep"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.splitlines()
+    assert "the following arguments are required: config" in line and len(line) < 200
+
+
+def test_a_1e9_point_grid_is_counted_not_built():
+    """n_points multiplies the grid's lengths; validation refuses it before building any point."""
+    spec = SweepSpec(grid={k: list(range(1, 11)) for k in ("noise.sigma0", "gate", "init_std")})
+    assert spec.n_points == 1000 and sum(1 for _ in spec.iter_overrides()) == 1000
+    huge = load_spec_text(_toml({}, G + HUGE_GRID))
+    assert huge.n_points == 10**9
+
+
+def load_spec_text(text: str) -> SweepSpec:
+    """The SweepSpec of a TOML text, without validation (the grid as given)."""
+    import tomllib
+
+    from tdoa.sweep_config import _flatten
+
+    data = tomllib.loads(text)
+    return SweepSpec(grid=_flatten(data["grid"]), n_runs=data["runs"], policies=tuple(data["policies"]))
+
+
+@pytest.mark.parametrize(
+    ("name", "expect"),
+    [
+        ("sigma0", "noise.sigma0"),
+        ("planner.u_max", "planner.u_max_deg"),
+        ("planner.horizn", "planner.horizon"),
+        ("u_max", "planner.u_max_deg"),
+        ("noise.snr0", "noise.snr0_db"),
+        ("reinit", "reinit_after"),
+        ("planner.R_L", "planner.R_l"),
+        ("completely_unrelated", None),
+    ],
+)
+def test_did_you_mean(name, expect):
+    from tdoa.sweep_config import did_you_mean
+
+    assert did_you_mean(name, list(KEYS)) == expect
 
 
 def test_bad_input_through_the_process_exit_code(tmp_path):
@@ -557,3 +666,54 @@ def test_sigint_stops_cleanly_keeps_chunks_and_resume_matches_an_uninterrupted_r
     ref = run_sweep(load_sweep_toml(cfg), tmp_path / "ref", executor="serial", chunk_size=1, progress=False)
     pd.testing.assert_frame_equal(_drop_timing(pd.read_parquet(out / "results.parquet")), _drop_timing(ref.results))
     pd.testing.assert_frame_equal(pd.read_parquet(out / "faults.parquet"), ref.faults)
+
+
+def test_resume_command_after_ctrl_c_is_shell_quoted_and_pastes(tmp_path, monkeypatch, capsys):
+    """Ctrl-C with ``--out "my sweeps/x"``: the printed command, split as a shell splits it (shlex), is the
+    original invocation plus --resume, and running it finishes the sweep."""
+    import shlex
+
+    import tdoa.sweep as sweep_module
+
+    cfg = tmp_path / "tiny config.toml"
+    cfg.write_text(_toml({"steps": "2"}, G + "M = [3, 4]\n"))
+    out = tmp_path / "my sweeps" / "x"
+    argv = [str(cfg), "--out", str(out), "--executor", "serial", "--no-progress", "--chunk-size", "1"]
+    real, calls = sweep_module._write_index, []
+
+    def ctrl_c_after_the_first_chunk(*args):  # called once before the chunks, then after each
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        real(*args)
+
+    monkeypatch.setattr(sweep_module, "_write_index", ctrl_c_after_the_first_chunk)
+    assert sweep_main(argv) == 130
+    (line,) = capsys.readouterr().err.splitlines()
+    command = shlex.split(line.split("resume with: ", 1)[1])
+    assert command[:2] == ["tdoa", "sweep"]
+    assert command[2:] == [str(cfg), "--out", str(out), "--chunk-size", "1", "--executor", "serial", "--resume"]
+    monkeypatch.setattr(sweep_module, "_write_index", real)
+    assert sweep_main([*command[2:], "--no-progress"]) == 0
+    assert "1 of 2 chunks computed" in capsys.readouterr().out
+
+
+def test_resume_removes_every_temporary_file_it_owns(finished, capsys):
+    """Temporary files a kill can leave (during a chunk, index, sweep.json or final write) are removed by
+    --resume; files that are not the sweep's own are kept."""
+    argv, out = finished
+    ours = [
+        out / "chunks" / ".index.json.k2j4h1.tmp",
+        out / "chunks" / ".chunk-00001.parquet.a8f3bq.tmp",
+        out / ".sweep.json.x1y2z3.tmp",
+        out / ".results.parquet.0p9o8i.tmp",
+        out / ".faults.parquet.abc123.tmp",
+        out / ".config.json.qwerty.tmp",
+        out / ".manifest.json.asdfgh.tmp",
+    ]
+    theirs = [out / "chunks" / ".notes.tmp", out / "README.txt"]
+    for path in ours + theirs:
+        path.write_bytes(b"partial")
+    assert sweep_main([*argv, "--resume"]) == 0
+    assert [p for p in ours if p.exists()] == []
+    assert all(p.exists() for p in theirs)
