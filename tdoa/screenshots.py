@@ -5,7 +5,8 @@
 * ``<study>.png``: each ``results/<study>/<study>.rrd`` as the Rerun web viewer opens it
   (default blueprint, window 1600 x 1000), served by ``rerun --web-viewer`` one at a time;
 * ``report-desktop.png`` (1500 px wide) and ``report-narrow.png`` (400 px wide): the whole
-  page ``reports/out/index.html``, with a note on stdout when the page is wider than the window.
+  page ``reports/out/index.html`` (up to 16000 px tall), with a note on stdout when the page
+  is wider than the window or has no viewport meta tag for phones.
 
 It needs Debian's ``chromium`` and ``chromedriver`` (``apt-get install chromium chromium-driver``)
 and selenium (``pip install "tdoa[screenshots]"``); without them it says what is missing and
@@ -35,6 +36,7 @@ __all__ = [
     "Browser",
     "find_browser",
     "main",
+    "port_in_use",
     "recording_url",
     "serve_recording",
     "shoot_recordings",
@@ -99,7 +101,7 @@ def serve_recording(rrd: Path, *, web_port: int = 9091, grpc_port: int = 9878) -
     if cli is None:
         raise RuntimeError("the rerun CLI is not installed (pip install rerun-sdk)")
     for port in (web_port, grpc_port):
-        if _listening(port):
+        if port_in_use(port):
             raise RuntimeError(f"port {port} is already in use; another viewer would answer in place of this one")
     args = [cli, "--web-viewer", "--web-viewer-port", str(web_port), "--port", str(grpc_port), str(rrd)]
     # A session of its own: the ``rerun`` entry point is a wrapper whose child is the viewer, and
@@ -139,7 +141,8 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def _listening(port: int) -> bool:
+def port_in_use(port: int) -> bool:
+    """Whether something accepts TCP connections on 127.0.0.1:``port``."""
     with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.5):
         return True
     return False
@@ -190,13 +193,15 @@ def shoot_report(browser: Browser, html: Path, out_dir: Path, *, widths=REPORT_W
         png = out_dir / f"report-{name}.png"
         with _driver(browser, max(width, 800), 1000) as driver:
             # The viewport through DevTools: a headless window has a minimum width above 400 px.
-            metrics = {"width": width, "height": 1000, "deviceScaleFactor": 1, "mobile": width < 800}
+            # Not mobile emulation: that lays out a page without a viewport meta tag 980 px wide.
+            metrics = {"width": width, "height": 1000, "deviceScaleFactor": 1, "mobile": False}
             driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
             driver.get(html.resolve().as_uri())
             time.sleep(1.0)
             height = int(driver.execute_script("return document.documentElement.scrollHeight"))
             scroll_width = int(driver.execute_script("return document.documentElement.scrollWidth"))
             inner = int(driver.execute_script("return document.documentElement.clientWidth"))
+            viewport_meta = bool(driver.execute_script("return !!document.querySelector('meta[name=viewport]')"))
             metrics["height"] = min(max(height, 600), MAX_PAGE_HEIGHT)
             driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
             driver.set_window_size(max(width, 800), metrics["height"])
@@ -204,6 +209,8 @@ def shoot_report(browser: Browser, html: Path, out_dir: Path, *, widths=REPORT_W
             driver.save_screenshot(str(png))
         wide = scroll_width > inner
         note = f"; page is {scroll_width} px wide in a {inner} px window (scrolls sideways)" if wide else ""
+        if width < 800 and not viewport_meta:
+            note += "; no <meta name=viewport>: phones lay it out 980 px wide and shrink it"
         print(f"tdoa screenshots: {png} ({html} at {width} px{note})", flush=True)
         written.append(png)
     return written

@@ -282,3 +282,37 @@ def test_no_R_l_circle_where_the_range_constraint_is_off(smoke):
     paths = {c.entity_path for c in _chunks(folder / "angle_rule.rrd")}
     assert not any(p.endswith("/range_low") for p in paths)
     assert {"/map/planned/emitter", "/map/straight/emitter"} <= paths
+
+
+def _blueprint_rows(rrd: Path) -> dict[str, list]:
+    """Component column -> its values over the default blueprint's chunks."""
+    reader = RrdReader(rrd)
+    (bp,) = reader.blueprints()
+    out: dict[str, list] = {}
+    for c in reader.stream(store=bp).to_chunks():
+        batch = c.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name:
+                out.setdefault(name, []).extend(batch.column(name).to_pylist())
+    return out
+
+
+@pytest.mark.parametrize("name", MONTE_CARLO)
+def test_blueprint_frames_every_map_and_collapses_the_side_panels(smoke, name):
+    """One visual-bounds entry per map, each the frame of map_bounds; blueprint/selection/time panels collapsed."""
+    import rerun.blueprint as rrb
+
+    from tdoa.rerun_log import map_bounds
+
+    folder, _ = smoke[name]
+    df = pd.read_parquet(folder / "results.parquet")
+    config = json.loads((folder / "config.json").read_text())
+    rows = _blueprint_rows(folder / f"{name}.rrd")
+    bounds = [v[0] for v in rows["VisualBounds2D:range"]]
+    assert len(bounds) == len(set(series_names(df)))
+    (x_range, y_range) = map_bounds(df, config)
+    for b in bounds:
+        np.testing.assert_allclose([b["x_range"], b["y_range"]], [x_range, y_range], rtol=1e-12)
+    collapsed = rrb.components.PanelState.Collapsed.value
+    states = rows["PanelBlueprint:state"] + rows["TimePanelBlueprint:state"]
+    assert [s[0] for s in states] == [collapsed] * 3
