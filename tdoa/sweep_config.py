@@ -239,6 +239,9 @@ def _short(value: Any, width: int = 48) -> str:
 
 
 def _unknown(where: str, key: str, candidates: Sequence[str], allowed: str) -> str:
+    group = [c for c in candidates if c.startswith(f"{key}.")]
+    if group:  # ``planner = ...``: the name of a group of keys
+        return f"{where}{key}: a group of keys, not a key; allowed: {key}.<name>, e.g. {', '.join(group[:3])}"
     guess = did_you_mean(key, candidates)
     hint = f"did you mean {guess}? " if guess else ""
     return f"{where}{key}: unknown key; {hint}allowed: {allowed}"
@@ -443,7 +446,8 @@ def _top_problems(spec: SweepSpec) -> list[str]:
         out.append(f"study = {_short(spec.study)}: unknown base scenario; {hint}allowed: one of {list(BASES)}")
     pol = spec.policies
     if not (isinstance(pol, tuple) and pol and all(isinstance(p, str) for p in pol)):
-        out.append(f"policies = {pol!r}: not a non-empty list of names; allowed: a list from {list(POLICIES)}")
+        shown = _short(list(pol) if isinstance(pol, tuple) else pol)
+        out.append(f"policies = {shown}: not a non-empty list of names; allowed: a list from {list(POLICIES)}")
     else:
         bad = [p for p in pol if p not in POLICIES]
         if bad or len(set(pol)) != len(pol):
