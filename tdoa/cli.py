@@ -175,8 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sweep",
         help="run a parameter sweep from a TOML file (checkpointed; --resume continues it)",
-        description=SWEEP_DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=SWEEP_DESCRIPTION,  # one paragraph: wrapped to the terminal
     )
     add_sweep_arguments(p)
     p.set_defaults(func=sweep_from_args)
