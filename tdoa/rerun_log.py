@@ -328,7 +328,7 @@ def study_blueprint(
             rrb.TimeSeriesView(origin="rmse_log10", name="log10 RMSE over runs [m]"),
             rrb.TimeSeriesView(origin="rmse", name="RMSE over runs [m]"),
         ),
-        rrb.Tabs(*[rrb.TimeSeriesView(origin=f"bearing/{p}", name=f"bearings θ_i [deg]: {p}") for p in policies]),
+        rrb.Tabs(*[rrb.TimeSeriesView(origin=f"bearing/{p}", name=f"θ_i [deg] {p}") for p in policies]),
         rrb.Tabs(
             rrb.TextDocumentView(origin="description", name="description"),
             rrb.TimeSeriesView(origin="fim_eig", name="FIM eigenvalues [1/m²]"),
