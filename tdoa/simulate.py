@@ -42,7 +42,7 @@ from .estimators.result import Status, screen_geometry
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
-from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
+from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, TrajectoryPlanner, margins
 from .scenario import Scenario
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
@@ -78,10 +78,15 @@ class Episode:
 
 
 def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
-    """A policy object from a name ('planned', 'straight', 'grid') and the scenario's planner config."""
+    """A policy object from a name ('planned', 'straight', 'grid', 'trajectory') and the scenario's planner config."""
     if not isinstance(policy, str):
         return policy
-    table = {"planned": BarrierPlanner, "straight": StraightLinePolicy, "grid": GridPlanner}
+    table = {
+        "planned": BarrierPlanner,
+        "straight": StraightLinePolicy,
+        "grid": GridPlanner,
+        "trajectory": TrajectoryPlanner,
+    }
     if policy not in table:
         raise ValueError(f"policy must be one of {sorted(table)} or a Policy object; got {policy!r}")
     return table[policy](scenario.planner)

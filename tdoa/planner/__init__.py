@@ -16,6 +16,7 @@ from .objective import (
     viability_margin,
 )
 from .policy import PlanResult, PlanStatus, Policy
+from .trajectory import TrajectoryPlanner, TrajectorySettings
 
 __all__ = [
     "CONSTRAINTS",
@@ -27,6 +28,8 @@ __all__ = [
     "PlanningState",
     "Policy",
     "StraightLinePolicy",
+    "TrajectoryPlanner",
+    "TrajectorySettings",
     "barrier_objective",
     "corotation_ok",
     "horizon_log_objective",
