@@ -43,6 +43,8 @@ __all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "FIM
 
 #: Steps between re-assignments of the slots along a rollout (the leads change slowly).
 LEAD_EVERY = 4
+#: Gain of the loiter field in units of the turn radius: larger approaches the circle more gently.
+CAPTURE = 1.5
 #: Steps between FIM evaluations along a rollout (each stands for this many steps; the last step is one).
 FIM_EVERY = 2
 
@@ -182,7 +184,7 @@ def _guidance(qx, qy, h, R, bias, L, rho, fade, vx, vy):
             # next waypoint on the circle, counter-clockwise (relative displacement L e(u) - T v ~ L e(u))
             return math.atan2(qy, qx) + math.acos(c)
     phi = math.atan2(-qy, -qx)
-    des = phi - (0.5 * math.pi - math.atan((d - R) / rho))
+    des = phi - (0.5 * math.pi - math.atan((d - R) / (CAPTURE * rho)))
     far = (d - R - 2.0 * rho) / fade
     if far > 0.0:
         des += bias * min(far, 1.0)
