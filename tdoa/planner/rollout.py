@@ -229,6 +229,9 @@ def rollout_plans(
     out_cost : (N,) cost (written).
     out_margin : (N, 3) smallest margin along the plan [m] of the range limits, the UAV
         separation limits, and the range limits from step 2 on (written).
+
+    A plan is flown up to its first violated margin only: its cost is then +inf, its margins
+    those met so far (one of them negative) and its later heading changes are left unset.
     """
     N = params.shape[0]
     H = prefix.shape[1]
@@ -289,6 +292,9 @@ def rollout_plans(
                     gp = min(s - c_lo, c_hi - s)
                     if gp < m_pair:
                         m_pair = gp
+            if m_range < 0.0 or m_pair < 0.0:  # inadmissible: the rest of the plan is not flown
+                cost = math.inf
+                break
             if (H - 1 - t) % FIM_EVERY == 0:
                 ratio = _trace(x, y, var0, r0, dd, vt, work) / lim
                 cost += FIM_EVERY * (min(ratio, cap) + log_weight * math.log(max(ratio, 1e-300)))

@@ -52,7 +52,10 @@ class TrajectorySettings:
     Parameters
     ----------
     horizon : int
-        Steps H of every plan (long enough to see the arrival on R_l from the Table 1 start).
+        Longest plan [steps] (long enough to see the arrival on R_l from the Table 1 start).
+    min_horizon, settle : int
+        A plan lasts the steps the farthest UAV needs to fly straight to the orbit plus
+        ``settle``, within ``[min_horizon, horizon]``.
     n_samples : int
         Candidate plans per step (>= 4).
     explore : float
@@ -77,8 +80,10 @@ class TrajectorySettings:
     """
 
     horizon: int = 100
-    n_samples: int = 32
-    explore: float = 0.25
+    min_horizon: int = 80
+    settle: int = 60
+    n_samples: int = 16
+    explore: float = 0.4
     bias_max: float = 1.2
     gain_range: tuple[float, float] = (200.0, 1200.0)
     bias_step: float = 0.1
@@ -90,7 +95,7 @@ class TrajectorySettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, low in (("horizon", 2), ("n_samples", 4), ("seed", 0)):
+        for name, low in (("horizon", 2), ("min_horizon", 2), ("settle", 0), ("n_samples", 4), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"TrajectorySettings.{name} must be an integer >= {low}; got {value!r}")
@@ -98,6 +103,10 @@ class TrajectorySettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
+        if self.min_horizon > self.horizon:
+            raise ValueError(
+                f"TrajectorySettings.min_horizon must be <= horizon = {self.horizon}; got {self.min_horizon!r}"
+            )
         if not (isinstance(self.explore, (int, float)) and 0.0 <= self.explore <= 1.0):
             raise ValueError(f"TrajectorySettings.explore must be in [0, 1]; got {self.explore!r}")
         lo, hi = self.gain_range
@@ -144,10 +153,19 @@ class TrajectoryPlanner:
         self._fallback = BarrierPlanner(self.config)
         self._memory = None  # (k, params (M + 1,), plan (H, M))
 
-    def _candidates(self, M: int, k: int, memory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _horizon(self, state: PlanningState, R_star: float) -> int:
+        """Plan length: the steps the farthest UAV needs to fly straight to the orbit, plus
+        ``settle`` steps on it, within ``[min_horizon, horizon]``."""
+        st = self.settings
+        d = state.positions - state.estimate
+        far = float(np.sqrt((d * d).sum(axis=1)).max())
+        need = math.ceil(max(far - R_star, 0.0) / self.config.step_length) + st.settle
+        return int(min(st.horizon, max(st.min_horizon, need)))
+
+    def _candidates(self, M: int, k: int, H: int, memory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Parameters (N, M + 1), open-loop prefixes (N, H, M) and their lengths (N,)."""
         st = self.settings
-        N, H = st.n_samples, st.horizon
+        N = st.n_samples
         rng = np.random.default_rng((st.seed, k))
         lo, hi = st.gain_range
         fresh = np.empty((N, M + 1))
@@ -162,8 +180,9 @@ class TrajectoryPlanner:
         _, best, plan = memory
         params = np.empty((N, M + 1))
         params[:2] = best
-        prefix[1, : H - 1] = plan[1:]
-        n_prefix[1] = H - 1
+        n_shift = min(plan.shape[0] - 1, H)
+        prefix[1, :n_shift] = plan[1 : n_shift + 1]
+        n_prefix[1] = n_shift
         n_local = max(N - 2 - round(st.explore * N), 0)
         local = slice(2, 2 + n_local)
         params[local, :M] = best[:M] + st.bias_step * rng.standard_normal((n_local, M))
@@ -189,8 +208,9 @@ class TrajectoryPlanner:
         drift = np.zeros(2) if v is None else cfg.T * np.asarray(v, dtype=float)
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
-        params, prefix, n_prefix = self._candidates(M, state.k, memory)
-        N, H = params.shape[0], st.horizon
+        H = self._horizon(state, R_star)
+        params, prefix, n_prefix = self._candidates(M, state.k, H, memory)
+        N = params.shape[0]
         delta = np.empty((N, H, M))
         cost = np.empty(N)
         margin = np.empty((N, 3))
