@@ -17,10 +17,11 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    cost ``sum_h min(tr J(x(k+h))^-1 / limit, cap)`` (``limit`` the UAA bound on
    ``R_star``); the smallest margins of eq (53)-(56) along the *whole* plan, against the
    estimate with the range limits widened by ``b``.
-3. Choose the cheapest plan whose every step keeps every margin and whose next waypoint and
-   last waypoint pass the viability wall
-   (:func:`~tdoa.planner.viability.viability_margin`: a safe continuation exists beyond
-   the horizon). Fly its first step, keep it for the next step's warm start.
+3. Choose the cheapest plan whose every step keeps every margin and whose last waypoint
+   passes the viability wall (:func:`~tdoa.planner.viability.viability_margin`: a safe
+   continuation exists beyond the horizon; with a moving emitter, for which the wall's
+   closed form does not hold, the plan's own margins are the guarantee). Fly its first
+   step, keep the plan for the next step's warm start.
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
    puts a UAV inside ``R_l + b``), the one-step barrier planner
    (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings, with its recovery
@@ -153,6 +154,16 @@ class TrajectoryPlanner:
         self._fallback = BarrierPlanner(self.config)
         self._memory = None  # (k, params (M + 1,), plan (H, M))
 
+    @property
+    def last_plan(self) -> np.ndarray | None:
+        """Heading changes ``(H, M)`` [rad] of the plan whose first step was flown last (a read-only
+        copy; its row 0 gave the last headings), or None after a fallback step or before any step."""
+        if self._memory is None:
+            return None
+        plan = self._memory[2].copy()
+        plan.flags.writeable = False
+        return plan
+
     def _horizon(self, state: PlanningState, R_star: float) -> int:
         """Plan length: the steps the farthest UAV needs to fly straight to the orbit, plus
         ``settle`` steps on it, within ``[min_horizon, horizon]``."""
@@ -192,15 +203,12 @@ class TrajectoryPlanner:
         params[:, M] = np.clip(params[:, M], lo, hi)
         return params, prefix, n_prefix
 
-    def plan(self, state: PlanningState) -> PlanResult:
-        """Headings u(k) for the step k -> k+1: the first step of the best admissible plan."""
-        t0 = time.perf_counter()
+    def _problem(self, state: PlanningState) -> dict:
+        """The kernel's per-state arguments (limits widened by the robust buffer, the emitter drift, the
+        cost's UAA limit on R_star) and the plan length."""
         cfg, st = self.config, self.settings
         M = state.positions.shape[0]
         var0, r0, dd = _noise_constants(state.noise)
-        memory = self._memory
-        if memory is None or memory[0] != state.k - 1 or memory[1].shape[0] != M + 1:
-            memory = None
         _, b = range_buffer(state, cfg)
         R_lo, R_hi = cfg.R_l + b, cfg.R_h - b
         R_star = R_lo + st.orbit_margin
@@ -208,27 +216,66 @@ class TrajectoryPlanner:
         drift = np.zeros(2) if v is None else cfg.T * np.asarray(v, dtype=float)
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
-        H = self._horizon(state, R_star)
-        params, prefix, n_prefix = self._candidates(M, state.k, H, memory)
-        N = params.shape[0]
-        delta = np.empty((N, H, M))
-        cost = np.empty(N)
-        margin = np.empty((N, 3))
+        return {
+            "pos": np.ascontiguousarray(state.positions, dtype=float),
+            "head": np.ascontiguousarray(state.headings, dtype=float),
+            "centre": np.ascontiguousarray(state.estimate, dtype=float),
+            "drift": drift,
+            "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
+            "geometry": np.array([cfg.step_length, cfg.turn_radius, st.fade, st.cap, st.log_weight]),
+            "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
+            "buffer": b,
+            "H": self._horizon(state, R_star),
+        }
+
+    def _rollout(self, p: dict, params, prefix, n_prefix):
+        N, H, M = prefix.shape
+        delta, cost, margin = np.empty((N, H, M)), np.empty(N), np.empty((N, 3))
         rollout_plans(
-            np.ascontiguousarray(state.positions, dtype=float),
-            np.ascontiguousarray(state.headings, dtype=float),
-            np.ascontiguousarray(state.estimate, dtype=float),
-            drift,
-            params,
-            prefix,
-            n_prefix,
-            np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
-            np.array([cfg.step_length, cfg.turn_radius, st.fade, st.cap, st.log_weight]),
-            np.array([var0, r0, dd, float(cfg.variance_term), limit]),
-            delta,
-            cost,
-            margin,
-        )
+            p["pos"], p["head"], p["centre"], p["drift"], params, prefix, n_prefix,
+            p["limits"], p["geometry"], p["noise"], delta, cost, margin,
+        )  # fmt: skip
+        return delta, cost, margin
+
+    def evaluate(self, state: PlanningState, plans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cost and margins of given plans from ``state``, as the planner scores its candidates.
+
+        Parameters
+        ----------
+        plans : array (N, H, M)
+            Heading changes [rad] (clipped to ``+/- u_max``), flown open loop.
+
+        Returns
+        -------
+        cost : ndarray (N,)
+            The plan cost of :mod:`~tdoa.planner.rollout` (+inf for a plan that violates a margin).
+        margins : ndarray (N, 2)
+            Smallest margin [m] along each plan of the range limits (widened by the robust buffer)
+            and of the UAV separation limits, up to the first violation.
+        """
+        plans = np.asarray(plans, dtype=float)
+        M = state.positions.shape[0]
+        if plans.ndim != 3 or plans.shape[2] != M or not np.isfinite(plans).all():
+            raise ValueError(f"plans must be finite heading changes of shape (N, H, {M}); got shape {plans.shape}")
+        p = self._problem(state)
+        N, H = plans.shape[:2]
+        _, cost, margin = self._rollout(p, np.zeros((N, M + 1)), np.ascontiguousarray(plans), np.full(N, H))
+        return cost, margin[:, :2]
+
+    def plan(self, state: PlanningState) -> PlanResult:
+        """Headings u(k) for the step k -> k+1: the first step of the best admissible plan."""
+        t0 = time.perf_counter()
+        cfg = self.config
+        M = state.positions.shape[0]
+        memory = self._memory
+        if memory is None or memory[0] != state.k - 1 or memory[1].shape[0] != M + 1:
+            memory = None
+        p = self._problem(state)
+        var0, r0, dd, _, _ = p["noise"]
+        drift, b = p["drift"], p["buffer"]
+        params, prefix, n_prefix = self._candidates(M, state.k, p["H"], memory)
+        N = params.shape[0]
+        delta, cost, margin = self._rollout(p, params, prefix, n_prefix)
         admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0)
         for n in np.argsort(np.where(admissible, cost, np.inf)):
             if not admissible[n]:
@@ -240,7 +287,7 @@ class TrajectoryPlanner:
                     [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
                 )
                 rel = X1 - (state.estimate + drift)
-                f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0, cfg.variance_term)
+                f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
                 return PlanResult(
                     headings=state.headings + first,
                     status=PlanStatus.OK,
@@ -259,16 +306,12 @@ class TrajectoryPlanner:
         )
 
     def _viable(self, plan: np.ndarray, state: PlanningState, drift: np.ndarray, b: float) -> bool:
-        """The viability wall at the plan's first and last waypoints (against the predicted emitter)."""
+        """The viability wall at the plan's last waypoint: a max-rate escape from it keeps every margin for
+        ever against the estimate (static emitter only: the wall's closed form assumes one; with a moving
+        emitter the plan's own margins over the horizon are the guarantee)."""
         cfg = self.config
-        if not (cfg.viability and cfg.constraints):
+        if not (cfg.viability and cfg.constraints) or drift.any():
             return True
         h = state.headings + np.cumsum(plan, axis=0)  # (H, M)
         X = state.positions + cfg.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], axis=-1), axis=0)
-        H = plan.shape[0]
-        idx = [0, H - 1]
-        em = state.estimate + np.array([1.0, float(H)])[:, None] * drift
-        for j, e in zip(idx, em, strict=True):
-            if not viability_margin(X[j], h[j], e, cfg, buffer=b, exact=False) > 0.0:
-                return False
-        return True
+        return bool(viability_margin(X[-1], h[-1], state.estimate, cfg, buffer=b, exact=False) > 0.0)

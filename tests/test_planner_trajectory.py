@@ -1,0 +1,295 @@
+"""The trajectory planner (tdoa.planner.trajectory) and its rollout kernels (tdoa.planner.rollout)."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from tdoa import ConstantNoise, crlb_trace, paper_noise, uaa
+from tdoa.planner import PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
+from tdoa.planner.objective import range_buffer
+from tdoa.planner.rollout import FIM_EVERY, assign_leads, rollout_plans, step_fim_trace
+from tdoa.scenario import paper_scenario
+from tdoa.simulate import run_episode, run_monte_carlo
+
+from .oracle import numeric_fim
+
+CFG = PlannerConfig()
+
+
+def _noise_row(noise, limit=100.0, variance_term=True):
+    var0, r0, dd = (noise.a / noise.snr0, noise.r0, 1.0) if hasattr(noise, "r0") else (noise.sigma**2, math.inf, 0.0)
+    return np.array([var0, r0, dd, float(variance_term), limit])
+
+
+@pytest.mark.parametrize("variance_term", [True, False])
+@pytest.mark.parametrize("noise", [paper_noise(), ConstantNoise(10.0)])
+def test_step_fim_trace_matches_the_complex_step_oracle(noise, variance_term):
+    """tr J^-1 of the kernel equals the trace of the inverse of the oracle's numeric FIM (random geometries,
+    ranges on both sides of r0)."""
+    rng = np.random.default_rng(3)
+    row = _noise_row(noise, variance_term=variance_term)
+    for _ in range(20):
+        M = int(rng.integers(3, 7))
+        s = rng.uniform(-3000.0, 3000.0, (M, 2))
+        got = step_fim_trace(s[:, 0].copy(), s[:, 1].copy(), row[0], row[1], row[2] > 0, variance_term)
+        J = numeric_fim(s, np.zeros(2), noise, variance_term=variance_term)
+        want = np.trace(np.linalg.inv(J))
+        assert got == pytest.approx(want, rel=1e-9)
+
+
+def test_step_fim_trace_of_a_uaa_on_r_l_is_the_closed_form_limit():
+    """A UAA of M = 4 at R_l (inside r0): tr CRLB = 4 sigma0^2 / M = 100 m^2 (no J2 at r <= r0)."""
+    s = uaa(4, 1000.0)
+    assert step_fim_trace(s[:, 0].copy(), s[:, 1].copy(), 100.0, 1000.0, True, True) == pytest.approx(100.0, rel=1e-12)
+
+
+def _leads_reference(alpha):
+    """Brute force over every cyclic labelling of the sorted UAVs and every reference UAV."""
+    M = len(alpha)
+    order = np.argsort(alpha, kind="stable")
+    rank = np.empty(M, int)
+    rank[order] = np.arange(M)
+    best, out = math.inf, None
+    for r in range(M):
+        e = np.mod(alpha - 2 * np.pi * ((rank - r) % M) / M, 2 * np.pi)
+        for k in range(M):
+            lead = np.mod(e - e[k], 2 * np.pi)
+            score = 10 * lead.max() + lead.sum()
+            if score < best - 1e-12:
+                best, out = score, lead
+    return best, out
+
+
+def test_assign_leads_matches_a_brute_force_reference():
+    """Leads of the cyclic slot assignment: the kernel equals a numpy brute force; the most lagging UAV has
+    lead 0 and every UAV's bearing less its lead sits on the slots 2 pi j / M of one array."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        M = int(rng.integers(3, 7))
+        alpha = rng.uniform(-np.pi, np.pi, M)
+        out = np.empty(M)
+        score = assign_leads(alpha, out)
+        want_score, want = _leads_reference(alpha)
+        assert score == pytest.approx(want_score, abs=1e-9)
+        np.testing.assert_allclose(out, want, atol=1e-9)
+        assert out.min() == pytest.approx(0.0, abs=1e-12)
+        phase = np.mod(alpha - out, 2 * np.pi / M)
+        assert np.ptp(np.cos(M * phase)) < 1e-9 and np.ptp(np.sin(M * phase)) < 1e-9
+
+
+def _limits(R_lo=1000.0, R_star=1010.0):
+    return np.array([R_lo, CFG.R_h, CFG.c_l, CFG.c_h, CFG.u_max, R_star])
+
+
+def _geometry():
+    return np.array([CFG.step_length, CFG.turn_radius, 2000.0, 10.0, 0.2])
+
+
+def _run(pos, head, params, prefix, n_prefix, centre=None, drift=None, R_lo=1000.0, R_star=1010.0):
+    centre = np.zeros(2) if centre is None else centre
+    drift = np.zeros(2) if drift is None else drift
+    N, H, M = prefix.shape
+    delta, cost, margin = np.empty((N, H, M)), np.empty(N), np.empty((N, 3))
+    rollout_plans(
+        pos, head, centre, drift, params, prefix, n_prefix, _limits(R_lo, R_star), _geometry(),
+        _noise_row(paper_noise()), delta, cost, margin,
+    )  # fmt: skip
+    return delta, cost, margin
+
+
+def test_rollout_of_an_open_loop_plan_matches_a_numpy_reference():
+    """A plan given entirely as heading changes: the kernel's clipped changes, margins and cost equal eq (50)
+    flown in numpy, the margins of eq (53)-(56) and the engine's tr CRLB (sampled every FIM_EVERY steps)."""
+    rng = np.random.default_rng(1)
+    M, H = 4, 12
+    pos = np.array([[-4000.0, 0.0], [-4000.0, 1500.0], [-5500.0, 0.0], [-5500.0, 1500.0]]) + 50.0
+    head = np.zeros(M)
+    prefix = rng.uniform(-0.1, 0.1, (3, H, M))
+    prefix[:, 3, :] = [0.5, -0.5, 0.3, -0.3]  # beyond u_max: clipped
+    delta, cost, margin = _run(pos, head, np.zeros((3, M + 1)), prefix, np.full(3, H), centre=np.array([50.0, -20.0]))
+    assert np.isfinite(cost).all()  # flown to the end (no margin violated)
+    for n in range(3):
+        d = np.clip(prefix[n], -CFG.u_max, CFG.u_max)
+        np.testing.assert_allclose(delta[n], d, rtol=0, atol=0)
+        h = head + np.cumsum(d, axis=0)
+        X = pos + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)  # (H, M, 2)
+        rel = X - np.array([50.0, -20.0])
+        r = np.hypot(rel[..., 0], rel[..., 1])
+        i, j = np.triu_indices(M, 1)
+        sep = np.hypot(*(X[:, i] - X[:, j]).transpose(2, 0, 1))
+        assert margin[n, 0] == pytest.approx(np.minimum(r - 1000.0, CFG.R_h - r).min(), rel=1e-12)
+        assert margin[n, 1] == pytest.approx(np.minimum(sep - CFG.c_l, CFG.c_h - sep).min(), rel=1e-12)
+        steps = np.arange(H)[(H - 1 - np.arange(H)) % FIM_EVERY == 0]
+        ratio = crlb_trace(rel[steps], np.zeros(2), paper_noise()) / 100.0
+        want = FIM_EVERY * (np.minimum(ratio, 10.0) + 0.2 * np.log(ratio)).sum()
+        assert cost[n] == pytest.approx(want, rel=1e-9)
+
+
+def test_rollout_turns_within_the_limit_and_a_uaa_on_the_orbit_stays_on_it():
+    """Guidance plans never turn more than u_max per step (eq 52); a UAA on R_star flying counter-clockwise
+    (zero leads) stays a UAA on R_star (within 1 m) over the whole plan."""
+    M, H = 4, 60
+    R = 1010.0
+    ang = np.pi / 4 + 2 * np.pi * np.arange(M) / M
+    pos = R * np.stack([np.cos(ang), np.sin(ang)], -1)
+    head = ang + np.pi / 2 + np.arcsin(0.5 * CFG.step_length / R)  # the previous chord of the polygon
+    params = np.zeros((1, M + 1))
+    params[0, M] = 500.0
+    delta, _, margin = _run(pos, head, params, np.zeros((1, H, M)), np.zeros(1, dtype=np.int64), R_star=R)
+    assert np.abs(delta).max() <= CFG.u_max
+    h = head + np.cumsum(delta[0], axis=0)
+    X = pos + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)
+    np.testing.assert_allclose(np.hypot(X[..., 0], X[..., 1]), R, atol=1.0)
+    assert margin[0, 0] >= 9.0 and margin[0, 1] > 0
+
+    rng = np.random.default_rng(2)
+    far = np.array([[-9600.0, -5000.0], [-10000.0, -5000.0], [-10000.0, -5400.0], [-9600.0, -5400.0]])
+    params = np.column_stack([rng.uniform(-1.2, 1.2, (16, M)), rng.uniform(200, 1200, 16)])
+    delta, _, margin = _run(far, np.full(M, np.pi / 2), params, np.zeros((16, 100, M)), np.zeros(16, dtype=np.int64))
+    flown = margin.min(axis=1) >= 0  # plans cut at a violation leave later changes unset
+    assert flown.any() and np.abs(delta[flown]).max() <= CFG.u_max
+
+
+def _states(scenario, n_episodes=1, seed=0):
+    """The planning states the closed loop handed a trajectory planner, and the plans it chose."""
+
+    class Recorder:
+        name = "trajectory"
+
+        def __init__(self):
+            self.planner = TrajectoryPlanner(scenario.planner)
+            self.log = []
+
+        def plan(self, state):
+            res = self.planner.plan(state)
+            self.log.append((state, res, self.planner.last_plan))
+            return res
+
+    rec = Recorder()
+    for s in range(n_episodes):
+        run_episode(scenario, rec, rng=np.random.default_rng(seed + s))
+    return rec.log
+
+
+@pytest.fixture(scope="module")
+def table1_log():
+    return _states(paper_scenario())
+
+
+def test_every_chosen_plan_keeps_every_constraint_along_the_whole_plan(table1_log):
+    """Each flown plan keeps R_l + b <= |x - x_hat| <= R_h - b and c_l <= |x_i - x_j| <= c_h at every one of its
+    steps, turns at most u_max per step, and its first step gives the returned headings."""
+    n_plans = 0
+    for state, res, plan in table1_log:
+        if plan is None:
+            continue
+        n_plans += 1
+        assert np.abs(plan).max() <= CFG.u_max
+        np.testing.assert_allclose(res.headings, state.headings + plan[0], rtol=0, atol=0)
+        h = state.headings + np.cumsum(plan, axis=0)
+        X = state.positions + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)
+        _, b = range_buffer(state, CFG)
+        r = np.hypot(*(X - state.estimate).transpose(2, 0, 1))
+        assert r.min() >= CFG.R_l + b - 1e-6 and r.max() <= CFG.R_h - b + 1e-6
+        i, j = np.triu_indices(X.shape[1], 1)
+        sep = np.hypot(*(X[:, i] - X[:, j]).transpose(2, 0, 1))
+        assert sep.min() >= CFG.c_l - 1e-6 and sep.max() <= CFG.c_h + 1e-6
+    assert n_plans >= 100
+
+
+def test_warm_start_is_the_shifted_previous_plan(table1_log):
+    """Replaying an episode's states in order reproduces its headings exactly (determinism, warm start
+    included), and a state handed out of order plans afresh, exactly as a new planner would. On many steps
+    the plan flown is the previous plan shifted by one step (the warm-start candidate won)."""
+    planner = TrajectoryPlanner(CFG)
+    for state, res, _ in table1_log:
+        np.testing.assert_array_equal(planner.plan(state).headings, res.headings)
+    kept = 0
+    for (_, _, prev), (_, _, plan) in itertools.pairwise(table1_log):
+        if prev is not None and plan is not None:
+            n = min(prev.shape[0] - 1, plan.shape[0])
+            kept += bool(np.array_equal(plan[:n], prev[1 : n + 1]))
+    assert kept >= 0.2 * len(table1_log)
+    fresh = TrajectoryPlanner(CFG)
+    cold = fresh.plan(table1_log[90][0])  # not consecutive: starts afresh, like a new planner
+    again = TrajectoryPlanner(CFG).plan(table1_log[90][0])
+    np.testing.assert_array_equal(cold.headings, again.headings)
+
+
+def test_shifted_plan_enters_as_an_open_loop_prefix():
+    """The candidate built from the previous plan flies that plan's steps 2.. open loop (kernel prefix)."""
+    planner = TrajectoryPlanner(CFG)
+    M, H = 4, 90
+    plan = np.random.default_rng(0).uniform(-0.1, 0.1, (H + 10, M))
+    best = np.array([0.1, -0.2, 0.3, 0.0, 300.0])
+    params, prefix, n_prefix = planner._candidates(M, 5, H, (4, best, plan))
+    assert n_prefix[1] == H and np.array_equal(prefix[1], plan[1 : H + 1])
+    assert np.array_equal(params[0], best) and n_prefix[0] == 0
+
+
+def test_bad_settings_and_noise_raise_value_errors():
+    with pytest.raises(ValueError, match="n_samples"):
+        TrajectorySettings(n_samples=2)
+    with pytest.raises(ValueError, match="min_horizon"):
+        TrajectorySettings(horizon=50, min_horizon=60)
+    with pytest.raises(ValueError, match="orbit_margin"):
+        TrajectorySettings(orbit_margin=-1.0)
+    with pytest.raises(ValueError, match="config"):
+        TrajectoryPlanner(object())
+
+    class OtherNoise:
+        def variance(self, r):
+            return r * 0 + 1.0
+
+        def dlog_variance(self, r):
+            return None
+
+    state = PlanningState(1, uaa(4, 3000.0), np.zeros(4), np.zeros(2), None, OtherNoise())
+    with pytest.raises(ValueError, match=r"state\.noise"):
+        TrajectoryPlanner(CFG).plan(state)
+
+
+def test_moving_emitter_plans_follow_the_velocity():
+    """With a velocity estimate the plan is flown relative to the emitter predicted along it: a swarm on a
+    UAA on 1.5 km about an emitter moving at 50 m/s keeps R_l of the *moving* emitter at every step of the
+    plan and closes in on it (one UAV onto the orbit R_star = R_l + 10 m, the swarm's mean range below 1.3 km
+    at the end)."""
+    v = np.array([50.0, 0.0])
+    ang = 2 * np.pi * np.arange(4) / 4
+    R = 1500.0
+    pos = R * np.stack([np.cos(ang), np.sin(ang)], -1)
+    state = PlanningState(1, pos, ang + np.pi / 2, np.zeros(2), np.eye(2), paper_noise(), velocity=v)
+    planner = TrajectoryPlanner(CFG)
+    planner.plan(state)
+    plan = planner.last_plan
+    assert plan is not None
+    h = state.headings + np.cumsum(plan, axis=0)
+    X = pos + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)
+    em = np.arange(1, plan.shape[0] + 1)[:, None] * v
+    r = np.hypot(*(X - em[:, None, :]).transpose(2, 0, 1))
+    assert r.min() >= CFG.R_l and r[-1].min() <= CFG.R_l + 15.0 and r[-1].mean() < 1300.0
+
+
+def test_closed_loop_pooled_median_over_three_seeds():
+    """Table 1, M = 4, the trajectory planner: the pooled median of tr CRLB at the truth at step 150 over
+    3 seeds x 6 runs is <= 110 m^2 (the issue's target, 1.1x the UAA limit of 100 m^2), and no step flies
+    inside R_l of the true emitter, breaks c_l/c_h or turns above u_max.
+
+    Margin: at 50 runs per seed (seeds 0-2) the per-seed medians were 103.0 m^2 with >= 96% of runs at most
+    150 m^2 (docs/planner.md); a pooled median of 18 runs exceeds 110 m^2 only if 9 of 18 runs do, each with
+    probability below 0.06, i.e. with probability below 1e-6."""
+    sc = paper_scenario()
+    finals = []
+    for seed in (0, 1, 2):
+        policy = TrajectoryPlanner(sc.planner)
+        df = run_monte_carlo(sc, [policy], n_runs=6, seed=seed, executor="serial", progress=False)
+        finals.extend(df[df.step == sc.n_steps].crlb_trace)
+        assert (df.margin_g2_true >= 0).all() and (df.margin_g3 >= 0).all() and (df.margin_g4 >= 0).all()
+        assert df.max_turn.max() <= sc.planner.u_max + 1e-12
+    assert np.median(finals) <= 110.0
+    assert dataclasses.is_dataclass(TrajectorySettings())
