@@ -221,6 +221,17 @@ def test_warm_start_is_the_shifted_previous_plan(table1_log):
     np.testing.assert_array_equal(cold.headings, again.headings)
 
 
+def test_one_planner_object_gives_each_episode_the_headings_of_a_fresh_one():
+    """The warm start is dropped at k = 1: an episode flown after another by the same planner object (as a
+    serial Monte Carlo does) equals that episode flown by a new planner, so serial and parallel runs agree."""
+    sc = dataclasses.replace(paper_scenario(), n_steps=40)
+    reused = TrajectoryPlanner(sc.planner)
+    run_episode(sc, reused, rng=np.random.default_rng(7))
+    a = run_episode(sc, reused, rng=np.random.default_rng(8))
+    b = run_episode(sc, TrajectoryPlanner(sc.planner), rng=np.random.default_rng(8))
+    np.testing.assert_array_equal(a.headings, b.headings)
+
+
 def test_shifted_plan_enters_as_an_open_loop_prefix():
     """The candidate built from the previous plan flies that plan's steps 2.. open loop (kernel prefix)."""
     planner = TrajectoryPlanner(CFG)
