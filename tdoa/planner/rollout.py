@@ -21,13 +21,14 @@ Guidance law (in the frame of the emitter, which moves with the velocity estimat
   rule: ``R_star``, the smallest radius the range constraint allows).
 * Heading. Within one step of that circle the heading that puts the next waypoint on
   it (``|q + L e(u)| = R_i``, ``q`` the position relative to where the emitter will be);
-  farther out the vector-field loiter law ``u = phi - (pi/2 - atan((d - R_i)/rho))``
-  (``phi`` the bearing to the emitter), plus a per-UAV approach bias ``b_i`` that
+  farther out the vector-field loiter law ``u = phi - (pi/2 - atan((d - R_i)/(CAPTURE rho)))``
+  (``phi`` the bearing to the emitter, ``rho`` the turn radius at u_max), plus a per-UAV approach bias ``b_i`` that
   fades out within ``2 rho + fade`` of the circle: the bias changes the path length and
   the side of approach, i.e. the arrival phase. Every change is clipped to ``u_max``.
 
 Cost of a plan: ``sum_h [min(r_h, cap) + w ln r_h]``, ``r_h = tr J(x(k+h))^-1 / limit`` over
-the horizon (sampled every :data:`FIM_EVERY` steps), J = J1 (+ J2) at the predicted emitter:
+the horizon (sampled every :data:`FIM_EVERY` steps, each sample weighted by it; ``limit`` the
+UAA bound on ``R_star``), J = J1 (+ J2) at the predicted emitter:
 the number of steps spent far from the limit (each counting ``cap``) plus how close to it the
 others are; the log term ranks plans whose steps are all far from it (the far field).
 """
@@ -39,7 +40,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "FIM_EVERY"]
+__all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "CAPTURE", "FIM_EVERY"]
 
 #: Steps between re-assignments of the slots along a rollout (the leads change slowly).
 LEAD_EVERY = 4
