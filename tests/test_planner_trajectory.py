@@ -202,6 +202,34 @@ def test_every_chosen_plan_keeps_every_constraint_along_the_whole_plan(table1_lo
     assert n_plans >= 100
 
 
+def test_evaluate_scores_a_flown_plan_as_admissible_and_rejects_bad_shapes(table1_log):
+    """evaluate() flies given plans open loop: each flown plan, from its own state, has a finite cost and
+    non-negative margins equal to the numpy margins (eq 53-56 with the robust buffer); a plan that crosses
+    R_l + b is scored +inf; malformed plans raise ValueError."""
+    planner = TrajectoryPlanner(CFG)
+    checked = 0
+    for state, _, plan in table1_log[60::15]:
+        if plan is None:
+            continue
+        cost, m = planner.evaluate(state, plan[None])
+        h = state.headings + np.cumsum(plan, axis=0)
+        X = state.positions + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)
+        _, b = range_buffer(state, CFG)
+        r = np.hypot(*(X - state.estimate).transpose(2, 0, 1))
+        assert np.isfinite(cost[0]) and m[0, 0] == pytest.approx(min(r.min() - CFG.R_l - b, CFG.R_h - b - r.max()))
+        assert m[0, 1] >= 0
+        checked += 1
+    assert checked >= 3
+    state = table1_log[120][0]
+    d = state.estimate - state.positions
+    towards = np.arctan2(d[:, 1], d[:, 0]) - state.headings  # turn towards the emitter and fly straight at it
+    plan = np.zeros((60, state.positions.shape[0]))
+    plan[0] = np.clip((towards + np.pi) % (2 * np.pi) - np.pi, -CFG.u_max, CFG.u_max)
+    assert np.isinf(planner.evaluate(state, plan[None])[0][0])
+    with pytest.raises(ValueError, match="plans"):
+        planner.evaluate(state, plan)
+
+
 def test_warm_start_is_the_shifted_previous_plan(table1_log):
     """Replaying an episode's states in order reproduces its headings exactly (determinism, warm start
     included), and a state handed out of order plans afresh, exactly as a new planner would. On a share of
