@@ -42,7 +42,7 @@ from .estimators.result import Status, screen_geometry
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
-from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
+from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
@@ -78,10 +78,19 @@ class Episode:
 
 
 def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
-    """A policy object from a name ('planned', 'straight', 'grid') and the scenario's planner config."""
+    """A policy object from a name and the scenario's planner config.
+
+    'planned' is the planner ``scenario.planner.strategy`` selects (:func:`~tdoa.planner.make_planner`: the
+    trajectory planner by default, the paper's barrier planner in ``PlannerConfig.paper()``); 'straight' the
+    straight-line baseline; 'grid' the exhaustive grid reference.
+    """
     if not isinstance(policy, str):
         return policy
-    table = {"planned": BarrierPlanner, "straight": StraightLinePolicy, "grid": GridPlanner}
+    table = {
+        "planned": make_planner,
+        "straight": StraightLinePolicy,
+        "grid": GridPlanner,
+    }
     if policy not in table:
         raise ValueError(f"policy must be one of {sorted(table)} or a Policy object; got {policy!r}")
     return table[policy](scenario.planner)

@@ -18,6 +18,7 @@ from .objective import horizon_log_objective, log_objective
 from .policy import PlanningState, PlanResult, PlanStatus, Policy
 from .scoring import barrier_objective
 from .strategy import make_planner
+from .trajectory import TrajectoryPlanner, TrajectorySettings
 
 __all__ = [
     "CONSTRAINTS",
@@ -35,6 +36,8 @@ __all__ = [
     "Scoring",
     "Search",
     "StraightLinePolicy",
+    "TrajectoryPlanner",
+    "TrajectorySettings",
     "barrier_objective",
     "corotation_ok",
     "formation_time",

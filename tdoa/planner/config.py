@@ -19,7 +19,7 @@ __all__ = ["CONSTRAINTS", "STRATEGIES", "Platform", "Safety", "Scoring", "Search
 CONSTRAINTS = ("range_high", "range_low", "comm", "collision")
 
 #: Names of the search strategies a configuration can select (:func:`~tdoa.planner.strategy.make_planner`).
-STRATEGIES = ("barrier", "grid")
+STRATEGIES = ("trajectory", "barrier", "grid")
 
 
 def _positive(part: object, name: str) -> None:
@@ -187,7 +187,11 @@ PARTS = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": S
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Every planner setting; defaults are Table 1 and this project's horizon planner.
+    """Every planner setting; defaults are Table 1 and this project's multi-step trajectory planner.
+
+    ``strategy="trajectory"`` (the default) plans heading sequences to a UAA on R_l
+    (:class:`~tdoa.planner.trajectory.TrajectoryPlanner`; the scoring and search fields below serve its
+    one-step recovery); ``strategy="barrier"`` with the other defaults is the 20-step horizon barrier planner.
 
     The fields are those of :class:`Platform`, :class:`Safety`, :class:`Scoring` and :class:`Search`
     (documented there), each validated by its part. :meth:`paper` is the paper's planner.
@@ -218,7 +222,7 @@ class PlannerConfig:
     horizon_max: int = 20
     continuation: str = "orbit"
     # search
-    strategy: str = "barrier"
+    strategy: str = "trajectory"
     turn_handling: str = "bounds"
     grid_levels: int = 3
     refine_levels: int = 11
@@ -242,7 +246,7 @@ class PlannerConfig:
         """The paper's planner (eq 51-59): the one-step objective, ``tr J^-1`` then the posterior trace,
         no co-rotation rule, nominal range margins, the 3-level grid alone (this project's viability
         wall stays on)."""
-        base = dict(horizon=1, objective="posterior", orbit=None, range_sigma=0.0, refine_levels=0)
+        base = dict(strategy="barrier", horizon=1, objective="posterior", orbit=None, range_sigma=0.0, refine_levels=0)
         return cls(**{**base, **overrides})
 
     @property

@@ -13,11 +13,13 @@ from .barrier import BarrierPlanner
 from .baselines import GridPlanner
 from .config import STRATEGIES, PlannerConfig
 from .policy import Policy
+from .trajectory import TrajectoryPlanner
 
 __all__ = ["PLANNERS", "make_planner"]
 
 #: Builder of each strategy's planner from the configuration.
 PLANNERS: dict[str, Callable[[PlannerConfig], Policy]] = {
+    "trajectory": TrajectoryPlanner,
     "barrier": BarrierPlanner,
     "grid": GridPlanner,
 }
