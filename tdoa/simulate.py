@@ -99,7 +99,7 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarra
         return closed_form.closed_form_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0)
     res = sdp.sdp_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0, reweight=scenario.sdp_reweight)
     if scenario.estimator == "sdp+ml" and res.ok:
-        res = ml.ml_fix(z, sensors, scenario.noise, scenario.ref, res.position, kind, time.perf_counter())
+        res = ml.ml_fix(z, sensors, scenario.noise, scenario.ref, res.position, start="local")
     return res
 
 

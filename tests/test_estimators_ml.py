@@ -7,7 +7,8 @@ import pytest
 
 from tdoa import ConstantNoise, DistanceDependentNoise, fim, simulate_tdoa, tdoa_covariance, tdoa_mean, uaa
 from tdoa.estimators.closed_form import localize_closed_form
-from tdoa.estimators.ml import localize_ml, neg_log_likelihood
+from tdoa.estimators.likelihood import neg_log_likelihood
+from tdoa.estimators.ml import localize_ml
 from tdoa.estimators.result import Status
 from tests.oracle import H
 
@@ -76,14 +77,14 @@ def test_scoring_and_trust_exact_agree():
         assert np.linalg.norm(a.position - b.position) <= 1e-5
 
 
-def test_default_start_is_the_sdp_fix():
-    """Without x0, ML starts from the SDP fix: same answer as starting there explicitly (to 1e-9 m)."""
+def test_default_local_start_is_the_sdp_fix():
+    """start="local" without x0 starts from the SDP fix: same answer as starting there explicitly (to 1e-9 m)."""
     from tdoa.estimators.sdp import localize_sdp
 
     s = uaa(5, 2000.0)
     z = simulate_tdoa(s, np.array([400.0, 100.0]), NOISE, rng=np.random.default_rng(9))
-    a = localize_ml(z, s, NOISE)
-    b = localize_ml(z, s, NOISE, x0=localize_sdp(z, s, NOISE).position)
+    a = localize_ml(z, s, NOISE, start="local")
+    b = localize_ml(z, s, NOISE, x0=localize_sdp(z, s, NOISE).position, start="local")
     assert a.ok and np.linalg.norm(a.position - b.position) <= 1e-9
 
 
@@ -91,9 +92,9 @@ def test_not_converged_and_bad_start_are_statuses():
     """max_iter=1 from a far start is NOT_CONVERGED (last iterate returned); a start on a sensor is SOLVER_FAILED."""
     s = uaa(4, 3000.0)
     z = simulate_tdoa(s, np.zeros(2), NOISE, rng=np.random.default_rng(10))
-    res = localize_ml(z, s, NOISE, x0=[1500.0, 900.0], max_iter=1)
+    res = localize_ml(z, s, NOISE, x0=[1500.0, 900.0], max_iter=1, start="local")
     assert res.status is Status.NOT_CONVERGED and np.isfinite(res.position).all()
-    bad = localize_ml(z, s, NOISE, x0=s[2])
+    bad = localize_ml(z, s, NOISE, x0=s[2], start="local")
     assert bad.status is Status.SOLVER_FAILED and "sensor" in bad.detail
 
 
@@ -120,16 +121,15 @@ def test_newton_switch_converges_where_pure_scoring_crawls():
     for z in Zs:
         x0 = localize_sdp(z, TABLE1_UAV_START, noise).position
         for method in ok:
-            ok[method] += localize_ml(z, TABLE1_UAV_START, noise, x0=x0, method=method).ok
+            ok[method] += localize_ml(z, TABLE1_UAV_START, noise, x0=x0, method=method, start="local").ok
     assert ok["scoring"] >= 18 and ok["fisher"] <= 10, ok
 
 
 def test_validated_entry_point_equals_the_public_function():
     """ml_fix (validated inputs, for the closed loop) returns exactly localize_ml's fix with its defaults, so the
-    two signatures' defaults (max_iter, xtol, method, min_aperture) cannot drift apart unnoticed; M = 3 (two roots),
-    4 and the far-field Table 1 start."""
+    two signatures' defaults (start, max_range, max_iter, xtol, method, min_aperture) cannot drift apart unnoticed;
+    M = 3 (two roots), 4 and the far-field Table 1 start, with and without x0."""
     from tdoa.estimators.ml import ml_fix
-    from tdoa.estimators.result import screen_geometry
     from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
 
     near = uaa(4, 3000.0) + 200.0
@@ -138,12 +138,10 @@ def test_validated_entry_point_equals_the_public_function():
         (near, np.array([400.0, -300.0])),
         (TABLE1_UAV_START, TABLE1_EMITTER),
     ):
-        for z in simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(31), size=4):
-            start = e + 150.0
+        Zs = simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(31), size=4)
+        for z, start in zip(Zs, [None, e + 150.0] * 2, strict=True):
             a = localize_ml(z, s, NOISE, x0=start)
-            b = ml_fix(
-                z, np.asarray(s, dtype=float), NOISE, 0, start, screen_geometry(np.asarray(s, dtype=float), 1.0), 0.0
-            )
+            b = ml_fix(z, np.asarray(s, dtype=float), NOISE, 0, start)
             assert a.status is b.status and a.detail == b.detail and a.iterations == b.iterations
             np.testing.assert_array_equal(a.position, b.position)
             np.testing.assert_array_equal(a.candidates, b.candidates)

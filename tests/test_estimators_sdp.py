@@ -8,8 +8,8 @@ import pytest
 
 from tdoa import DistanceDependentNoise, simulate_tdoa, tdoa_mean, uaa
 from tdoa.estimators.closed_form import localize_closed_form
-from tdoa.estimators.ml import polish
 from tdoa.estimators.result import Status
+from tdoa.estimators.rounding import polish
 from tdoa.estimators.sdp import localize_sdp, sdp_model
 from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
 

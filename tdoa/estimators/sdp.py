@@ -25,7 +25,7 @@ normalised to mean 1. ``Sigma`` is evaluated at the closed-form fix (else equal 
 * The relaxation is not tight for M <= 4 (M = 3 does not even identify ``x``; at M = 4 the raw
   ``x`` had up to ~5x the CRLB's RMSE), and an interior point stops at its tolerance. So
   ``polish_steps=True`` (default) rounds the relaxation's ``x`` to rank one by Gauss-Newton on
-  the same weighted cost (:func:`tdoa.estimators.ml.polish`), kept only if it converges within
+  the same weighted cost (:func:`tdoa.estimators.rounding.polish`), kept only if it converges within
   half the range of its start; otherwise (the far field, where the TDOA-only cost is flat in
   range) the relaxation's ``x`` is returned, and where J1 is singular ILL_CONDITIONED. For M = 3
   the exact roots come from the closed form, and two of them make the result AMBIGUOUS.
@@ -73,7 +73,6 @@ import numpy as np
 
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution, line_solution
-from .ml import polish
 from .result import (
     COINCIDENT,
     EstimateResult,
@@ -86,6 +85,7 @@ from .result import (
     validate_inputs,
     weights_at,
 )
+from .rounding import polish
 from .sdp_model import SOLVER_DEFAULTS, SdpModel, sdp_model  # noqa: F401 (re-exported: the relaxation's model)
 
 __all__ = ["localize_sdp"]

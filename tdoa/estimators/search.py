@@ -1,0 +1,76 @@
+r"""Global search of the full likelihood: starting points for the ML refinement (issue 13).
+
+In the far field the TDOA mean carries almost no range information (J1's range eigenvalue falls
+as ``aperture^2 / r^4``); the range is carried by the noise level, ``sigma(r) = sqrt(beta) r``
+(J2). The likelihood ``l(x)`` of :mod:`tdoa.estimators.likelihood` is then a long valley along
+the bearing, whose minimum in range a local method started at a collapsed fix (the closed form
+or the SDP, which use the mean alone and sit near the sensors) does not reach. So the ML starts
+from a search: ``l`` on a polar grid around the sensors' centroid, :data:`N_ANGLES` bearings over
+the full circle times :data:`N_RANGES` ranges log-spaced from a quarter of the aperture to
+``max_range`` (default R_h = 30 km, the largest range of the paper's scenarios), and the grid's
+local minima (8-neighbourhood, periodic in bearing), at most :data:`N_GRID_STARTS`, lowest first.
+
+The ML adds the closed-form fix (which covers an emitter inside the swarm, where the grid does
+not reach) and a caller's ``x0``, refines the starts in order of ``l``, and skips a start whose
+``l`` exceeds the best refined value by more than :data:`SKIP_MARGIN` nats.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..noise import NoiseModel
+from .likelihood import neg_log_likelihood_grid
+
+__all__ = ["N_ANGLES", "N_GRID_STARTS", "N_RANGES", "SKIP_MARGIN", "grid_starts"]
+
+#: Bearings of the polar grid (spacing 5.6 degrees).
+N_ANGLES = 64
+#: Ranges of the polar grid, log-spaced.
+N_RANGES = 24
+#: Grid local minima refined at most.
+N_GRID_STARTS = 3
+#: A start whose ``l`` is more than this above the best refined ``l`` is not refined [nats].
+SKIP_MARGIN = 20.0
+
+_THETA = np.linspace(0.0, 2.0 * math.pi, N_ANGLES, endpoint=False)
+_COS, _SIN = np.cos(_THETA), np.sin(_THETA)
+
+
+def grid_starts(
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, max_range: float
+) -> list[tuple[float, float, float]]:
+    """Local minima of ``l`` on the polar grid: list of ``(l, x [m], y [m])``, lowest ``l`` first.
+
+    Parameters
+    ----------
+    z : ndarray (M-1,)
+        Range differences [m].
+    sensors : ndarray (M, 2)
+        Sensor positions [m].
+    noise : NoiseModel
+    ref : int
+        Reference sensor of ``z``.
+    max_range : float
+        Outer range of the grid from the sensors' centroid [m].
+    """
+    cx, cy = sensors.mean(axis=0).tolist()
+    aperture = float(np.ptp(sensors, axis=0).max())
+    rad = np.geomspace(min(0.25 * aperture, 0.1 * max_range), max_range, N_RANGES)[:, None]
+    x, y = cx + rad * _COS, cy + rad * _SIN  # (N_RANGES, N_ANGLES)
+    f = neg_log_likelihood_grid(z, sensors, noise, ref, x, y)
+    pad = np.full((N_RANGES + 2, N_ANGLES + 2), math.inf)
+    pad[1:-1, 1:-1] = f
+    pad[1:-1, 0], pad[1:-1, -1] = f[:, -1], f[:, 0]  # periodic in bearing
+    is_min = np.isfinite(f)
+    for di in (0, 1, 2):
+        for dj in (0, 1, 2):
+            if di != 1 or dj != 1:
+                is_min &= f <= pad[di : di + N_RANGES, dj : dj + N_ANGLES]
+    idx = np.flatnonzero(is_min)
+    fl = f.ravel()
+    idx = idx[np.argsort(fl[idx], kind="stable")][:N_GRID_STARTS]
+    xl, yl = x.ravel(), y.ravel()
+    return [(float(fl[i]), float(xl[i]), float(yl[i])) for i in idx.tolist()]
