@@ -38,7 +38,7 @@ import pandas as pd
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
 from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.result import Status, screen_geometry
+from .estimators.result import Status
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
@@ -92,14 +92,15 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarra
 
     ``z`` and ``sensors`` come from the loop itself (finite float arrays of the right shapes), so
     the estimators' validated-input entry points are called; their public wrappers check the same
-    arrays again and would compute the same result.
+    arrays again and would compute the same result. The estimators' residual and threshold checks
+    are off (``checks=False``): the loop gates fixes itself (innovation gate, ``max_fix_range``).
     """
-    kind = screen_geometry(sensors, 1.0)
+    noise, ref = scenario.noise, scenario.ref
     if scenario.estimator == "closed_form":
-        return closed_form.closed_form_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0)
-    res = sdp.sdp_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0, reweight=scenario.sdp_reweight)
+        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, t0=t0, checks=False)
+    res = sdp.sdp_fix(z, sensors, noise, ref, hint, reweight=scenario.sdp_reweight, t0=t0, checks=False)
     if scenario.estimator == "sdp+ml" and res.ok:
-        res = ml.ml_fix(z, sensors, scenario.noise, scenario.ref, res.position, start="local")
+        res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local", checks=False)
     return res
 
 

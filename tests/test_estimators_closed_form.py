@@ -96,14 +96,13 @@ def test_cost_is_the_weighted_residual_at_the_estimate():
 def test_validated_entry_point_equals_the_public_function():
     """closed_form_fix (validated inputs, for the SDP and the closed loop) gives exactly localize_closed_form's fix."""
     from tdoa.estimators.closed_form import closed_form_fix
-    from tdoa.estimators.result import screen_geometry
 
     rng = np.random.default_rng(17)
     line = np.stack([np.linspace(-2e3, 2e3, 4), np.zeros(4)], 1)
     for s in (uaa(4, 3000.0), TRI, line, rng.uniform(-3e3, 3e3, (5, 2))):
         for z in simulate_tdoa(s, np.array([700.0, 2500.0]), NOISE, rng=rng, size=4):
             a = localize_closed_form(z, s, NOISE, hint=np.array([0.0, 1000.0]))
-            b = closed_form_fix(z, s, NOISE, 0, np.array([0.0, 1000.0]), screen_geometry(s, 1.0), 0.0)
+            b = closed_form_fix(z, s, NOISE, 0, np.array([0.0, 1000.0]))
             assert a.status is b.status and a.detail == b.detail and a.iterations == b.iterations
             for f in ("position", "covariance", "candidates"):
                 np.testing.assert_array_equal(getattr(a, f), getattr(b, f))

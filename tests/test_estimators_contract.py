@@ -179,9 +179,10 @@ def test_closed_form_and_sdp_are_exact_on_noiseless_data(M, seed):
     s, e = random_geometry(rng, M)
     ref = int(rng.integers(M))
     z = tdoa_mean(s, e, ref=ref)
+    # M = 3 has no residual degree of freedom: the threshold checks may say the range is weakly determined
     for fn, tol in ((localize_closed_form, 1e-6), (localize_sdp, 1e-3)):
         res = fn(z, s, NOISE, ref=ref, hint=e)
-        assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS}), res.detail
+        assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}), res.detail
         assert np.linalg.norm(res.position - e) <= tol
         assert np.linalg.norm(res.candidates - e, axis=1).min() <= tol
 
@@ -200,5 +201,5 @@ def test_ml_is_exact_on_noiseless_data_where_the_variance_is_flat(M, seed, regim
         noise, (s, e) = NOISE, random_geometry(rng, M, near=990.0)
     ref = int(rng.integers(M))
     res = localize_ml(tdoa_mean(s, e, ref=ref), s, noise, ref=ref)
-    assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS}), res.detail
+    assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}), res.detail
     assert np.linalg.norm(res.candidates - e, axis=1).min() <= 1e-6

@@ -121,7 +121,8 @@ def test_newton_switch_converges_where_pure_scoring_crawls():
     for z in Zs:
         x0 = localize_sdp(z, TABLE1_UAV_START, noise).position
         for method in ok:
-            ok[method] += localize_ml(z, TABLE1_UAV_START, noise, x0=x0, method=method, start="local").ok
+            res = localize_ml(z, TABLE1_UAV_START, noise, x0=x0, method=method, start="local")
+            ok[method] += res.status is not Status.NOT_CONVERGED  # far field: converged fixes are THRESHOLD
     assert ok["scoring"] >= 18 and ok["fisher"] <= 10, ok
 
 

@@ -16,6 +16,7 @@ import scipy.optimize
 from tdoa import crlb_trace, paper_noise, simulate_tdoa, uaa
 from tdoa.estimators.likelihood import neg_log_likelihood, neg_log_likelihood_grid
 from tdoa.estimators.ml import localize_ml, ml_fix
+from tdoa.estimators.result import Status
 from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
 
 NOISE = paper_noise()
@@ -97,7 +98,7 @@ def test_global_ml_is_never_worse_than_the_oracle_at_the_table1_start(seed):
     worse = []
     for z in Z:
         res = localize_ml(z, S1, NOISE)
-        assert res.ok, res.detail
+        assert res.status not in (Status.NOT_CONVERGED, Status.SOLVER_FAILED), res.detail
         _, f_or = oracle(z, S1, NOISE)
         if res.cost > f_or + TIE:
             worse.append((res.cost, f_or))
@@ -126,7 +127,7 @@ def test_near_field_global_equals_local_refinement(radius):
     s = uaa(4, radius)
     for z in simulate_tdoa(s, np.zeros(2), NOISE, rng=np.random.default_rng(int(radius)), size=100):
         g, loc = localize_ml(z, s, NOISE), localize_ml(z, s, NOISE, start="local")
-        assert g.ok and loc.ok
+        assert g.ok and loc.ok, (g.detail, loc.detail)
         assert np.linalg.norm(g.position - loc.position) <= 1e-6
 
 

@@ -7,9 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tdoa import crlb, paper_noise, tdoa_mean
+from tdoa import crlb, paper_noise, tdoa_covariance, tdoa_mean
 from tdoa.estimators.closed_form import localize_closed_form
-from tdoa.estimators.result import EstimateResult, EstimationError, Status, finish, screen_geometry
+from tdoa.estimators.problem import screen_geometry, trusted_problem
+from tdoa.estimators.result import EstimateResult, EstimationError, Solution, Status, build_result
 
 SENSORS = np.array([[1800.0, 300.0], [-400.0, 2200.0], [-2600.0, -700.0], [600.0, -1500.0]])
 EMITTER = np.array([150.0, -80.0])
@@ -35,28 +36,46 @@ def test_result_is_frozen_with_read_only_arrays():
             a[0] = 1.0
 
 
-def test_covariance_is_the_exact_crlb_at_the_estimate():
-    """covariance equals tdoa.crlb (J1 + J2) evaluated at the returned position."""
+def test_covariance_is_the_targeted_bound_at_the_estimate_and_both_bounds_are_attached():
+    """closed form / SDP: covariance = J1^-1 at the position (bound "J1"); ML: (J1 + J2)^-1 ("J1+J2"); both attached."""
+    from tdoa.estimators.ml import localize_ml
+
     noise = paper_noise()
-    res = localize_closed_form(tdoa_mean(SENSORS, EMITTER) + [3.0, -2.0, 1.0], SENSORS, noise)
-    np.testing.assert_allclose(res.covariance, crlb(SENSORS, res.position, noise), rtol=1e-12)
-    assert res.ok and res.solve_time_s > 0.0 and res.estimator == "closed_form"
+    z = tdoa_mean(SENSORS, EMITTER) + [3.0, -2.0, 1.0]
+    for fn, bound in ((localize_closed_form, "J1"), (localize_ml, "J1+J2")):
+        res = fn(z, SENSORS, noise)
+        j1 = crlb(SENSORS, res.position, noise, variance_term=False)
+        full = crlb(SENSORS, res.position, noise)
+        np.testing.assert_allclose(res.crlb_j1, j1, rtol=1e-12)
+        np.testing.assert_allclose(res.crlb_full, full, rtol=1e-12)
+        np.testing.assert_allclose(res.covariance, j1 if bound == "J1" else full, rtol=1e-12)
+        assert res.bound == bound and res.ok and res.solve_time_s > 0.0
 
 
-def test_finish_never_lets_a_nan_position_be_ok():
+def test_build_result_never_lets_a_nan_position_be_ok():
     """A NaN position reported as OK is turned into SOLVER_FAILED with an inf covariance."""
-    res = finish("x", np.array([np.nan, 0.0]), Status.OK, 0.0, SENSORS, paper_noise(), throw=False)
+    p = trusted_problem(tdoa_mean(SENSORS, EMITTER), SENSORS, paper_noise(), 0)
+    res = build_result("x", p, Solution(np.array([np.nan, 0.0]), Status.OK), 0.0)
     assert res.status is Status.SOLVER_FAILED
     assert np.isinf(np.diag(res.covariance)).all()
     assert res.candidates.shape == (0, 2)
 
 
-def test_finish_flags_a_singular_information_and_a_position_on_a_sensor():
-    """OK with J1 singular at the estimate becomes ILL_CONDITIONED; an estimate on a sensor gets inf covariance."""
-    res = finish("x", EMITTER, Status.OK, 0.0, SENSORS, paper_noise(), throw=False, info_singular=True)
-    assert res.status is Status.ILL_CONDITIONED and "J1" in res.detail
-    on = finish("x", SENSORS[1], Status.OK, 0.0, SENSORS, paper_noise(), throw=False)
+def test_build_result_flags_a_position_on_a_sensor():
+    """An OK estimate on a sensor gets an inf covariance and ILL_CONDITIONED."""
+    p = trusted_problem(tdoa_mean(SENSORS, EMITTER), SENSORS, paper_noise(), 0)
+    on = build_result("x", p, Solution(SENSORS[1], Status.OK), 0.0)
     assert on.status is Status.ILL_CONDITIONED and np.isinf(np.diag(on.covariance)).all()
+
+
+def test_residual_is_the_dense_weighted_residual():
+    """residual equals e^T Sigma(x)^-1 e by dense algebra at the returned position (rel 1e-10)."""
+    noise = paper_noise()
+    z = tdoa_mean(SENSORS, EMITTER) + [3.0, -2.0, 1.0]
+    res = localize_closed_form(z, SENSORS, noise)
+    e = z - tdoa_mean(SENSORS, res.position)
+    dense = float(e @ np.linalg.solve(tdoa_covariance(SENSORS, res.position, noise), e))
+    assert res.residual == pytest.approx(dense, rel=1e-10) and res.cost == res.residual
 
 
 def test_estimation_error_message_and_result():

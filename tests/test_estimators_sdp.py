@@ -79,12 +79,16 @@ def test_solver_failure_is_a_status_with_the_closed_form_fallback():
 
 @pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
 def test_inaccurate_solves_are_reported(backend):
-    """A solve that meets only the reduced tolerances is INACCURATE, never OK (tolerances set unreachably tight)."""
+    """A solve that meets only the reduced tolerances (set unreachably tight) is INACCURATE without the rounding;
+    with it, the converged rounding verifies the fix, which is OK and equals the normal solve's (1e-6 m)."""
     z = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(3))
     opts = {"tol_gap_abs": 1e-16, "tol_gap_rel": 1e-16, "tol_feas": 1e-16, "max_iter": 200}
+    raw = localize_sdp(z, S4, NOISE, solver_options=opts, backend=backend, polish_steps=False)
+    assert raw.status is Status.INACCURATE, raw.detail  # Clarabel AlmostSolved / cvxpy optimal_inaccurate
+    assert np.isfinite(raw.position).all() and not raw.ok
     res = localize_sdp(z, S4, NOISE, solver_options=opts, backend=backend)
-    assert res.status is Status.INACCURATE, res.detail  # Clarabel AlmostSolved / cvxpy optimal_inaccurate
-    assert np.isfinite(res.position).all() and not res.ok
+    assert res.ok and "verified" in res.detail, res.detail
+    assert np.linalg.norm(res.position - localize_sdp(z, S4, NOISE, backend=backend).position) <= 1e-6
 
 
 @pytest.mark.parametrize("reweight", [0, 1, 3])
@@ -147,13 +151,12 @@ def test_m3_ambiguous_roots_follow_the_hint():
 
 def test_validated_entry_point_equals_the_public_function():
     """sdp_fix (validated inputs, for the closed loop) returns exactly localize_sdp's fix."""
-    from tdoa.estimators.result import screen_geometry
     from tdoa.estimators.sdp import sdp_fix
 
     for s, e in ((S4, E_OFF), (TABLE1_UAV_START, TABLE1_EMITTER)):
         for z in simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(21), size=4):
             a = localize_sdp(z, s, NOISE, hint=e)
-            b = sdp_fix(z, s, NOISE, 0, e, screen_geometry(s, 1.0), 0.0)
+            b = sdp_fix(z, s, NOISE, 0, e)
             assert a.status is b.status and a.detail == b.detail and a.iterations == b.iterations
             np.testing.assert_array_equal(a.position, b.position)
             np.testing.assert_array_equal(a.covariance, b.covariance)

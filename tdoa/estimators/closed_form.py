@@ -43,22 +43,12 @@ import time
 
 import numpy as np
 
+from ..fim import fim_terms
 from ..noise import NoiseModel
-from .result import (
-    COINCIDENT,
-    EstimateResult,
-    Status,
-    as_hint,
-    finish,
-    fit_and_crlb,
-    line_frame,
-    pick,
-    screen_geometry,
-    validate_inputs,
-    weights_at,
-)
+from .problem import COINCIDENT, Problem, as_hint, line_frame, make_problem, pick, trusted_problem
+from .result import CHI2_2_999, EstimateResult, Solution, Status, build_result
 
-__all__ = ["localize_closed_form"]
+__all__ = ["closed_form_fix", "closed_form_solution", "line_solution", "localize_closed_form", "solve_closed_form"]
 
 _SINGULAR = 1e-12  # a pivot below this fraction of its diagonal entries: singular
 
@@ -99,49 +89,77 @@ def localize_closed_form(
         ``estimator="closed_form"``, ``iterations`` = Gauss-Newton steps of step 2.
     """
     t0 = time.perf_counter()
-    zz, s, ref = validate_inputs(z, sensors, noise, ref)
-    h = as_hint(hint)
-    return closed_form_fix(zz, s, noise, ref, h, screen_geometry(s, min_aperture), t0, throw=throw)
+    p = make_problem(z, sensors, noise, ref, min_aperture)
+    return build_result("closed_form", p, solve_closed_form(p, as_hint(hint)), t0, throw=throw)
 
 
-def closed_form_fix(zz, s, noise, ref, h, kind, t0, *, throw=False, pts=None, zl=None) -> EstimateResult:
-    """:func:`localize_closed_form` on validated inputs (``kind`` from :func:`screen_geometry`).
+def closed_form_fix(
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, hint: np.ndarray | None = None, *,
+    throw: bool = False, t0: float | None = None, checks: bool = True,
+) -> EstimateResult:  # fmt: skip
+    """:func:`localize_closed_form` on inputs known to be valid (the closed loop's; ``min_aperture`` 1 m).
 
-    For the SDP and the closed loop, which have validated and screened already; ``pts`` and
-    ``zl`` are ``s.tolist()`` and ``zz.tolist()`` if the caller has them.
+    ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry);
+    ``checks=False`` skips the residual and threshold checks of :func:`~tdoa.estimators.result.build_result`.
     """
-    if kind == "coincident":
-        return finish("closed_form", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
-    if kind == "collinear":
-        pos, status, cands, detail = line_solution(zz, s, noise, ref, h)
-        return finish("closed_form", pos, status, t0, s, noise, throw=throw, candidates=cands, detail=detail)
-    pts = s.tolist() if pts is None else pts
-    zl = zz.tolist() if zl is None else zl
-    pos, status, it, cands, detail, w = closed_form_solution(zl, pts, noise, ref, h)
-    if pos is None:
-        cost, j1_singular, crlb = math.nan, False, None
-    else:
-        cost, j1_singular, crlb = fit_and_crlb(zl, pts, ref, pos, w or weights_at(pts, noise, *pos.tolist()), noise)
-    return finish(
-        "closed_form",
-        pos,
-        status,
-        t0,
-        s,
-        noise,
-        throw=throw,
-        iterations=it,
-        candidates=cands,
-        cost=cost,
-        detail=detail,
-        info_singular=j1_singular,
-        pts=pts,
-        crlb=crlb,
-    )
+    t0 = time.perf_counter() if t0 is None else t0
+    p = trusted_problem(z, sensors, noise, ref)
+    return build_result("closed_form", p, solve_closed_form(p, hint, checks), t0, throw=throw, checks=checks)
+
+
+def solve_closed_form(p: Problem, hint: np.ndarray | None, check_reference: bool = True) -> Solution:
+    """The closed-form fix of ``p`` (module docstring), before scoring; for M >= 4 with the reference check.
+
+    Chan-Ho's first stage is exactly determined for M = 4 in 2-D, so its fix depends on the
+    reference sensor. The fix is recomputed with every other sensor as reference (``z``
+    re-referenced, no new data); if one of them lies outside the chi-square 2 dof 99.9% ellipse of
+    the fix's own J1, the status is REFERENCE_DEPENDENT.
+    """
+    if p.kind == "coincident":
+        return Solution(None, Status.ILL_CONDITIONED, detail=COINCIDENT)
+    if p.kind == "collinear":
+        pos, status, cands, detail = line_solution(p.z, p.sensors, p.noise, p.ref, hint)
+        return Solution(pos, status, candidates=cands, detail=detail)
+    pos, status, it, cands, detail, _ = closed_form_solution(p.zl, p.pts, p.noise, p.ref, hint)
+    if check_reference and status is Status.OK and pos is not None and p.M >= 4:
+        worst = reference_spread(p, pos, hint)
+        if worst is not None and worst[1] > CHI2_2_999:
+            status = Status.REFERENCE_DEPENDENT
+            k, d2, dist = worst
+            detail = (
+                f"with reference {k} the fix moves {dist:.4g} m (Mahalanobis^2 {d2:.4g} under J1 > {CHI2_2_999:.4g})"
+            )
+    return Solution(pos, status, it, cands, detail=detail)
+
+
+def reference_spread(p: Problem, pos: np.ndarray, hint: np.ndarray | None) -> tuple[int, float, float] | None:
+    """``(reference, d^2, distance [m])`` of the other-reference fix farthest from ``pos`` in ``d^2 = D^T J1 D``.
+
+    None when J1 at ``pos`` cannot be evaluated (``pos`` on a sensor).
+    """
+    x, y = pos.tolist()
+    try:
+        j11, j12, j22, _ = fim_terms(p.pts, x, y, p.noise, False)
+    except ValueError:
+        return None
+    zf = p.zl[: p.ref] + [0.0] + p.zl[p.ref :]
+    worst = None
+    for k in range(p.M):
+        if k == p.ref:
+            continue
+        zk = [zi - zf[k] for i, zi in enumerate(zf) if i != k]
+        other = _chan_ho(zk, p.pts, p.noise, k, hint)[0]
+        if other is None:
+            continue
+        dx, dy = float(other[0]) - x, float(other[1]) - y
+        d2 = j11 * dx * dx + 2.0 * j12 * dx * dy + j22 * dy * dy
+        if worst is None or d2 > worst[1]:
+            worst = (k, d2, math.hypot(dx, dy))
+    return worst
 
 
 def closed_form_solution(zl, pts, noise, ref, h):
-    """The fix alone (no CRLB) for sensors neither coincident nor collinear: the SDP's starting guess.
+    """The fix alone (no scoring) for sensors neither coincident nor collinear: the SDP's starting guess.
 
     ``zl``, ``pts`` plain lists. Returns ``(position or None, status, steps, candidates, detail, w)``;
     ``candidates`` None means the position alone, ``w`` the weights Chan-Ho used (None for M = 3).

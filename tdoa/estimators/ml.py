@@ -44,11 +44,12 @@ from ..fim import fim_one
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution, line_solution
 from .likelihood import neg_log_likelihood, observed_information
-from .result import COINCIDENT, EstimateResult, Status, as_hint, finish, mirror, screen_geometry, validate_inputs
-from .sdp import localize_sdp
-from .search import SKIP_MARGIN, grid_starts
+from .problem import COINCIDENT, Problem, as_hint, make_problem, mirror, trusted_problem
+from .result import EstimateResult, Solution, Status, build_result
+from .sdp import solve_sdp
+from .search import SKIP_MARGIN, likelihood_grid
 
-__all__ = ["localize_ml", "ml_fix"]
+__all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
 
 #: Default outer range of the global search [m]: R_h, the largest range of the paper's scenarios.
 MAX_RANGE = 30000.0
@@ -176,7 +177,7 @@ def localize_ml(
         AMBIGUOUS (with both refined candidates) for M = 3 with two exact roots, or collinear sensors.
     """
     t0 = time.perf_counter()
-    zz, s, ref = validate_inputs(z, sensors, noise, ref)
+    p = make_problem(z, sensors, noise, ref, min_aperture)
     x0 = as_hint(x0, "x0")
     if start not in ("global", "local"):
         raise ValueError(f"start must be 'global' or 'local'; got {start!r}")
@@ -188,9 +189,9 @@ def localize_ml(
         raise ValueError(f"xtol must be a finite number > 0 (relative step size); got {xtol!r}")
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")
-    screen_geometry(s, min_aperture)  # validates min_aperture
-    return ml_fix(zz, s, noise, ref, x0, start=start, max_range=float(max_range), max_iter=int(max_iter),
-                  xtol=float(xtol), method=method, min_aperture=min_aperture, throw=throw, t0=t0)  # fmt: skip
+    sol = solve_ml(p, x0, start=start, max_range=float(max_range), max_iter=int(max_iter), xtol=float(xtol),
+                   method=method)  # fmt: skip
+    return build_result("ml", p, sol, t0, throw=throw)
 
 
 def ml_fix(
@@ -201,26 +202,36 @@ def ml_fix(
     x0: np.ndarray | None = None,
     *,
     start: str = "global",
+    throw: bool = False,
+    t0: float | None = None,
+    checks: bool = True,
+) -> EstimateResult:
+    """:func:`localize_ml` on inputs known to be valid (the closed loop's), other knobs at their defaults.
+
+    ``z (M-1,)``, ``sensors (M, 2)`` finite float64 arrays, ``ref`` a valid index, ``x0`` None or a
+    finite ``(2,)`` array. ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts
+    from (default: entry); ``checks=False`` skips the residual and threshold checks of
+    :func:`~tdoa.estimators.result.build_result`.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
+    p = trusted_problem(z, sensors, noise, ref)
+    return build_result("ml", p, solve_ml(p, x0, start=start), t0, throw=throw, checks=checks)
+
+
+def solve_ml(
+    p: Problem,
+    x0: np.ndarray | None,
+    *,
+    start: str = "global",
     max_range: float = MAX_RANGE,
     max_iter: int = 50,
     xtol: float = 1e-10,
     method: str = "scoring",
-    min_aperture: float = 1.0,
-    throw: bool = False,
-    t0: float | None = None,
-) -> EstimateResult:
-    """:func:`localize_ml` on validated inputs, for the closed loop (its arrays are checked once per episode).
-
-    ``z (M-1,)``, ``sensors (M, 2)`` finite float64 arrays, ``ref`` a valid index, ``x0`` None or a
-    finite ``(2,)`` array; the keywords as in :func:`localize_ml`. ``t0`` is the
-    ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry).
-    """
-    t0 = time.perf_counter() if t0 is None else t0
-    s = sensors
-    kind = screen_geometry(s, min_aperture)
-    if kind == "coincident":
-        return finish("ml", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
-    pts, zl = s.tolist(), z.tolist()
+) -> Solution:
+    """The ML fix of ``p`` (module docstring), before scoring; the knobs as in :func:`localize_ml`."""
+    if p.kind == "coincident":
+        return Solution(None, Status.ILL_CONDITIONED, detail=COINCIDENT)
+    s, noise, ref, z, zl, pts = p.sensors, p.noise, p.ref, p.z, p.zl, p.pts
     centroid = s.mean(axis=0)
     aperture = float(np.ptp(s, axis=0).max())
 
@@ -231,38 +242,37 @@ def ml_fix(
         return _scoring(zl, s, pts, noise, ref, x, y, max_iter, tol, newton=method == "scoring",
                         newton_first=newton_first)  # fmt: skip
 
-    detail = ""
-    if kind == "collinear":  # the mirror image fits equally: refine one side, report both
+    if p.kind == "collinear":  # the mirror image fits equally: refine one side, report both
         pos, status, cands, detail = line_solution(z, s, noise, ref, x0)
         if status is not Status.AMBIGUOUS:  # on the line: J is singular there, nothing to refine
-            return finish("ml", pos, status, t0, s, noise, throw=throw, candidates=cands, detail=detail)
+            return Solution(pos, status, candidates=cands, detail=detail)
         x, y, f, iters, converged = refine(*(pos if x0 is None else x0).tolist())
         pos = np.array([x, y])
         status = Status.AMBIGUOUS if converged else Status.NOT_CONVERGED
         cands = np.stack([pos, mirror(pos, s)]) if converged else None
-        return finish("ml", pos, status, t0, s, noise, throw=throw, iterations=iters, candidates=cands, cost=f)
+        return Solution(pos, status, iters, cands, cost=f)
     cf, cf_status, _, cf_cands, _, _ = closed_form_solution(zl, pts, noise, ref, x0)
     roots = [] if cf is None or not np.isfinite(cf).all() else [cf]
     if cf_status is Status.AMBIGUOUS and cf_cands is not None and len(cf_cands) == 2:
         roots = [np.array(c) for c in cf_cands]  # M = 3, two exact roots: refine both
     if start == "local":
         if x0 is None:
-            guess = localize_sdp(z, s, noise, ref=ref, min_aperture=min_aperture)
-            x0 = guess.position if np.isfinite(guess.position).all() else (roots[0] if roots else None)
+            guess = solve_sdp(p, None).position
+            x0 = guess if guess is not None and np.isfinite(guess).all() else (roots[0] if roots else None)
         if x0 is None:
-            detail = "no start: sdp and closed form failed"
-            return finish("ml", None, Status.SOLVER_FAILED, t0, s, noise, throw=throw, detail=detail)
+            return Solution(None, Status.SOLVER_FAILED, detail="no start: sdp and closed form failed")
         starts = [(0.0, *x0.tolist())]
         if len(roots) == 2:
             far = max(roots, key=lambda c: float(np.hypot(*(c - x0))))
             starts.append((1.0, *far.tolist()))
-        margin = math.inf
+        margin, modes = math.inf, None
     else:
-        starts = grid_starts(z, s, noise, ref, max_range)
-        for p in roots + ([] if x0 is None else [x0]):
-            out = neg_log_likelihood(zl, pts, noise, ref, *p.tolist(), grad=False)
+        modes = likelihood_grid(z, s, noise, ref, max_range)
+        starts = list(modes.minima)
+        for q in roots + ([] if x0 is None else [x0]):
+            out = neg_log_likelihood(zl, pts, noise, ref, *q.tolist(), grad=False)
             if out is not None:
-                starts.append((out[0], *p.tolist()))
+                starts.append((out[0], *q.tolist()))
         starts.sort()
         margin = SKIP_MARGIN
     found, iters = [], 0
@@ -273,13 +283,10 @@ def ml_fix(
         iters += res[3]
         found.append(res)
     if not found:
-        detail = "likelihood not finite at any start"
-        return finish("ml", None, Status.SOLVER_FAILED, t0, s, noise, throw=throw, detail=detail)
-    best = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
-    x, y, f, _, converged = best
-    pos = np.array([x, y])
+        return Solution(None, Status.SOLVER_FAILED, detail="likelihood not finite at any start")
+    x, y, f, _, converged = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
     status = Status.OK if converged else Status.NOT_CONVERGED
-    cands = None
+    cands, detail = None, ""
     if len(roots) == 2 and converged:  # M = 3: the best fit and the best other minimum
         scale = aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1]))
         other = [r for r in found if r[4] and math.hypot(r[0] - x, r[1] - y) > 1e-6 * scale]
@@ -288,5 +295,4 @@ def ml_fix(
             cands, status = np.array([[x, y], [o[0], o[1]]]), Status.AMBIGUOUS
     if not math.isfinite(f):
         status, detail = Status.SOLVER_FAILED, "likelihood not finite at the start (start on a sensor?)"
-    return finish("ml", pos, status, t0, s, noise, throw=throw, iterations=iters, candidates=cands, cost=f,
-                  detail=detail)  # fmt: skip
+    return Solution(np.array([x, y]), status, iters, cands, cost=f, detail=detail, grid=modes)

@@ -1,37 +1,68 @@
-"""What every single-snapshot estimator returns, and the checks they share.
+"""What every single-snapshot estimator returns, and the one place where a fix is scored.
 
-An estimator never raises on a numerical failure: it returns an
-:class:`EstimateResult` whose :class:`Status` says what went wrong and what to
-do about it (``throw=True`` turns a non-OK status into :class:`EstimationError`).
-Bad *input* (shapes, non-finite values, M < 3, a bad ``ref``, ``z`` of the wrong
-length) is a ``ValueError`` at entry, naming the parameter.
+An estimator validates its inputs once (:mod:`tdoa.estimators.problem`), solves, and hands its
+:class:`Solution` to :func:`build_result`, which scores it the same way for every estimator:
 
-The private helpers at the bottom (entry validation, the geometry screen and
-:func:`finish`, which attaches the CRLB) are shared by ``closed_form``, ``sdp``
-and ``ml`` so that the three estimators report failures identically.
+* the two Cramér-Rao bounds at the estimate, ``J1^-1`` (the mean-only bound: the information in
+  the TDOA values alone, all that the closed form and the SDP use) and ``(J1 + J2)^-1`` (the full
+  bound, which the full-likelihood ML targets; eq 7-14), from one pass of the FIM kernel;
+* the estimate's residual ``e^T Sigma(x)^-1 e``, ``e = z - T r(x)``: chi-square with ``M - 3``
+  degrees of freedom at a correct fix (M - 1 TDOAs, 2 unknowns), so above its 99.9% point
+  (M >= 4) the fix does not explain the data: POOR_FIT;
+* the likelihood-ratio test, on the full negative log-likelihood ``l`` and its minima on the
+  global search's grid (:mod:`tdoa.estimators.search`; the ML passes the grid it searched):
+  ``2 (l(x) - l_min)``, ``l_min`` the lowest grid minimum (an upper bound of the true minimum, so
+  the test errs towards OK), is the likelihood-ratio statistic of "the emitter is at x",
+  chi-square with 2 dof; above its 99.9% point (13.82) the full model puts the emitter elsewhere.
+  And the likelihood's 99.9% confidence region ``{x: 2 (l(x) - l_min) <= 13.82}``, read off the
+  grid, must stay within 10 sigma (:data:`FAR_D2`) of the reported covariance: when it reaches
+  farther, the data do not fix the position as tightly as the covariance says. Both are the far
+  field's threshold region, where a mean-only fix collapses onto the sensors (small ``J1^-1``
+  there, an error a thousand times the reported sigma). THRESHOLD;
+* the range test: the reported sigma along the range direction (from the sensors' centroid) must
+  be below :data:`RANGE_RTOL` of the distance plus the aperture, else the range is nearly
+  unobservable and its error skewed. THRESHOLD;
+* for the ML, the share of the information along J's weakest direction that J1 holds: below
+  :data:`J1_SHARE` the range is carried by the noise level (J2) alone, where the single-snapshot
+  error is skewed (the range scales with the residual's size) and the Gaussian bound at the
+  estimate understates it. THRESHOLD (the fix is still the global ML: usable to acquire, with a
+  wider covariance).
+
+An estimator never raises on a numerical failure: the :class:`Status` says what went wrong and
+what to do (``throw=True`` turns a non-OK status into :class:`EstimationError`).
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.stats
 
-from .._validate import as_index, as_points, check_sensor_count
-from ..fim import SINGULAR_RTOL, fim_points, fim_sums, inverse_2x2, unit_terms, weighted_mean
-from ..measurement import check_noise
-from ..noise import NoiseModel
+from ..fim import fim_sums, inverse_2x2, unit_terms
+from .likelihood import neg_log_likelihood
+from .problem import Problem
+from .search import Grid, likelihood_grid
 
-__all__ = ["EstimateResult", "EstimationError", "Status"]
+__all__ = ["EstimateResult", "EstimationError", "Solution", "Status", "build_result"]
+
+#: chi-square 99.9% point with 2 degrees of freedom: the threshold test and the NEES calibration.
+CHI2_2_999 = float(scipy.stats.chi2.ppf(0.999, 2))
+#: Outer range [m] of the threshold test's grid (as the ML's default search).
+THRESHOLD_RANGE = 30000.0
 
 
 class Status(enum.Enum):
     """Outcome of an estimator; each value is a fix-it message (``code`` is the short name)."""
 
-    OK = "ok: the estimate is valid; covariance is the exact CRLB (J1 + J2) at it"
+    OK = (
+        "ok: the estimate passed every check (residual, threshold test, bound finite); covariance is the CRLB "
+        "the estimator targets at it (see bound: J1 for the mean-only closed form and SDP, J1 + J2 for the ML)"
+    )
     SOLVER_FAILED = (
         "the numerical solver returned no usable solution (see detail); position is the closed-form "
         "fallback if one exists, else NaN: check the inputs' scale, or use localize_closed_form / localize_ml"
@@ -59,10 +90,33 @@ class Status(enum.Enum):
         "feasible set); position is the closest fit: refine it with localize_ml"
     )
 
+    POOR_FIT = (
+        "the fix does not explain the data: its residual e^T Sigma^-1 e is above the chi-square (M - 3 dof) 99.9% "
+        "point (see detail); an outlier, a wrong noise model or a wrong local minimum: position is unverified, "
+        "use localize_ml (global search) or check the noise model"
+    )
+    THRESHOLD = (
+        "threshold region: the full likelihood puts the emitter elsewhere (likelihood-ratio statistic above the "
+        "chi-square 2 dof 99.9% point, see detail): this mean-only fix (typically collapsed onto the sensors in "
+        "the far field, where the TDOA mean carries no range) can be off by many times its sigma; use "
+        "localize_ml, whose global search uses the range information in the noise level (J1 + J2)"
+    )
+    REFERENCE_DEPENDENT = (
+        "the Chan-Ho fix changes with the reference sensor by more than its covariance allows (its first stage "
+        "is exactly determined for M = 4, see detail): position is unverified; use localize_sdp or localize_ml, "
+        "whose fixes do not depend on the reference"
+    )
+
     @property
     def code(self) -> str:
         """Short lower-case name, e.g. ``"solver_failed"`` (a DataFrame column value)."""
         return self.name.lower()
+
+
+#: Which bound an estimator's ``covariance`` is: J1^-1 for the mean-only estimators, (J1 + J2)^-1 for ML.
+BOUND = {"closed_form": "J1", "sdp": "J1", "ml": "J1+J2"}
+
+_INF2 = np.array([[math.inf, 0.0], [0.0, math.inf]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,23 +128,30 @@ class EstimateResult:
     position : ndarray (2,)
         Estimated emitter position [m]; on failure the best fallback guess, or NaN if none.
     covariance : ndarray (2, 2)
-        CRLB ``J^-1`` (exact J1 + J2, eq 7-14) evaluated at ``position`` [m^2]; ``inf`` on the
-        diagonal where J is singular or there is no position.
+        The bound the estimator targets, at ``position`` [m^2]: ``crlb_j1`` for the mean-only
+        estimators (closed form, SDP), ``crlb_full`` for ML (see ``bound``); ``inf`` on the
+        diagonal where that information is singular or there is no position.
     status : Status
     solve_time_s : float
         Wall time of the call [s], validation included.
     estimator : str
         ``"closed_form"``, ``"sdp"`` or ``"ml"``.
     iterations : int
-        Solver iterations (Clarabel interior-point steps summed over solves, or scoring steps).
+        Solver iterations (Clarabel interior-point steps summed over solves, or refinement steps).
     candidates : ndarray (K, 2)
         Every position found to fit the data; ``K = 2`` when AMBIGUOUS, ``K = 0`` without a position.
     cost : float
-        The estimator's objective at ``position``: the weighted squared residual ``e^T Sigma^-1 e``
-        with the ``Sigma`` it last used (closed form, sdp), or the negative log-likelihood without
-        its constant (ml); NaN without a position.
+        The estimator's objective at ``position``: the residual ``e^T Sigma(x)^-1 e`` (closed form,
+        sdp) or the negative log-likelihood without ``(M-1)/2 log 2 pi`` (ml); NaN without a position.
     detail : str
-        What exactly happened (solver status string, fallback taken), for logs.
+        What exactly happened (solver status string, fallback taken, the failed check), for logs.
+    bound : str
+        Which bound ``covariance`` is: ``"J1"`` (mean-only, ``J1^-1``) or ``"J1+J2"`` (full, ``(J1 + J2)^-1``),
+        both evaluated at ``position``.
+    crlb_j1, crlb_full : ndarray (2, 2)
+        ``J1^-1`` and ``(J1 + J2)^-1`` at ``position`` [m^2] (inf diagonal where singular).
+    residual : float
+        ``e^T Sigma(x)^-1 e`` at ``position``, chi-square with M - 3 dof at a correct fix; NaN without one.
     """
 
     position: np.ndarray
@@ -102,6 +163,10 @@ class EstimateResult:
     candidates: np.ndarray = field(default_factory=lambda: np.empty((0, 2)))
     cost: float = math.nan
     detail: str = ""
+    bound: str = "J1+J2"
+    crlb_j1: np.ndarray = field(default_factory=lambda: _INF2.copy())
+    crlb_full: np.ndarray = field(default_factory=lambda: _INF2.copy())
+    residual: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -118,238 +183,188 @@ class EstimationError(RuntimeError):
         super().__init__(f"{result.estimator}: {result.status.code}: {result.status.value}{extra}")
 
 
-# --------------------------------------------------------------------------- shared helpers
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """What a solver found, before scoring: position (None: none), status, and its own bookkeeping.
 
-#: Sensors whose centred coordinates have second singular value below this fraction of the
-#: first are treated as collinear (the emitter's mirror image fits the data equally well).
-COLLINEAR_RTOL = 1e-6
-
-
-def validate_inputs(z: object, sensors: object, noise: object, ref: object) -> tuple[np.ndarray, np.ndarray, int]:
-    """Check ``z (M-1,)``, ``sensors (M, 2)`` with M >= 3, ``noise`` and ``ref``; return float arrays and ref."""
-    s = as_points(sensors, "sensors")
-    check_sensor_count(s)
-    if s.ndim != 2:
-        raise ValueError(f"sensors must have shape (M, 2) (one snapshot); got shape {s.shape}")
-    M = s.shape[0]
-    ref = as_index(ref, "ref", M)
-    check_noise(noise)
-    try:
-        zz = np.asarray(z, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"z must be a real array of M-1 = {M - 1} range differences [m]; got {z!r}") from exc
-    if zz.shape != (M - 1,):
-        raise ValueError(f"z must have shape (M-1,) = ({M - 1},) for M = {M} sensors; got shape {zz.shape}")
-    if not math.isfinite(sum(zz.tolist())) and not np.isfinite(zz).all():
-        raise ValueError(f"z must be finite; got {zz!r}")
-    return zz, s, ref
-
-
-def as_hint(hint: object, name: str = "hint") -> np.ndarray | None:
-    """``None`` or one finite point ``(2,)``."""
-    if hint is None:
-        return None
-    h = as_points(hint, name)
-    if h.shape != (2,):
-        raise ValueError(f"{name} must be one point, shape (2,), or None; got shape {h.shape}")
-    return h
-
-
-COINCIDENT = "sensors coincident: aperture below min_aperture, TDOAs cannot exceed it"
-
-
-def screen_geometry(sensors: np.ndarray, min_aperture: object) -> str | None:
-    """``"coincident"``, ``"collinear"`` or ``None`` for a sensor layout ``(M, 2)``.
-
-    Coincident: the aperture (largest sensor-sensor distance) is below ``min_aperture`` [m]
-    (TDOAs are bounded by it) or below 1e-9 of the coordinates' magnitude. Collinear: the second
-    singular value of the centred layout is below :data:`COLLINEAR_RTOL` times the first.
-    Scalar code: it runs on every call of the fast closed form. Raises ``ValueError`` for a
-    ``min_aperture`` that is not a finite number >= 0.
+    ``cost`` is the ML's negative log-likelihood; the mean-only estimators leave it NaN and
+    :func:`build_result` fills in their residual. ``grid`` is the likelihood grid of
+    :func:`tdoa.estimators.search.likelihood_grid` if the solver computed it (else the scoring does).
     """
-    if not (isinstance(min_aperture, (int, float)) and 0.0 <= min_aperture < math.inf):
-        raise ValueError(f"min_aperture must be a finite number >= 0 [m]; got {min_aperture!r}")
-    pts = sensors.tolist()
-    M = len(pts)
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    mx, my = sum(xs) / M, sum(ys) / M
-    sxx = sxy = syy = far = 0.0
-    for x, y in pts:
-        dx, dy = x - mx, y - my
-        d2 = dx * dx + dy * dy
-        sxx += dx * dx
-        sxy += dx * dy
-        syy += dy * dy
-        if d2 > far:
-            far = d2
-    big = max(max(map(abs, xs)), max(map(abs, ys)))
-    floor2 = max(min_aperture * min_aperture, (1e-9 * big) ** 2)
-    if far < floor2:  # the aperture is at least the largest distance from the centroid
-        aperture2 = max((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 for i, p in enumerate(pts) for q in pts[i + 1 :])
-        if aperture2 < floor2:
-            return "coincident"
-    half = 0.5 * (sxx + syy)
-    rad = math.hypot(0.5 * (sxx - syy), sxy)
-    if half - rad <= COLLINEAR_RTOL**2 * (half + rad):  # eigenvalues of the scatter matrix
-        return "collinear"
-    return None
+
+    position: np.ndarray | None
+    status: Status
+    iterations: int = 0
+    candidates: np.ndarray | None = None
+    cost: float = math.nan
+    detail: str = ""
+    grid: Grid | None = None
 
 
-def line_frame(sensors: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(centroid, unit direction d, unit normal n) of the principal line through the sensors."""
-    mean = sensors.mean(axis=0)
-    c = sensors - mean
-    sxx, sxy, syy = float(c[:, 0] @ c[:, 0]), float(c[:, 0] @ c[:, 1]), float(c[:, 1] @ c[:, 1])
-    phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    d = np.array([math.cos(phi), math.sin(phi)])
-    return mean, d, np.array([-d[1], d[0]])
+@functools.cache
+def chi2_999(dof: int) -> float:
+    """99.9% point of the chi-square distribution with ``dof`` degrees of freedom."""
+    return float(scipy.stats.chi2.ppf(0.999, dof))
 
 
-def mirror(point: np.ndarray, sensors: np.ndarray) -> np.ndarray:
-    """Reflection of ``point`` across the sensors' line (same TDOAs when the sensors are collinear)."""
-    mean, _, n = line_frame(sensors)
-    return point - 2.0 * float((point - mean) @ n) * n
+def bounds_at(p: Problem, x: float, y: float):
+    """``(J1^-1, (J1 + J2)^-1, e^T Sigma(x)^-1 e, J1 share)`` at the emitter position ``(x, y)``, one kernel pass.
 
-
-def crlb_at(
-    sensors: np.ndarray, x: np.ndarray, noise: NoiseModel, pts: list[list[float]] | None = None
-) -> tuple[np.ndarray, bool]:
-    """(CRLB ``J^-1`` (2, 2) at ``x``, J singular?); inf diagonal where singular or undefined.
-
-    Uses the engine's validated-input kernel (inputs were validated at entry); ``pts`` is
-    ``sensors.tolist()`` when the caller already has it.
+    The bounds are (2, 2) arrays [m^2]; the share is :func:`j1_share`. Infinite bounds, a NaN
+    residual and share 0 at a position on a sensor or not finite.
     """
-    ex, ey = x.tolist()
-    if not (math.isfinite(ex) and math.isfinite(ey)):
-        return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
-    try:
-        J = fim_points(sensors.tolist() if pts is None else pts, ex, ey, noise, True)
-    except ValueError:  # estimate exactly on a sensor: the model is singular there
-        return np.array([[math.inf, 0.0], [0.0, math.inf]]), True
-    c11, c12, c22 = inverse_2x2(*J)
-    return np.array([[c11, c12], [c12, c22]]), c11 == math.inf
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return _INF2.copy(), _INF2.copy(), math.nan, 0.0
+    r, ux, uy, w, c, bad = unit_terms(p.pts, x, y, p.noise, True)
+    if bad is not None:
+        return _INF2.copy(), _INF2.copy(), math.nan, 0.0
+    j1 = fim_sums(ux, uy, w, c)
+    j2 = j1[3]
+    j = j1[:3] if j2 is None else (j1[0] + j2[0], j1[1] + j2[1], j1[2] + j2[2])
+    c1 = inverse_2x2(*j1[:3])
+    cf = c1 if j2 is None else inverse_2x2(*j)
+    return _sym(c1), _sym(cf), residual(p, r, w), j1_share(j1[:3], j)
 
 
-def weights_at(pts: list[list[float]], noise: NoiseModel, x: float, y: float) -> list[float]:
-    """``w_i = 1 / sigma^2(r_i)`` at the point ``(x, y)`` [1/m^2] (ranges floored at 1e-300 m)."""
-    return [1.0 / noise.variance(max(math.hypot(x - sx, y - sy), 1e-300)) for sx, sy in pts]
-
-
-def fit_stats(zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, w: list[float]) -> tuple[float, bool]:
-    """(``e^T Sigma^-1 e`` with ``e = z - T r(x)``, is J1(x) singular?) in one scalar pass.
-
-    ``Sigma^-1 = diag(w') - w' w'^T / sum(w)`` for the weights ``w`` the estimator used;
-    ``J1 = sum_i w_i (u_i - ubar)(u_i - ubar)^T`` (MATH.md), singular as in
-    :data:`tdoa.fim.SINGULAR_RTOL`. J1, the information of the TDOA values alone (all that the
-    closed form and the SDP use), is exactly singular iff the bearings ``u_i`` take at most two
-    values, whatever the positive weights.
-    """
-    ex, ey = x.tolist()
-    r, ux, uy = [], [], []
-    for sx, sy in pts:
-        dx, dy = ex - sx, ey - sy
-        ri = math.sqrt(dx * dx + dy * dy)
-        if not ri > 0.0:
-            return math.nan, True
-        r.append(ri)
-        ux.append(dx / ri)
-        uy.append(dy / ri)
-    return _fit_sums(zl, ref, r, ux, uy, w)
-
-
-def _fit_sums(zl, ref, r, ux, uy, w):
-    """The sums of :func:`fit_stats` from the ranges ``r_i`` and unit vectors ``u_i`` at the point."""
-    wtot = math.fsum(w)
-    mx, my = weighted_mean(w, ux, uy, wtot)
-    j11 = j12 = j22 = swe = swe2 = 0.0
+def residual(p: Problem, r: list[float], w: list[float]) -> float:
+    """``e^T Sigma^-1 e``, ``e = z - T r``, with ``Sigma^-1 = diag(w') - w' w'^T / sum(w)`` (eq 3)."""
+    ref = p.ref
     rref = r[ref]
+    swe = swe2 = 0.0
     j = 0
     for i, wi in enumerate(w):
-        cx, cy = ux[i] - mx, uy[i] - my
-        j11 += wi * cx * cx
-        j12 += wi * cx * cy
-        j22 += wi * cy * cy
         if i != ref:
-            e = zl[j] - (r[i] - rref)
+            e = p.zl[j] - (r[i] - rref)
             swe += wi * e
             swe2 += wi * e * e
             j += 1
-    tr = j11 + j22
-    return swe2 - swe * swe / wtot, not (j11 * j22 - j12 * j12 > SINGULAR_RTOL * tr * tr)
+    return swe2 - swe * swe / math.fsum(w)
 
 
-def fit_and_crlb(
-    zl: list[float], pts: list[list[float]], ref: int, x: np.ndarray, w: list[float] | None, noise: NoiseModel
-) -> tuple[float, bool, tuple[np.ndarray, bool]]:
-    """:func:`fit_stats` (weights ``w``, or ``None``: ``1/sigma^2`` at ``x``) and :func:`crlb_at` in one pass.
+def _sym(c: tuple[float, float, float]) -> np.ndarray:
+    return np.array([[c[0], c[1]], [c[1], c[2]]])
 
-    The ranges and unit vectors at ``x`` are computed once; each result is the one the two
-    functions give. Returns ``(cost, J1 singular, (CRLB (2, 2), J singular))``, for :func:`finish`.
+
+#: Mahalanobis^2 (under the reported covariance) beyond which a point of the likelihood's 99.9% confidence
+#: region means the covariance does not describe the error: 10 sigma.
+FAR_D2 = 100.0
+#: The fix's range is "nearly unobservable" when its reported sigma along the range direction exceeds this
+#: fraction of (its distance from the sensors' centroid + the aperture): the linearisation behind a Gaussian
+#: bound needs sigma_r << r, and beyond it the range error is skewed.
+RANGE_RTOL = 0.1
+#: ML: the fix's range is "carried by the noise level" when J1 holds less than this share of the
+#: information along J's weakest direction.
+J1_SHARE = 0.5
+
+
+def range_test(p: Problem, x: float, y: float, cov: np.ndarray) -> str | None:
+    """Why the fix's range is nearly unobservable (:data:`RANGE_RTOL`), or None."""
+    cx, cy = p.sensors.mean(axis=0).tolist()
+    rho = math.hypot(x - cx, y - cy)
+    aperture = float(np.ptp(p.sensors, axis=0).max())
+    if rho > 0.0:
+        ux, uy = (x - cx) / rho, (y - cy) / rho
+        var = float(cov[0, 0]) * ux * ux + 2.0 * float(cov[0, 1]) * ux * uy + float(cov[1, 1]) * uy * uy
+    else:
+        var = 0.0
+    if math.sqrt(var) > RANGE_RTOL * (rho + aperture):
+        return (f"the range is nearly unobservable: sigma along it {math.sqrt(var):.4g} m > {RANGE_RTOL:g} x "
+                f"(distance from the centroid + aperture) = {RANGE_RTOL * (rho + aperture):.4g} m")  # fmt: skip
+    return None
+
+
+def threshold_test(p: Problem, x: float, y: float, cov: np.ndarray, grid: Grid | None) -> str | None:
+    """Why the fix at ``(x, y)`` with covariance ``cov`` is in the threshold region (module docstring), or None.
+
+    ``grid``: :func:`~tdoa.estimators.search.likelihood_grid`, or None to compute it.
     """
-    ex, ey = x.tolist()
-    r, ux, uy, wx, c, bad = unit_terms(pts, ex, ey, noise, True)
-    if bad is not None:  # on a sensor, or no finite position: the model is singular there
-        return math.nan, True, (np.array([[math.inf, 0.0], [0.0, math.inf]]), True)
-    cost, j1_singular = _fit_sums(zl, ref, r, ux, uy, wx if w is None else w)
-    j11, j12, j22, j2 = fim_sums(ux, uy, wx, c)
-    if j2 is not None:
-        j11, j12, j22 = j11 + j2[0], j12 + j2[1], j22 + j2[2]
-    c11, c12, c22 = inverse_2x2(j11, j12, j22)
-    return cost, j1_singular, (np.array([[c11, c12], [c12, c22]]), c11 == math.inf)
+    out = neg_log_likelihood(p.zl, p.pts, p.noise, p.ref, x, y, grad=False)
+    if out is None:
+        return None
+    l_fix = out[0]
+    grid = likelihood_grid(p.z, p.sensors, p.noise, p.ref, THRESHOLD_RANGE) if grid is None else grid
+    if not grid.minima:
+        return None
+    gap = 2.0 * (l_fix - grid.minima[0][0])
+    if gap > CHI2_2_999:
+        return f"the full likelihood prefers another position: 2 (l(x) - l_min) = {gap:.4g} > {CHI2_2_999:.4g}"
+    c11, c12, c22 = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+    det = c11 * c22 - c12 * c12
+    if not det > 0.0:
+        return None
+    dx, dy = grid.x - x, grid.y - y
+    d2 = (c22 * dx * dx - 2.0 * c12 * dx * dy + c11 * dy * dy) / det
+    inside = 2.0 * (grid.f - min(l_fix, grid.minima[0][0])) <= CHI2_2_999
+    reach = d2[inside].max(initial=0.0)
+    if reach > FAR_D2:
+        far = float(np.sqrt(dx * dx + dy * dy)[inside & (d2 > FAR_D2)].max())
+        return (f"the likelihood's 99.9% confidence region reaches {far:.4g} m from the fix, {math.sqrt(reach):.3g} "
+                "sigma of the reported covariance")  # fmt: skip
+    return None
 
 
-def finish(
-    estimator: str,
-    position: np.ndarray | None,
-    status: Status,
-    t0: float,
-    sensors: np.ndarray,
-    noise: NoiseModel,
-    *,
-    throw: bool,
-    iterations: int = 0,
-    candidates: np.ndarray | None = None,
-    cost: float = math.nan,
-    detail: str = "",
-    info_singular: bool = False,
-    pts: list[list[float]] | None = None,
-    crlb: tuple[np.ndarray, bool] | None = None,
+def j1_share(j1: tuple[float, float, float], j: tuple[float, float, float]) -> float:
+    """Share of the information along J's weakest direction ``v`` that J1 holds: ``v^T J1 v / v^T J v``."""
+    j11, j12, j22 = j
+    half, rad = 0.5 * (j11 + j22), math.hypot(0.5 * (j11 - j22), j12)
+    lam = half - rad
+    if j12 != 0.0:
+        vx, vy = j12, lam - j11
+    else:
+        vx, vy = (1.0, 0.0) if j11 <= j22 else (0.0, 1.0)
+    den = j11 * vx * vx + 2.0 * j12 * vx * vy + j22 * vy * vy
+    num = j1[0] * vx * vx + 2.0 * j1[1] * vx * vy + j1[2] * vy * vy
+    return num / den if den > 0.0 else 0.0
+
+
+def build_result(
+    estimator: str, p: Problem, sol: Solution, t0: float, *, throw: bool = False, checks: bool = True
 ) -> EstimateResult:
-    """Attach the CRLB at the estimate, enforce the status contract, and raise if ``throw``.
+    """Score ``sol`` (module docstring) and build the one :class:`EstimateResult`; raise if ``throw`` and not OK.
 
-    A non-finite position never carries OK (it becomes SOLVER_FAILED). An OK estimate at which
-    J, or the information the estimator uses (``info_singular``: J1 for the TDOA-only estimators,
-    from :func:`fit_stats`), is singular becomes ILL_CONDITIONED. ``pts`` is ``sensors.tolist()``
-    if the caller has it; ``crlb`` is :func:`crlb_at` at ``position`` if the caller has it (from
-    :func:`fit_and_crlb`).
+    The checks apply only to a solution whose status is OK, in this order: a non-finite position
+    is SOLVER_FAILED; a singular targeted information (J1 for the mean-only estimators, J1 + J2
+    for ML; singular as :data:`tdoa.fim.SINGULAR_RTOL`) is ILL_CONDITIONED; then POOR_FIT
+    (M >= 4), then THRESHOLD. ``checks=False`` skips the last two (for a caller that gates fixes
+    itself, e.g. the closed loop's innovation gate); the residual is still reported.
     """
-    pos = np.full(2, math.nan) if position is None else np.array(position, dtype=np.float64)
-    cov, singular = crlb_at(sensors, pos, noise, pts) if crlb is None else crlb
+    bound = BOUND.get(estimator, "J1+J2")
+    pos = np.full(2, math.nan) if sol.position is None else np.array(sol.position, dtype=np.float64)
     px, py = pos.tolist()
+    c1, cf, res, share = bounds_at(p, px, py)
+    cov = c1 if bound == "J1" else cf
+    status, detail = sol.status, sol.detail
+    cost = res if bound == "J1" and math.isfinite(px) else sol.cost
     finite = math.isfinite(px) and math.isfinite(py)
-    if status is Status.OK and not finite:
-        status, detail = Status.SOLVER_FAILED, (detail + "; " if detail else "") + "no finite position"
-    elif status is Status.OK and (singular or info_singular):
-        status = Status.ILL_CONDITIONED
-        detail = (detail + "; " if detail else "") + ("J" if singular else "J1") + " singular at the estimate"
+    why, candidates = None, sol.candidates
+    if status is Status.OK:
+        if not finite:
+            status, why = Status.SOLVER_FAILED, "no finite position"
+        elif cov[0, 0] == math.inf:
+            status, why = Status.ILL_CONDITIONED, ("J1" if bound == "J1" else "J") + " singular at the estimate"
+        elif not checks:
+            pass
+        elif p.M >= 4 and not res <= chi2_999(p.M - 3):
+            status, why = Status.POOR_FIT, f"residual {res:.4g} > chi2({p.M - 3}) 99.9% point {chi2_999(p.M - 3):.4g}"
+        else:
+            why = range_test(p, px, py, cov) or threshold_test(p, px, py, cov, sol.grid)
+            if why is not None:
+                status = Status.THRESHOLD
+            elif bound == "J1+J2" and share < J1_SHARE:
+                status = Status.THRESHOLD
+                why = (f"the range is carried by the noise level: J1 holds {share:.3g} < {J1_SHARE:g} of the "
+                       "information along J's weakest direction, where the error is skewed and exceeds the "
+                       "Gaussian bound at the estimate")  # fmt: skip
+    if why is not None:
+        detail = f"{detail}; {why}" if detail else why
     if candidates is None:
         candidates = pos[None, :] if finite else np.empty((0, 2))
     else:
         candidates = np.array(candidates, dtype=np.float64).reshape(-1, 2)
-    pos.flags.writeable = False
-    cov.flags.writeable = False
-    candidates.flags.writeable = False
-    result = EstimateResult(
-        pos, cov, status, time.perf_counter() - t0, estimator, int(iterations), candidates, float(cost), detail
-    )
+    for a in (pos, cov, c1, cf, candidates):
+        a.flags.writeable = False
+    result = EstimateResult(pos, cov, status, time.perf_counter() - t0, estimator, int(sol.iterations), candidates,
+                            float(cost), detail, bound, c1, cf, float(res))  # fmt: skip
     if throw and status is not Status.OK:
         raise EstimationError(result)
     return result
-
-
-def pick(candidates: np.ndarray, hint: np.ndarray | None, default: int = 0) -> int:
-    """Index of the candidate nearest ``hint``, or ``default`` without one."""
-    if hint is None:
-        return default
-    d = ((candidates - hint) ** 2).sum(axis=1)
-    return int(np.argmin(d))

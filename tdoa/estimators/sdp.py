@@ -73,22 +73,12 @@ import numpy as np
 
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution, line_solution
-from .result import (
-    COINCIDENT,
-    EstimateResult,
-    Status,
-    as_hint,
-    finish,
-    fit_and_crlb,
-    pick,
-    screen_geometry,
-    validate_inputs,
-    weights_at,
-)
+from .problem import COINCIDENT, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
+from .result import EstimateResult, Solution, Status, build_result
 from .rounding import polish
 from .sdp_model import SOLVER_DEFAULTS, SdpModel, sdp_model  # noqa: F401 (re-exported: the relaxation's model)
 
-__all__ = ["localize_sdp"]
+__all__ = ["localize_sdp", "sdp_fix", "solve_sdp"]
 
 
 def localize_sdp(
@@ -149,7 +139,7 @@ def localize_sdp(
         solve the position is the closed-form fix if it has one (``detail`` says so), else NaN.
     """
     t0 = time.perf_counter()
-    zz, s, ref = validate_inputs(z, sensors, noise, ref)
+    p = make_problem(z, sensors, noise, ref, min_aperture)
     h = as_hint(hint)
     if isinstance(reweight, bool) or not isinstance(reweight, (int, np.integer)) or reweight < 0:
         raise ValueError(f"reweight must be an integer >= 0 (extra rounds); got {reweight!r}")
@@ -159,33 +149,28 @@ def localize_sdp(
         raise ValueError(f"prox must be a finite number >= 0; got {prox!r}")
     if backend not in ("clarabel", "cvxpy"):
         raise ValueError(f"backend must be 'clarabel' or 'cvxpy'; got {backend!r}")
-    kind = screen_geometry(s, min_aperture)
-    return sdp_fix(
-        zz,
-        s,
-        noise,
-        ref,
-        h,
-        kind,
-        t0,
-        reweight=int(reweight),
-        resolve=resolve,
-        polish_steps=polish_steps,
-        prox=prox,
-        backend=backend,
-        solver_options=solver_options,
-        throw=throw,
-    )
+    knobs = {"reweight": int(reweight), "resolve": resolve, "polish_steps": polish_steps, "prox": prox,
+             "backend": backend, "solver_options": solver_options}  # fmt: skip
+    return build_result("sdp", p, solve_sdp(p, h, **knobs), t0, throw=throw)
 
 
 def sdp_fix(
-    zz: np.ndarray,
-    s: np.ndarray,
-    noise: NoiseModel,
-    ref: int,
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, hint: np.ndarray | None = None, *,
+    reweight: int = 1, throw: bool = False, t0: float | None = None, checks: bool = True,
+) -> EstimateResult:  # fmt: skip
+    """:func:`localize_sdp` on inputs known to be valid (the closed loop's), other knobs at their defaults.
+
+    ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry);
+    ``checks=False`` skips the residual and threshold checks of :func:`~tdoa.estimators.result.build_result`.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
+    p = trusted_problem(z, sensors, noise, ref)
+    return build_result("sdp", p, solve_sdp(p, hint, reweight=reweight), t0, throw=throw, checks=checks)
+
+
+def solve_sdp(
+    p: Problem,
     h: np.ndarray | None,
-    kind: str | None,
-    t0: float,
     *,
     reweight: int = 1,
     resolve: str = "auto",
@@ -193,25 +178,26 @@ def sdp_fix(
     prox: float = 1e-2,
     backend: str = "clarabel",
     solver_options: Mapping[str, object] | None = None,
-    throw: bool = False,
-) -> EstimateResult:
-    """:func:`localize_sdp` on validated inputs (``kind`` from :func:`screen_geometry`, ``t0`` the start time).
+) -> Solution:
+    """The SDP fix of ``p`` (module docstring), before scoring; the knobs as in :func:`localize_sdp`.
 
-    For the closed loop, whose arrays are validated once per episode.
+    A solve that met only Clarabel's reduced tolerances (INACCURATE) is kept OK when its rank-one
+    rounding converged: the rounded point is a verified stationary point of the weighted cost, so
+    the relaxation's accuracy no longer matters (``detail`` says so).
     """
-    if kind == "coincident":
-        return finish("sdp", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
-    if kind == "collinear":  # the relaxation is symmetric about the line: its solution sits on it
-        pos, status, cands, detail = line_solution(zz, s, noise, ref, h)
-        detail = "collinear sensors: closed-form line solution; " + detail
-        return finish("sdp", pos, status, t0, s, noise, throw=throw, candidates=cands, detail=detail)
+    if p.kind == "coincident":
+        return Solution(None, Status.ILL_CONDITIONED, detail=COINCIDENT)
+    if p.kind == "collinear":  # the relaxation is symmetric about the line: its solution sits on it
+        pos, status, cands, detail = line_solution(p.z, p.sensors, p.noise, p.ref, h)
+        return Solution(pos, status, candidates=cands, detail="collinear sensors: closed-form line solution; " + detail)
+    s, noise, ref, zz = p.sensors, p.noise, p.ref, p.z
     M = s.shape[0]
     model = sdp_model(M)
     settings = {**SOLVER_DEFAULTS, **dict(solver_options or {})}
     centre = s.mean(axis=0)
     L = math.sqrt(float(((s - centre) ** 2).sum(axis=1).mean()))
     geometry, zt = model.geometry((s - centre) / L), zz / L
-    pts, zl = s.tolist(), zz.tolist()
+    pts, zl = p.pts, p.zl
     guess, _, _, cf_candidates, _, _ = closed_form_solution(zl, pts, noise, ref, h)
     if guess is not None:
         guess = np.array(guess, dtype=np.float64)
@@ -234,8 +220,8 @@ def sdp_fix(
                 rerounded += 1
                 continue
         x0 = np.zeros(2) if guess is None else (guess - centre) / L
-        p = model.parameters(w, zt, ref, geometry, prox, x0)
-        xs, st_k, det_k, it = model.solve(p, settings, backend)
+        params = model.parameters(w, zt, ref, geometry, prox, x0)
+        xs, st_k, det_k, it = model.solve(params, settings, backend)
         iters += it
         if xs is None or not np.isfinite(xs).all():
             status, detail = st_k, f"round {k}: {det_k}"
@@ -245,7 +231,9 @@ def sdp_fix(
             x, y, n_gn, rounding = polish(zl, pts, ref, w, x, y)
             steps += n_gn
         best = guess = np.array([x, y])
-        if st_k is not Status.OK:
+        if st_k is Status.INACCURATE and polish_steps and rounding == "converged":
+            det_k = f"{det_k} (reduced tolerances; the rounding converged: verified)"
+        elif st_k is not Status.OK:
             status, detail = st_k, f"round {k}: {det_k}"
             break
     if best is None:
@@ -268,23 +256,4 @@ def sdp_fix(
         near = pick(cands, best)
         best = cands[pick(cands, h, default=near) if len(cands) == 2 else near]
         status = Status.AMBIGUOUS if len(cands) == 2 and status is Status.OK else status
-    if best is None:
-        cost, j1_singular, crlb = math.nan, False, None
-    else:
-        cost, j1_singular, crlb = fit_and_crlb(zl, pts, ref, best, weights_at(pts, noise, *best.tolist()), noise)
-    return finish(
-        "sdp",
-        best,
-        status,
-        t0,
-        s,
-        noise,
-        throw=throw,
-        iterations=iters,
-        candidates=cands,
-        cost=cost,
-        detail=detail,
-        info_singular=j1_singular,
-        pts=pts,
-        crlb=crlb,
-    )
+    return Solution(best, status, iters, cands, detail=detail)

@@ -18,13 +18,14 @@ not reach) and a caller's ``x0``, refines the starts in order of ``l``, and skip
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..noise import NoiseModel
 from .likelihood import neg_log_likelihood_grid
 
-__all__ = ["N_ANGLES", "N_GRID_STARTS", "N_RANGES", "SKIP_MARGIN", "grid_starts"]
+__all__ = ["N_ANGLES", "N_GRID_STARTS", "N_RANGES", "SKIP_MARGIN", "Grid", "grid_starts", "likelihood_grid"]
 
 #: Bearings of the polar grid (spacing 5.6 degrees).
 N_ANGLES = 64
@@ -39,10 +40,19 @@ _THETA = np.linspace(0.0, 2.0 * math.pi, N_ANGLES, endpoint=False)
 _COS, _SIN = np.cos(_THETA), np.sin(_THETA)
 
 
-def grid_starts(
-    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, max_range: float
-) -> list[tuple[float, float, float]]:
-    """Local minima of ``l`` on the polar grid: list of ``(l, x [m], y [m])``, lowest ``l`` first.
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """``l`` on the polar grid: points ``x, y`` [m] and values ``f``, each ``(N_RANGES, N_ANGLES)``;
+    ``minima`` the local minima ``(l, x, y)``, lowest first."""
+
+    x: np.ndarray
+    y: np.ndarray
+    f: np.ndarray
+    minima: list[tuple[float, float, float]]
+
+
+def likelihood_grid(z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, max_range: float) -> Grid:
+    """``l`` on the polar grid (module docstring) and its local minima, at most :data:`N_GRID_STARTS`.
 
     Parameters
     ----------
@@ -58,7 +68,8 @@ def grid_starts(
     """
     cx, cy = sensors.mean(axis=0).tolist()
     aperture = float(np.ptp(sensors, axis=0).max())
-    rad = np.geomspace(min(0.25 * aperture, 0.1 * max_range), max_range, N_RANGES)[:, None]
+    lo = min(0.25 * aperture, 0.1 * max_range)
+    rad = np.geomspace(lo, max_range, N_RANGES)[:, None]
     x, y = cx + rad * _COS, cy + rad * _SIN  # (N_RANGES, N_ANGLES)
     f = neg_log_likelihood_grid(z, sensors, noise, ref, x, y)
     pad = np.full((N_RANGES + 2, N_ANGLES + 2), math.inf)
@@ -73,4 +84,12 @@ def grid_starts(
     fl = f.ravel()
     idx = idx[np.argsort(fl[idx], kind="stable")][:N_GRID_STARTS]
     xl, yl = x.ravel(), y.ravel()
-    return [(float(fl[i]), float(xl[i]), float(yl[i])) for i in idx.tolist()]
+    minima = [(float(fl[i]), float(xl[i]), float(yl[i])) for i in idx.tolist()]
+    return Grid(x, y, f, minima)
+
+
+def grid_starts(
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, max_range: float
+) -> list[tuple[float, float, float]]:
+    """The local minima ``(l, x [m], y [m])`` of :func:`likelihood_grid`, lowest ``l`` first."""
+    return likelihood_grid(z, sensors, noise, ref, max_range).minima

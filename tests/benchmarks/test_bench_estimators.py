@@ -15,7 +15,7 @@ import pytest
 from tdoa import DistanceDependentNoise, crlb_trace, simulate_tdoa, uaa
 from tdoa.estimators.closed_form import localize_closed_form
 from tdoa.estimators.ml import localize_ml
-from tdoa.estimators.result import weights_at
+from tdoa.estimators.problem import weights_at
 from tdoa.estimators.sdp import SOLVER_DEFAULTS, localize_sdp, sdp_model
 
 NOISE = DistanceDependentNoise.from_sigma0(10.0, 1000.0)
