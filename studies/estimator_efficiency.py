@@ -1,11 +1,15 @@
 """Estimator efficiency (paper §3.2; issue 3): RMSE of the single-snapshot fixes against the CRLB over σ0.
 
-Runs :func:`tdoa.estimators.estimator_efficiency` (SDP, Chan-Ho closed form, ML refinement)
-for σ0 ∈ {1, 3, 10, 30, 100} m in two geometries, the paper's initial cluster (emitter 11 km
-away: the threshold region, where the fixes break away from the bound) and a UAA of M = 4 at
-3 km (the asymptotic regime). ``--runs`` is the number of TDOA snapshots per (geometry, σ0)
-cell (default 1000); ``--steps`` does not apply. The 10 cells run in local processes, one per
-core (``--executor serial``, or ``--smoke``, runs them in this process); the frame is the same.
+Runs :func:`tdoa.estimators.estimator_efficiency` (SDP, Chan-Ho closed form, global ML)
+for σ0 ∈ {1, 3, 10, 30, 100} m in two geometries, the paper's initial cluster (the far field:
+emitter 11 km away, the threshold region, where the mean-only fixes collapse and only the ML
+uses the range information in J2) and a UAA of M = 4 at 3 km (the asymptotic regime). The
+frame keeps both bounds per cell (``crlb_rmse`` for J1 + J2, ``crlb_rmse_j1``) and names the
+one each estimator targets (``bound``: J1 for the closed form and the SDP, J1 + J2 for the ML),
+with RMSEs over the OK fixes and over all fixes (``rmse_all``). ``--runs`` is the number of
+TDOA snapshots per (geometry, σ0) cell (default 1000); ``--steps`` does not apply. The 10 cells
+run in local processes, one per core (``--executor serial``, or ``--smoke``, runs them in this
+process); the frame is the same.
 
 Writes ``OUT/estimator_efficiency/``: ``results.parquet`` (the estimator_efficiency frame),
 ``config.json``, ``manifest.json`` and ``estimator_efficiency.rrd``.
@@ -34,13 +38,14 @@ DESCRIPTION = """# Estimator efficiency against the CRLB (paper §3.2)
 **Setup.** One TDOA snapshot per trial, distance-dependent noise (σ0 at r ≤ r0 = 1 km,
 SNR0 = 30 dB), σ0 ∈ {{1, 3, 10, 30, 100}} m; geometries: the paper's initial cluster
 (`table1_start`, emitter at 11 km) and a UAA of M = 4 at 3 km (`uaa_3km`). Estimators:
-the SDP relaxation (`sdp`), Chan-Ho closed form (`closed_form`), and ML refinement from the
-SDP fix (`ml`); {trials} trials per cell, seed {seed}.
+the SDP relaxation (`sdp`), Chan-Ho closed form (`closed_form`), and the global ML (`ml`, the
+SDP fix one of its starts); {trials} trials per cell, seed {seed}.
 
 **What to look at.** The x axis is the timeline `sigma0_mm` (σ0 in millimetres).
-- *RMSE / sqrt(tr CRLB)*: 1 is efficient. In the UAA all three sit near 1; in the far-field
-  cluster they break away from the J1 + J2 bound (an estimator using only the TDOA values
-  cannot exploit the variance term J2; compare `efficiency_j1`, against the J1-only bound).
+- *RMSE / sqrt(tr CRLB)*: 1 is efficient. In the UAA all three sit near 1. In the far-field
+  cluster the closed form and the SDP use the TDOA mean alone and target the J1 bound (they
+  cannot exploit the variance term J2); the ML uses the full likelihood and targets J1 + J2.
+  Few far-field fixes pass the estimators' checks, so compare the RMSE over all fixes.
 - *RMSE and sqrt(tr CRLB)* in metres.
 """
 

@@ -35,9 +35,15 @@ def test_schema_counts_and_determinism():
     c = estimator_efficiency(seed=4, **kw)
     assert len(a) == len(default_geometries()) * 2 * 3
     counts = [f"n_{s.code}" for s in Status if s is not Status.OK]
-    expected = ["geometry", "M", "sigma0", "estimator", "n_trials", "n_ok", "rmse", "bias", "crlb_rmse"]
-    expected += ["crlb_rmse_j1", "efficiency_ratio", "efficiency_ratio_j1", "median_solve_time_s", *counts]
+    expected = ["geometry", "M", "sigma0", "estimator", "bound", "n_trials", "n_ok", "rmse", "bias", "crlb_rmse"]
+    expected += ["crlb_rmse_j1", "efficiency_ratio", "efficiency_ratio_j1", "crlb_rmse_target"]
+    expected += ["efficiency_ratio_target", "n_finite", "rmse_all", "efficiency_ratio_all", "efficiency_ratio_all_j1"]
+    expected += ["efficiency_ratio_all_target", "median_solve_time_s", *counts]
     assert list(a.columns) == expected
+    assert dict(zip(a["estimator"], a["bound"], strict=True)) == {"sdp": "J1", "closed_form": "J1", "ml": "J1+J2"}
+    target = np.where(a["bound"] == "J1", a["crlb_rmse_j1"], a["crlb_rmse"])
+    np.testing.assert_allclose(a["efficiency_ratio_all_target"], a["rmse_all"] / target)
+    assert (a["n_finite"] >= a["n_ok"]).all()
     np.testing.assert_array_equal(a[["n_ok", *counts]].sum(axis=1), a["n_trials"])
     pd.testing.assert_frame_equal(a.drop(columns="median_solve_time_s"), b.drop(columns="median_solve_time_s"))
     assert not np.allclose(a["rmse"], c["rmse"], equal_nan=True)

@@ -1,9 +1,12 @@
-"""Monte Carlo efficiency of the single-snapshot estimators against the CRLB (issue 3).
+"""Monte Carlo efficiency of the single-snapshot estimators against the CRLB (issues 3, 13).
 
 :func:`estimator_efficiency` returns a tidy DataFrame, one row per (geometry, sigma0,
 estimator), with the RMSE next to ``sqrt(tr CRLB)`` for J1 + J2 (the exact bound, eq 7-14)
-and for J1 alone (the bound for an estimator that uses only the TDOA values, MATH.md), so the
-threshold region where an estimator breaks away from the bound is visible.
+and for J1 alone (the bound for an estimator that uses only the TDOA values), so that the
+mean-only estimators (closed form, SDP) can be drawn against J1 and the full-likelihood ML
+against J1 + J2 (``bound`` names the one each targets), and the threshold region where an
+estimator breaks away from its bound is visible. Both RMSEs are given: over the OK fixes, and
+over every fix with a finite position (in the far field almost no fix is OK).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from ..noise import DistanceDependentNoise
 from ..paper import TABLE1_EMITTER, TABLE1_UAV_START
 from .closed_form import localize_closed_form
 from .ml import localize_ml
-from .result import Status
+from .result import BOUND, Status
 from .sdp import localize_sdp
 
 __all__ = ["default_geometries", "estimator_efficiency"]
@@ -87,13 +90,13 @@ def estimator_efficiency(
     Noise is ``DistanceDependentNoise.from_sigma0(sigma0, r0, snr0_db)`` (eq 6). Each
     (geometry, sigma0) cell gets its own generator from ``np.random.SeedSequence(seed).spawn``
     and one vectorised draw of ``n_trials`` snapshots (``simulate_tdoa(..., size=n_trials)``);
-    every estimator sees the same snapshots (common random numbers). ``ml`` starts from the same
-    trial's SDP fix when ``"sdp"`` is run and its fix is finite (``localize_ml``'s own default),
-    so its solve time excludes that start.
+    every estimator sees the same snapshots (common random numbers). ``ml`` (the global search)
+    gets the same trial's SDP fix as an extra start when ``"sdp"`` is run and its fix is finite.
 
-    RMSE, bias and the efficiency ratios are over the trials whose status is OK only; the
-    non-OK trials are counted by status in the ``n_<code>`` columns next to them (``n_ok`` +
-    the failure counts = ``n_trials``). With ``n_ok = 0`` the RMSE is NaN, and the counts say why.
+    ``rmse``, ``bias`` and the ``efficiency_ratio`` columns are over the trials whose status is
+    OK; the non-OK trials are counted by status in the ``n_<code>`` columns next to them (``n_ok``
+    + the failure counts = ``n_trials``; with ``n_ok = 0`` the RMSE is NaN, and the counts say
+    why). The ``_all`` columns are over every trial with a finite position (``n_finite``).
 
     Parameters
     ----------
@@ -121,9 +124,12 @@ def estimator_efficiency(
     Returns
     -------
     pandas.DataFrame
-        Columns ``geometry, M, sigma0, estimator, n_trials, n_ok, rmse, bias, crlb_rmse,
-        crlb_rmse_j1, efficiency_ratio (= rmse / crlb_rmse), efficiency_ratio_j1,
-        median_solve_time_s`` and ``n_<status code>`` for every non-OK :class:`Status`; metres and seconds.
+        Columns ``geometry, M, sigma0, estimator, bound ("J1" or "J1+J2", the bound the estimator
+        targets), n_trials, n_ok, rmse, bias, crlb_rmse (J1 + J2), crlb_rmse_j1, efficiency_ratio
+        (= rmse / crlb_rmse), efficiency_ratio_j1, crlb_rmse_target (the targeted bound),
+        efficiency_ratio_target, n_finite, rmse_all, efficiency_ratio_all, efficiency_ratio_all_j1,
+        efficiency_ratio_all_target, median_solve_time_s`` and ``n_<status code>`` for every non-OK
+        :class:`Status`; metres and seconds.
     """
     sig, geoms, n, est, opts = _check(sigma0s, geometries, n_trials, estimators, options)
     pool = make_executor(executor)
@@ -166,11 +172,17 @@ def _summarise(geometry, M, sigma0, estimator, results, emitter, bound, bound_j1
     ok = [r for r in results if r.ok]
     err = np.array([r.position - emitter for r in ok]).reshape(-1, 2)
     rmse = math.sqrt(float((err**2).sum(axis=1).mean())) if ok else math.nan
+    finite = [r for r in results if np.isfinite(r.position).all()]
+    err_all = np.array([r.position - emitter for r in finite]).reshape(-1, 2)
+    rmse_all = math.sqrt(float((err_all**2).sum(axis=1).mean())) if finite else math.nan
+    target = BOUND[estimator]
+    bound_target = bound if target == "J1+J2" else bound_j1
     row = {
         "geometry": geometry,
         "M": M,
         "sigma0": sigma0,
         "estimator": estimator,
+        "bound": target,
         "n_trials": len(results),
         "n_ok": len(ok),
         "rmse": rmse,
@@ -179,6 +191,13 @@ def _summarise(geometry, M, sigma0, estimator, results, emitter, bound, bound_j1
         "crlb_rmse_j1": bound_j1,
         "efficiency_ratio": rmse / bound,
         "efficiency_ratio_j1": rmse / bound_j1,
+        "crlb_rmse_target": bound_target,
+        "efficiency_ratio_target": rmse / bound_target,
+        "n_finite": len(finite),
+        "rmse_all": rmse_all,
+        "efficiency_ratio_all": rmse_all / bound,
+        "efficiency_ratio_all_j1": rmse_all / bound_j1,
+        "efficiency_ratio_all_target": rmse_all / bound_target,
         "median_solve_time_s": float(np.median([r.solve_time_s for r in results])),
     }
     for status in _FAILURES:
