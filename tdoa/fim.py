@@ -14,8 +14,16 @@ reference sensor (Theorem 1):
   ``g_i = (d ln sigma^2 / dr)(r_i) u_i``; for eq (6) ``g_i = 2 u_i / r_i`` beyond ``r0``
   and 0 inside it. Constant noise has ``J2 = 0``.
 
-The kernel works in a structure-of-arrays layout, sensor axis first, so one call
-evaluates millions of geometries at numpy's streaming speed.
+Public API, two layers:
+
+* :func:`fim`, :func:`crlb`, :func:`crlb_trace`, :func:`posterior_covariance`: validated entry
+  points over batches of geometries.
+* The kernel, on inputs the caller has validated: the scalar path for one geometry in plain
+  floats (:func:`unit_terms` -> :func:`fim_sums`, or :func:`fim_terms` / :func:`fim_points` /
+  :func:`fim_one` in one call; :func:`weighted_mean`, :func:`inverse_2x2`), used per fix by the
+  estimators and per step by the closed loop; and the batched path in a structure-of-arrays
+  layout, sensor axis first (:func:`unit_arrays` -> :func:`fim_units`, or :func:`fim_batched`),
+  so that one call evaluates millions of geometries at numpy's streaming speed (the planner).
 """
 
 from __future__ import annotations
@@ -29,7 +37,23 @@ from .geometry import validate_geometry
 from .measurement import check_noise
 from .noise import NoiseModel
 
-__all__ = ["SINGULAR_RTOL", "crlb", "crlb_trace", "fim", "posterior_covariance"]
+__all__ = [
+    "SINGULAR_RTOL",
+    "crlb",
+    "crlb_trace",
+    "fim",
+    "fim_batched",
+    "fim_one",
+    "fim_points",
+    "fim_sums",
+    "fim_terms",
+    "fim_units",
+    "inverse_2x2",
+    "posterior_covariance",
+    "unit_arrays",
+    "unit_terms",
+    "weighted_mean",
+]
 
 #: A 2x2 FIM with ``det J <= SINGULAR_RTOL * (tr J)^2`` (condition number above
 #: about 1e13, where the smallest eigenvalue carries a relative rounding error of
@@ -56,11 +80,27 @@ def _coincident_error(geometry: tuple[int, ...], sensor: int, r: float) -> Value
 def unit_terms(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[list[float], list[float], list[float], list[float], list[float] | None, int | None]:
-    """Per-sensor ``(r_i, u_x, u_y, w_i = 1/sigma_i^2, c_i = d ln sigma^2/dr)`` at the emitter ``(ex, ey)``.
+    """Per-sensor terms of J at the emitter ``(ex, ey)``, in plain floats (eq 9-14).
 
-    ``c`` is None when ``variance_term`` is False or the noise is constant. The last item is the
-    index of the first sensor on the emitter (range 0 or not finite; the lists are then partial),
-    else None.
+    Parameters
+    ----------
+    pts : list of [x, y], length M
+        Sensor positions [m] (``sensors.tolist()``).
+    ex, ey : float
+        Emitter position [m].
+    noise : NoiseModel
+    variance_term : bool
+        Also return the slopes ``c`` that J2 needs.
+
+    Returns
+    -------
+    r, ux, uy, w : list of float, length M
+        Ranges ``r_i`` [m], unit vectors ``u_i = (x - s_i) / r_i`` and weights ``w_i = 1 / sigma^2(r_i)`` [1/m^2].
+    c : list of float or None
+        ``c_i = d ln sigma^2 / dr (r_i)`` [1/m]; None when ``variance_term`` is False or the noise is constant.
+    bad : int or None
+        Index of the first sensor on the emitter (range 0 or not finite; the lists are then
+        partial), else None.
     """
     r: list[float] = []
     ux: list[float] = []
@@ -89,7 +129,7 @@ def unit_terms(
 
 
 def weighted_mean(w: list[float], ux: list[float], uy: list[float], total: float) -> tuple[float, float]:
-    """``sum_i w_i u_i / total`` of the unit vectors."""
+    """``sum_i w_i u_i / total`` of the unit vectors ``u_i = (ux_i, uy_i)`` (``total`` usually ``sum_i w_i``)."""
     mx = my = 0.0
     for wi, x, y in zip(w, ux, uy, strict=True):
         mx += wi * x
@@ -100,9 +140,9 @@ def weighted_mean(w: list[float], ux: list[float], uy: list[float], total: float
 def fim_terms(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[float, float, float, tuple[float, float, float] | None]:
-    """(J1_11, J1_12, J1_22, J2 components or None) of one geometry, in scalar arithmetic.
+    """``(J1_11, J1_12, J1_22, (J2_11, J2_12, J2_22) or None)`` [1/m^2] of one geometry, in plain floats.
 
-    ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]``), ``(ex, ey)`` the emitter; the same
+    ``pts`` is ``sensors.tolist()`` (M rows ``[x, y]`` [m]), ``(ex, ey)`` the emitter [m]; the same
     formulas as :func:`fim_batched`. ``None`` for J2 when ``variance_term`` is False or the
     noise is constant. Raises ``ValueError`` for a sensor on the emitter.
     """
@@ -115,8 +155,12 @@ def fim_terms(
 def fim_sums(
     ux: list[float], uy: list[float], w: list[float], c: list[float] | None
 ) -> tuple[float, float, float, tuple[float, float, float] | None]:
-    """The sums of :func:`fim_terms` from unit vectors ``u_i``, weights ``w_i = 1/sigma_i^2`` and slopes
-    ``c_i = d ln sigma^2/dr (r_i)`` (None: no J2)."""
+    """``(J1_11, J1_12, J1_22, J2 components or None)`` [1/m^2] from the terms of :func:`unit_terms`.
+
+    ``J1 = sum_i w_i (u_i - ubar)(u_i - ubar)^T``, ``J2 = 1/2 sum_i (1 - 2 p_i) g_i g_i^T + 1/2
+    (sum p_i g_i)(sum p_i g_i)^T`` with ``p_i = w_i / sum w``, ``g_i = c_i u_i`` (module docstring);
+    ``c`` None gives no J2.
+    """
     total = math.fsum(w)
     mx, my = weighted_mean(w, ux, uy, total)
     j11 = j12 = j22 = 0.0
@@ -145,7 +189,8 @@ def fim_sums(
 def fim_points(
     pts: list[list[float]], ex: float, ey: float, noise: NoiseModel, variance_term: bool
 ) -> tuple[float, float, float]:
-    """(J11, J12, J22) = J1 + J2 of one geometry given as plain lists (see :func:`fim_terms`)."""
+    """``(J11, J12, J22)`` [1/m^2] of ``J1 + J2`` (``J1`` alone if ``variance_term`` is False) of one geometry
+    given as plain lists, as :func:`fim_terms`."""
     j11, j12, j22, j2 = fim_terms(pts, ex, ey, noise, variance_term)
     if j2 is None:
         return j11, j12, j22
@@ -153,7 +198,7 @@ def fim_points(
 
 
 def fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool) -> tuple[float, float, float]:
-    """(J11, J12, J22) of one geometry, ``s (M, 2)``, ``e (2,)``, in scalar arithmetic.
+    """``(J11, J12, J22)`` [1/m^2] of one geometry, sensors ``s (M, 2)`` and emitter ``e (2,)`` [m], in floats.
 
     Same formulas as :func:`fim_batched`; for a single geometry plain floats are
     several times faster than numpy calls on length-M arrays.
@@ -165,7 +210,7 @@ def fim_one(s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool
 def fim_batched(
     s: np.ndarray, e: np.ndarray, noise: NoiseModel, variance_term: bool, *, strict: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(J11, J12, J22), each of the broadcast batch shape, in structure-of-arrays layout.
+    """``(J11, J12, J22)`` [1/m^2], each of the broadcast batch shape of ``s (..., M, 2)`` and ``e (..., 2)`` [m].
 
     With ``strict=False`` (internal callers such as the planner) a sensor on the
     emitter is not an error: its geometry's entries come out non-finite, and the
@@ -187,10 +232,13 @@ def fim_batched(
 
 
 def unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel, variance_term: bool):
-    """Per-sensor ``(u_x, u_y, w = 1/sigma^2, c = d ln sigma^2/dr or None)`` from sensor-first arrays
-    ``(M, ...)``: offsets ``dx, dy`` between emitter and sensor (either sign: J is even in them), which
-    are overwritten by the unit vector, and ranges ``r``. Split from :func:`fim_units` so that the
-    planner can compute them once per horizon waypoint and reuse them across candidates."""
+    """Per-sensor ``(u_x, u_y, w = 1/sigma^2 [1/m^2], c = d ln sigma^2/dr [1/m] or None)``, arrays ``(M, ...)``.
+
+    From sensor-first arrays ``(M, ...)``: offsets ``dx, dy`` [m] between emitter and sensor (either
+    sign: J is even in them), which are overwritten by the unit vector, and ranges ``r`` [m]. Split
+    from :func:`fim_units` so that the planner can compute them once per horizon waypoint and
+    reuse them across candidates.
+    """
     ux = np.divide(dx, r, out=dx)
     uy = np.divide(dy, r, out=dy)
     w = noise.variance(r)
@@ -200,7 +248,8 @@ def unit_arrays(dx: np.ndarray, dy: np.ndarray, r: np.ndarray, noise: NoiseModel
 
 
 def fim_units(ux: np.ndarray, uy: np.ndarray, w: np.ndarray, c: np.ndarray | None):
-    """(J11, J12, J22) from the sensor-first arrays of :func:`unit_arrays` (``w`` is overwritten)."""
+    """``(J11, J12, J22)`` [1/m^2], arrays ``(...)``, from the sensor-first arrays ``(M, ...)`` of
+    :func:`unit_arrays` (``w`` is overwritten); the formulas of :func:`fim_sums`."""
     p = w / w.sum(axis=0)
     cx = ux - (p * ux).sum(axis=0)
     cy = uy - (p * uy).sum(axis=0)
@@ -285,7 +334,10 @@ def _is_singular(J11, J12, J22):
 
 
 def inverse_2x2(J11, J12, J22):
-    """Inverse of symmetric 2x2 matrices given by components; +inf diagonal, 0 off it, where singular."""
+    """``(C11, C12, C22)`` of the inverse of symmetric 2x2 matrices given by components (floats or arrays).
+
+    Singular where ``det J <= SINGULAR_RTOL (tr J)^2``: there ``+inf`` on the diagonal and 0 off it.
+    """
     if type(J11) is float:
         tr = J11 + J22
         if not J11 * J22 - J12 * J12 > SINGULAR_RTOL * tr * tr:
