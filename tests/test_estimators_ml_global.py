@@ -152,3 +152,40 @@ def test_bad_start_and_range_are_value_errors():
         localize_ml(z, S1, NOISE, start="grid")
     with pytest.raises(ValueError, match=r"^max_range"):
         localize_ml(z, S1, NOISE, max_range=-1.0)
+
+
+def measure(n: int, seeds: list[int], n_oracle: int) -> None:
+    """Print, per seed and pooled: RMSE / sqrt(tr CRLB(J1 + J2)) of the global ML at the Table 1 start with a 95%
+    bootstrap interval and the median call time; then the number of n_oracle snapshots whose l is above the oracle's."""
+    import time
+
+    bound = math.sqrt(float(crlb_trace(S1, E1, NOISE)))
+    pooled, times = [], []
+    for seed in seeds:
+        err2 = []
+        for z in simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(seed), size=n):
+            t0 = time.perf_counter()
+            res = ml_fix(z, S1, NOISE, 0)
+            times.append(time.perf_counter() - t0)
+            err2.append(float(np.sum((res.position - E1) ** 2)))
+        pooled += err2
+        print(f"seed {seed}: {_ratio_with_interval(np.array(err2), bound)}")
+    ratio = _ratio_with_interval(np.array(pooled), bound)
+    print(f"pooled ({len(pooled)}): {ratio}; median call {np.median(times) * 1e3:.3f} ms")
+    worse = 0
+    for z in simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(1000), size=n_oracle):
+        worse += localize_ml(z, S1, NOISE).cost > oracle(z, S1, NOISE)[1] + TIE
+    print(f"likelihood above the oracle's (+{TIE} nats) in {worse} of {n_oracle} snapshots")
+
+
+def _ratio_with_interval(err2, bound, n_boot=1000):
+    rng = np.random.default_rng(0)
+    boot = [math.sqrt(err2[rng.integers(0, len(err2), len(err2))].mean()) / bound for _ in range(n_boot)]
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return f"{math.sqrt(err2.mean()) / bound:.4f} [{lo:.4f}, {hi:.4f}]"
+
+
+if __name__ == "__main__":  # python -m tests.test_estimators_ml_global N SEEDS N_ORACLE, e.g. 800 0,1,2,3,4 400
+    import sys
+
+    measure(int(sys.argv[1]), [int(v) for v in sys.argv[2].split(",")], int(sys.argv[3]))

@@ -30,7 +30,8 @@ Its error is ``r_i n_j + n_j^2 / 2`` for TDOA noise ``n``, so to first order its
 * **Collinear sensors** (any M): the layout is symmetric about its line, so the emitter and its
   mirror image give identical TDOAs. Along-line coordinate and ``rho`` follow from (CH1) in line
   coordinates; the offset from the line is ``+-sqrt(rho^2 - a^2)``: AMBIGUOUS, or ILL_CONDITIONED
-  when the emitter is on the line (J singular) or on a baseline extension (the system is singular).
+  when the emitter is on the line (J singular) or on a baseline extension (the system is singular);
+  in :mod:`tdoa.estimators.collinear`.
 
 All of this is exact on noiseless data. The M >= 4 and M = 3 paths are scalar Python: for a
 handful of sensors that is several times faster than numpy calls (about 1-14 us each here).
@@ -45,12 +46,11 @@ import numpy as np
 
 from ..fim import fim_terms
 from ..noise import NoiseModel
-from .problem import COINCIDENT, Problem, as_hint, line_frame, make_problem, pick, trusted_problem
+from .collinear import line_solution
+from .problem import COINCIDENT, SINGULAR_PIVOT, Problem, as_hint, make_problem, pick, trusted_problem
 from .result import CHI2_2_999, EstimateResult, Solution, Status, build_result
 
-__all__ = ["closed_form_fix", "closed_form_solution", "line_solution", "localize_closed_form", "solve_closed_form"]
-
-_SINGULAR = 1e-12  # a pivot below this fraction of its diagonal entries: singular
+__all__ = ["closed_form_fix", "closed_form_solution", "localize_closed_form", "solve_closed_form"]
 
 
 def localize_closed_form(
@@ -173,7 +173,7 @@ def closed_form_solution(zl, pts, noise, ref, h):
 def _solve3(n, b):
     """Solve the symmetric 3x3 system ``n theta = b`` (``n`` = upper triangle a, b, c, d, e, f).
 
-    Block elimination, x-block first, each pivot tested against :data:`_SINGULAR`. Returns
+    Block elimination, x-block first, each pivot tested against :data:`SINGULAR_PIVOT`. Returns
     ``(theta, None)``; or ``(None, (p, m))`` when only the ``rho`` pivot vanishes, so that the
     solutions form the line ``x' = p - m rho`` (all ``z_j`` ~ 0 at the centre of a UAA; or two
     sensors collinear with the reference and the emitter), for ``rho = |x'|`` to pin down;
@@ -182,12 +182,12 @@ def _solve3(n, b):
     a, nb, c, d, e, f = n
     b0, b1, b2 = b
     d2 = a * d - nb * nb
-    if not d2 > _SINGULAR * a * d:
+    if not d2 > SINGULAR_PIVOT * a * d:
         return None, None
     m0, m1 = (d * c - nb * e) / d2, (a * e - nb * c) / d2  # N_xx^-1 N_x,rho
     p0, p1 = (d * b0 - nb * b1) / d2, (a * b1 - nb * b0) / d2  # N_xx^-1 b_x
     schur = f - (c * m0 + e * m1)
-    if not schur > _SINGULAR * f:
+    if not schur > SINGULAR_PIVOT * f:
         return None, (p0, p1, m0, m1)
     rho = (b2 - (c * p0 + e * p1)) / schur
     return (p0 - m0 * rho, p1 - m1 * rho, rho), None
@@ -315,7 +315,7 @@ def _step2(x1, y1, N, g, rows, w, wtot, scale, max_steps=2):
         h11 = d + 2.0 * e * uy + f * uy * uy
         g0, g1 = q0 + ux * q2, q1 + uy * q2
         det = h00 * h11 - h01 * h01
-        if not det > _SINGULAR * h00 * h11:
+        if not det > SINGULAR_PIVOT * h00 * h11:
             return x1, y1, k, "step 2 invalid (singular): step-1 estimate returned"
         dx, dy = -(h11 * g0 - h01 * g1) / det, -(h00 * g1 - h01 * g0) / det
         x, y = x + dx, y + dy
@@ -381,41 +381,3 @@ def _logdet_sigma(pts, noise, x, y):
     """``log det Sigma(x) = sum_i log sigma_i^2 + log sum_i 1 / sigma_i^2`` (matrix determinant lemma)."""
     var = [noise.variance(math.hypot(x - sx, y - sy)) for sx, sy in pts]
     return math.fsum(math.log(v) for v in var) + math.log(math.fsum(1.0 / v for v in var))
-
-
-def _wls(A, hv, w, wtot):
-    """Minimise ``(A theta - h)^T Sigma^-1 (A theta - h)``, ``Sigma^-1 = diag(w) - w w^T / wtot``; None if singular."""
-    wa = A * w[:, None]
-    g = wa.sum(axis=0)
-    N = A.T @ wa - np.outer(g, g) / wtot
-    rhs = wa.T @ hv - g * float(w @ hv) / wtot
-    if not np.linalg.det(N) > _SINGULAR * float(np.prod(np.diag(N))):
-        return None
-    return np.linalg.solve(N, rhs)
-
-
-def line_solution(z, s, noise, ref, hint):
-    """Collinear sensors: (position, status, candidates, detail) from (CH1) in line coordinates."""
-    _, d, n = line_frame(s)
-    t = np.delete((s - s[ref]) @ d, ref)  # along-line coordinates of the other sensors, from s_ref
-    A = np.stack([t, z], axis=1)
-    hv = 0.5 * (t * t - z * z)
-    M = s.shape[0]
-    theta = _wls(A, hv, np.ones(M - 1), float(M))
-    if theta is not None:  # once more with the weights (B Sigma B)^-1 at the first fix (mirror-invariant)
-        guess = s[ref] + theta[0] * d + math.sqrt(max(theta[1] ** 2 - theta[0] ** 2, 0.0)) * n
-        r = np.maximum(np.hypot(*(guess - s).T), 1e-9 * float(np.abs(t).max()))
-        w = 1.0 / np.asarray(noise.variance(r), dtype=np.float64)
-        rj = np.delete(r, ref)
-        theta = _wls(A / rj[:, None], hv / rj, np.delete(w, ref), float(w.sum()))
-    if theta is None:
-        detail = "collinear sensors, emitter on a baseline extension: its range is unidentifiable"
-        return None, Status.ILL_CONDITIONED, None, detail
-    a, rho = float(theta[0]), float(theta[1])
-    b2 = rho * rho - a * a
-    foot = s[ref] + a * d
-    if not b2 > (1e-6 * rho) ** 2:
-        return foot, Status.ILL_CONDITIONED, foot[None, :], "collinear sensors, emitter on their line"
-    b = math.sqrt(b2)
-    cands = np.stack([foot + b * n, foot - b * n])
-    return cands[pick(cands, hint)], Status.AMBIGUOUS, cands, "collinear sensors: mirror image fits equally"

@@ -42,7 +42,8 @@ import scipy.optimize
 
 from ..fim import fim_one
 from ..noise import NoiseModel
-from .closed_form import closed_form_solution, line_solution
+from .closed_form import closed_form_solution
+from .collinear import line_solution
 from .likelihood import neg_log_likelihood, observed_information
 from .problem import COINCIDENT, Problem, as_hint, make_problem, mirror, trusted_problem
 from .result import EstimateResult, Solution, Status, build_result

@@ -16,8 +16,19 @@ from .._validate import as_index, as_points, check_sensor_count
 from ..measurement import check_noise
 from ..noise import NoiseModel
 
-__all__ = ["COINCIDENT", "Problem", "as_hint", "line_frame", "make_problem", "mirror", "pick", "screen_geometry",
-           "trusted_problem", "weights_at"]  # fmt: skip
+__all__ = [
+    "COINCIDENT",
+    "SINGULAR_PIVOT",
+    "Problem",
+    "as_hint",
+    "line_frame",
+    "make_problem",
+    "mirror",
+    "pick",
+    "screen_geometry",
+    "trusted_problem",
+    "weights_at",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +112,9 @@ def weights_at(pts: list[list[float]], noise: NoiseModel, x: float, y: float) ->
 #: Sensors whose centred coordinates have second singular value below this fraction of the
 #: first are treated as collinear (the emitter's mirror image fits the data equally well).
 COLLINEAR_RTOL = 1e-6
+
+#: A pivot below this fraction of its diagonal entries makes a closed-form linear system singular.
+SINGULAR_PIVOT = 1e-12
 
 
 COINCIDENT = "sensors coincident: aperture below min_aperture, TDOAs cannot exceed it"

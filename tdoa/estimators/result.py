@@ -28,6 +28,7 @@ An estimator validates its inputs once (:mod:`tdoa.estimators.problem`), solves,
   estimate understates it. THRESHOLD (the fix is still the global ML: usable to acquire, with a
   wider covariance).
 
+The closed form adds its own check (REFERENCE_DEPENDENT, :func:`tdoa.estimators.closed_form.solve_closed_form`).
 An estimator never raises on a numerical failure: the :class:`Status` says what went wrong and
 what to do (``throw=True`` turns a non-OK status into :class:`EstimationError`).
 """
@@ -96,10 +97,12 @@ class Status(enum.Enum):
         "use localize_ml (global search) or check the noise model"
     )
     THRESHOLD = (
-        "threshold region: the full likelihood puts the emitter elsewhere (likelihood-ratio statistic above the "
-        "chi-square 2 dof 99.9% point, see detail): this mean-only fix (typically collapsed onto the sensors in "
-        "the far field, where the TDOA mean carries no range) can be off by many times its sigma; use "
-        "localize_ml, whose global search uses the range information in the noise level (J1 + J2)"
+        "threshold region: this snapshot determines the position only weakly (see detail: the full likelihood "
+        "prefers another position, its 99.9% confidence region reaches far beyond the reported covariance, the "
+        "range is nearly unobservable, or, for ML, the range is carried by the noise level alone), so the error "
+        "can be many times the reported sigma; a mean-only fix (closed form, SDP): use localize_ml, whose global "
+        "search uses the range information in the noise level (J2); an ML fix: usable to acquire with a wider "
+        "covariance, or take more snapshots, fly closer, widen the aperture"
     )
     REFERENCE_DEPENDENT = (
         "the Chan-Ho fix changes with the reference sensor by more than its covariance allows (its first stage "

@@ -72,7 +72,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..noise import NoiseModel
-from .closed_form import closed_form_solution, line_solution
+from .closed_form import closed_form_solution
+from .collinear import line_solution
 from .problem import COINCIDENT, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
 from .result import EstimateResult, Solution, Status, build_result
 from .rounding import polish
