@@ -86,7 +86,9 @@ def localize_closed_form(
     Returns
     -------
     EstimateResult
-        ``estimator="closed_form"``, ``iterations`` = Gauss-Newton steps of step 2.
+        ``estimator="closed_form"``, ``bound="J1"`` (``covariance`` is ``J1^-1`` at the fix: the estimator uses
+        the TDOA mean alone), ``iterations`` = Gauss-Newton steps of step 2; REFERENCE_DEPENDENT when the fix
+        moves with the reference sensor (:func:`solve_closed_form`).
     """
     t0 = time.perf_counter()
     p = make_problem(z, sensors, noise, ref, min_aperture)

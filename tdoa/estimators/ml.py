@@ -174,8 +174,11 @@ def localize_ml(
     Returns
     -------
     EstimateResult
-        ``estimator="ml"``, ``cost`` the negative log-likelihood (without ``(M-1)/2 log 2 pi``).
-        AMBIGUOUS (with both refined candidates) for M = 3 with two exact roots, or collinear sensors.
+        ``estimator="ml"``, ``bound="J1+J2"`` (``covariance`` is ``(J1 + J2)^-1`` at the fix), ``cost``
+        the negative log-likelihood (without ``(M-1)/2 log 2 pi``). AMBIGUOUS (with both refined
+        candidates) for M = 3 with two exact roots, or collinear sensors; THRESHOLD where the fix is
+        the global ML but its Gaussian bound understates the error (the far field, see
+        :func:`~tdoa.estimators.result.build_result`).
     """
     t0 = time.perf_counter()
     p = make_problem(z, sensors, noise, ref, min_aperture)

@@ -136,7 +136,8 @@ def localize_sdp(
     Returns
     -------
     EstimateResult
-        ``estimator="sdp"``; ``iterations`` sums Clarabel's interior-point iterations. On a failed
+        ``estimator="sdp"``, ``bound="J1"`` (``covariance`` is ``J1^-1`` at the fix); ``iterations`` sums
+        Clarabel's interior-point iterations. On a failed
         solve the position is the closed-form fix if it has one (``detail`` says so), else NaN.
     """
     t0 = time.perf_counter()
