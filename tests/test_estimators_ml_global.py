@@ -145,6 +145,16 @@ def test_near_field_rmse_is_efficient(seed):
     assert math.sqrt(np.mean(err2)) / bound <= 1.05
 
 
+def test_a_minimum_on_the_sigma_kink_is_polished():
+    """Table 1 start, a snapshot whose likelihood minimum lies where a sensor is at r0 (sigma(r) has a kink, the
+    Newton steps stall 20 cm short): the ML polishes it (detail says so) and matches the oracle's l to 1e-8 nats."""
+    z = simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(1000), size=400)[86]
+    res = localize_ml(z, S1, NOISE)
+    _, f_or = oracle(z, S1, NOISE)
+    assert "kink" in res.detail
+    assert res.cost <= f_or + 1e-8
+
+
 def test_bad_start_and_range_are_value_errors():
     """start and max_range are validated at entry, naming the parameter."""
     z = simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(0))

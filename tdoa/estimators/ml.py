@@ -125,6 +125,36 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
     return x, y, float(res.fun), int(res.nit), bool(res.success) or newton <= 1e4 * xtol
 
 
+#: Newton decrement ``g^T J^-1 g`` [nats] above which a converged refinement sits on a kink of
+#: ``sigma(r)`` (a sensor at exactly r0, where the score jumps), not at a stationary point.
+KINK_DECREMENT = 1e-8
+
+
+def _kink_polish(zl, s, pts, noise, ref, x, y, f, xtol):
+    """Nelder-Mead on ``l`` from ``(x, y)`` when the score there is not ~0 (a minimum on a kink of sigma(r),
+    where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
+    out = neg_log_likelihood(zl, pts, noise, ref, x, y)
+    if out is None:
+        return x, y, f, False
+    gx, gy = out[1]
+    j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
+    det = j11 * j22 - j12 * j12
+    if not det > 0.0 or (j22 * gx * gx - 2.0 * j12 * gx * gy + j11 * gy * gy) / det <= KINK_DECREMENT:
+        return x, y, f, False
+    step = 1e-3 * math.sqrt((j11 + j22) / det)  # a thousandth of sqrt(tr J^-1)
+    simplex = np.array([[x, y], [x + step, y], [x, y + step]])
+
+    def fun(v):
+        o = neg_log_likelihood(zl, pts, noise, ref, float(v[0]), float(v[1]), grad=False)
+        return math.inf if o is None else o[0]
+
+    opts = {"initial_simplex": simplex, "xatol": xtol, "fatol": 1e-13, "maxfev": 400}
+    res = scipy.optimize.minimize(fun, np.array([x, y]), method="Nelder-Mead", options=opts)
+    if res.fun < f:
+        return float(res.x[0]), float(res.x[1]), float(res.fun), True
+    return x, y, f, False
+
+
 def localize_ml(
     z: object,
     sensors: object,
@@ -289,8 +319,12 @@ def solve_ml(
     if not found:
         return Solution(None, Status.SOLVER_FAILED, detail="likelihood not finite at any start")
     x, y, f, _, converged = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
-    status = Status.OK if converged else Status.NOT_CONVERGED
     cands, detail = None, ""
+    if converged and math.isfinite(f):
+        tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
+        x, y, f, kinked = _kink_polish(zl, s, pts, noise, ref, x, y, f, tol)
+        detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
+    status = Status.OK if converged else Status.NOT_CONVERGED
     if len(roots) == 2 and converged:  # M = 3: the best fit and the best other minimum
         scale = aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1]))
         other = [r for r in found if r[4] and math.hypot(r[0] - x, r[1] - y) > 1e-6 * scale]
