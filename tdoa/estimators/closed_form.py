@@ -30,7 +30,8 @@ Its error is ``r_i n_j + n_j^2 / 2`` for TDOA noise ``n``, so to first order its
 * **Collinear sensors** (any M): the layout is symmetric about its line, so the emitter and its
   mirror image give identical TDOAs. Along-line coordinate and ``rho`` follow from (CH1) in line
   coordinates; the offset from the line is ``+-sqrt(rho^2 - a^2)``: AMBIGUOUS, or ILL_CONDITIONED
-  when the emitter is on the line (J singular) or on a baseline extension (the system is singular).
+  when the emitter is on the line (J singular) or on a baseline extension (the system is singular);
+  in :mod:`tdoa.estimators.collinear`.
 
 All of this is exact on noiseless data. The M >= 4 and M = 3 paths are scalar Python: for a
 handful of sensors that is several times faster than numpy calls (about 1-14 us each here).
@@ -43,24 +44,13 @@ import time
 
 import numpy as np
 
+from ..fim import fim_terms
 from ..noise import NoiseModel
-from .result import (
-    COINCIDENT,
-    EstimateResult,
-    Status,
-    as_hint,
-    finish,
-    fit_and_crlb,
-    line_frame,
-    pick,
-    screen_geometry,
-    validate_inputs,
-    weights_at,
-)
+from .collinear import line_solution
+from .problem import COINCIDENT, SINGULAR_PIVOT, Problem, as_hint, make_problem, pick, trusted_problem
+from .result import CHI2_2_999, EstimateResult, Solution, Status, build_result
 
-__all__ = ["localize_closed_form"]
-
-_SINGULAR = 1e-12  # a pivot below this fraction of its diagonal entries: singular
+__all__ = ["closed_form_fix", "closed_form_solution", "localize_closed_form", "solve_closed_form"]
 
 
 def localize_closed_form(
@@ -96,52 +86,82 @@ def localize_closed_form(
     Returns
     -------
     EstimateResult
-        ``estimator="closed_form"``, ``iterations`` = Gauss-Newton steps of step 2.
+        ``estimator="closed_form"``, ``bound="J1"`` (``covariance`` is ``J1^-1`` at the fix: the estimator uses
+        the TDOA mean alone), ``iterations`` = Gauss-Newton steps of step 2; REFERENCE_DEPENDENT when the fix
+        moves with the reference sensor (:func:`solve_closed_form`).
     """
     t0 = time.perf_counter()
-    zz, s, ref = validate_inputs(z, sensors, noise, ref)
-    h = as_hint(hint)
-    return closed_form_fix(zz, s, noise, ref, h, screen_geometry(s, min_aperture), t0, throw=throw)
+    p = make_problem(z, sensors, noise, ref, min_aperture)
+    return build_result("closed_form", p, solve_closed_form(p, as_hint(hint)), t0, throw=throw)
 
 
-def closed_form_fix(zz, s, noise, ref, h, kind, t0, *, throw=False, pts=None, zl=None) -> EstimateResult:
-    """:func:`localize_closed_form` on validated inputs (``kind`` from :func:`screen_geometry`).
+def closed_form_fix(
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, hint: np.ndarray | None = None, *,
+    throw: bool = False, t0: float | None = None, checks: bool = True,
+) -> EstimateResult:  # fmt: skip
+    """:func:`localize_closed_form` on inputs known to be valid (the closed loop's; ``min_aperture`` 1 m).
 
-    For the SDP and the closed loop, which have validated and screened already; ``pts`` and
-    ``zl`` are ``s.tolist()`` and ``zz.tolist()`` if the caller has them.
+    ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry);
+    ``checks=False`` skips the residual and threshold checks of :func:`~tdoa.estimators.result.build_result`.
     """
-    if kind == "coincident":
-        return finish("closed_form", None, Status.ILL_CONDITIONED, t0, s, noise, throw=throw, detail=COINCIDENT)
-    if kind == "collinear":
-        pos, status, cands, detail = line_solution(zz, s, noise, ref, h)
-        return finish("closed_form", pos, status, t0, s, noise, throw=throw, candidates=cands, detail=detail)
-    pts = s.tolist() if pts is None else pts
-    zl = zz.tolist() if zl is None else zl
-    pos, status, it, cands, detail, w = closed_form_solution(zl, pts, noise, ref, h)
-    if pos is None:
-        cost, j1_singular, crlb = math.nan, False, None
-    else:
-        cost, j1_singular, crlb = fit_and_crlb(zl, pts, ref, pos, w or weights_at(pts, noise, *pos.tolist()), noise)
-    return finish(
-        "closed_form",
-        pos,
-        status,
-        t0,
-        s,
-        noise,
-        throw=throw,
-        iterations=it,
-        candidates=cands,
-        cost=cost,
-        detail=detail,
-        info_singular=j1_singular,
-        pts=pts,
-        crlb=crlb,
-    )
+    t0 = time.perf_counter() if t0 is None else t0
+    p = trusted_problem(z, sensors, noise, ref)
+    return build_result("closed_form", p, solve_closed_form(p, hint, checks), t0, throw=throw, checks=checks)
+
+
+def solve_closed_form(p: Problem, hint: np.ndarray | None, check_reference: bool = True) -> Solution:
+    """The closed-form fix of ``p`` (module docstring), before scoring; for M >= 4 with the reference check.
+
+    Chan-Ho's first stage is exactly determined for M = 4 in 2-D, so its fix depends on the
+    reference sensor. The fix is recomputed with every other sensor as reference (``z``
+    re-referenced, no new data); if one of them lies outside the chi-square 2 dof 99.9% ellipse of
+    the fix's own J1, the status is REFERENCE_DEPENDENT.
+    """
+    if p.kind == "coincident":
+        return Solution(None, Status.ILL_CONDITIONED, detail=COINCIDENT)
+    if p.kind == "collinear":
+        pos, status, cands, detail = line_solution(p.z, p.sensors, p.noise, p.ref, hint)
+        return Solution(pos, status, candidates=cands, detail=detail)
+    pos, status, it, cands, detail, _ = closed_form_solution(p.zl, p.pts, p.noise, p.ref, hint)
+    if check_reference and status is Status.OK and pos is not None and p.M >= 4:
+        worst = reference_spread(p, pos, hint)
+        if worst is not None and worst[1] > CHI2_2_999:
+            status = Status.REFERENCE_DEPENDENT
+            k, d2, dist = worst
+            detail = (
+                f"with reference {k} the fix moves {dist:.4g} m (Mahalanobis^2 {d2:.4g} under J1 > {CHI2_2_999:.4g})"
+            )
+    return Solution(pos, status, it, cands, detail=detail)
+
+
+def reference_spread(p: Problem, pos: np.ndarray, hint: np.ndarray | None) -> tuple[int, float, float] | None:
+    """``(reference, d^2, distance [m])`` of the other-reference fix farthest from ``pos`` in ``d^2 = D^T J1 D``.
+
+    None when J1 at ``pos`` cannot be evaluated (``pos`` on a sensor).
+    """
+    x, y = pos.tolist()
+    try:
+        j11, j12, j22, _ = fim_terms(p.pts, x, y, p.noise, False)
+    except ValueError:
+        return None
+    zf = p.zl[: p.ref] + [0.0] + p.zl[p.ref :]
+    worst = None
+    for k in range(p.M):
+        if k == p.ref:
+            continue
+        zk = [zi - zf[k] for i, zi in enumerate(zf) if i != k]
+        other = _chan_ho(zk, p.pts, p.noise, k, hint)[0]
+        if other is None:
+            continue
+        dx, dy = float(other[0]) - x, float(other[1]) - y
+        d2 = j11 * dx * dx + 2.0 * j12 * dx * dy + j22 * dy * dy
+        if worst is None or d2 > worst[1]:
+            worst = (k, d2, math.hypot(dx, dy))
+    return worst
 
 
 def closed_form_solution(zl, pts, noise, ref, h):
-    """The fix alone (no CRLB) for sensors neither coincident nor collinear: the SDP's starting guess.
+    """The fix alone (no scoring) for sensors neither coincident nor collinear: the SDP's starting guess.
 
     ``zl``, ``pts`` plain lists. Returns ``(position or None, status, steps, candidates, detail, w)``;
     ``candidates`` None means the position alone, ``w`` the weights Chan-Ho used (None for M = 3).
@@ -155,7 +175,7 @@ def closed_form_solution(zl, pts, noise, ref, h):
 def _solve3(n, b):
     """Solve the symmetric 3x3 system ``n theta = b`` (``n`` = upper triangle a, b, c, d, e, f).
 
-    Block elimination, x-block first, each pivot tested against :data:`_SINGULAR`. Returns
+    Block elimination, x-block first, each pivot tested against :data:`SINGULAR_PIVOT`. Returns
     ``(theta, None)``; or ``(None, (p, m))`` when only the ``rho`` pivot vanishes, so that the
     solutions form the line ``x' = p - m rho`` (all ``z_j`` ~ 0 at the centre of a UAA; or two
     sensors collinear with the reference and the emitter), for ``rho = |x'|`` to pin down;
@@ -164,12 +184,12 @@ def _solve3(n, b):
     a, nb, c, d, e, f = n
     b0, b1, b2 = b
     d2 = a * d - nb * nb
-    if not d2 > _SINGULAR * a * d:
+    if not d2 > SINGULAR_PIVOT * a * d:
         return None, None
     m0, m1 = (d * c - nb * e) / d2, (a * e - nb * c) / d2  # N_xx^-1 N_x,rho
     p0, p1 = (d * b0 - nb * b1) / d2, (a * b1 - nb * b0) / d2  # N_xx^-1 b_x
     schur = f - (c * m0 + e * m1)
-    if not schur > _SINGULAR * f:
+    if not schur > SINGULAR_PIVOT * f:
         return None, (p0, p1, m0, m1)
     rho = (b2 - (c * p0 + e * p1)) / schur
     return (p0 - m0 * rho, p1 - m1 * rho, rho), None
@@ -297,7 +317,7 @@ def _step2(x1, y1, N, g, rows, w, wtot, scale, max_steps=2):
         h11 = d + 2.0 * e * uy + f * uy * uy
         g0, g1 = q0 + ux * q2, q1 + uy * q2
         det = h00 * h11 - h01 * h01
-        if not det > _SINGULAR * h00 * h11:
+        if not det > SINGULAR_PIVOT * h00 * h11:
             return x1, y1, k, "step 2 invalid (singular): step-1 estimate returned"
         dx, dy = -(h11 * g0 - h01 * g1) / det, -(h00 * g1 - h01 * g0) / det
         x, y = x + dx, y + dy
@@ -363,41 +383,3 @@ def _logdet_sigma(pts, noise, x, y):
     """``log det Sigma(x) = sum_i log sigma_i^2 + log sum_i 1 / sigma_i^2`` (matrix determinant lemma)."""
     var = [noise.variance(math.hypot(x - sx, y - sy)) for sx, sy in pts]
     return math.fsum(math.log(v) for v in var) + math.log(math.fsum(1.0 / v for v in var))
-
-
-def _wls(A, hv, w, wtot):
-    """Minimise ``(A theta - h)^T Sigma^-1 (A theta - h)``, ``Sigma^-1 = diag(w) - w w^T / wtot``; None if singular."""
-    wa = A * w[:, None]
-    g = wa.sum(axis=0)
-    N = A.T @ wa - np.outer(g, g) / wtot
-    rhs = wa.T @ hv - g * float(w @ hv) / wtot
-    if not np.linalg.det(N) > _SINGULAR * float(np.prod(np.diag(N))):
-        return None
-    return np.linalg.solve(N, rhs)
-
-
-def line_solution(z, s, noise, ref, hint):
-    """Collinear sensors: (position, status, candidates, detail) from (CH1) in line coordinates."""
-    _, d, n = line_frame(s)
-    t = np.delete((s - s[ref]) @ d, ref)  # along-line coordinates of the other sensors, from s_ref
-    A = np.stack([t, z], axis=1)
-    hv = 0.5 * (t * t - z * z)
-    M = s.shape[0]
-    theta = _wls(A, hv, np.ones(M - 1), float(M))
-    if theta is not None:  # once more with the weights (B Sigma B)^-1 at the first fix (mirror-invariant)
-        guess = s[ref] + theta[0] * d + math.sqrt(max(theta[1] ** 2 - theta[0] ** 2, 0.0)) * n
-        r = np.maximum(np.hypot(*(guess - s).T), 1e-9 * float(np.abs(t).max()))
-        w = 1.0 / np.asarray(noise.variance(r), dtype=np.float64)
-        rj = np.delete(r, ref)
-        theta = _wls(A / rj[:, None], hv / rj, np.delete(w, ref), float(w.sum()))
-    if theta is None:
-        detail = "collinear sensors, emitter on a baseline extension: its range is unidentifiable"
-        return None, Status.ILL_CONDITIONED, None, detail
-    a, rho = float(theta[0]), float(theta[1])
-    b2 = rho * rho - a * a
-    foot = s[ref] + a * d
-    if not b2 > (1e-6 * rho) ** 2:
-        return foot, Status.ILL_CONDITIONED, foot[None, :], "collinear sensors, emitter on their line"
-    b = math.sqrt(b2)
-    cands = np.stack([foot + b * n, foot - b * n])
-    return cands[pick(cands, hint)], Status.AMBIGUOUS, cands, "collinear sensors: mirror image fits equally"
