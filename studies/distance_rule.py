@@ -3,13 +3,14 @@
 Range noise grows with the UAV-emitter distance (eq 5-6), so the planner trades angular
 spread (Theorem 3) against closing in (Theorem 2, true for J1), inside the range,
 communication and collision limits of eq (53)-(56). Three policies on common random
-numbers: the CRLB-driven planner with the paper's objective J1 + J2 (``planned``), the same
-planner with the J1-only objective (``planned_j1``: the ablation; J2 is range information an
-estimator using only the TDOA values cannot exploit, MATH.md), the straight-line
-baseline (``straight``), and this suite's default method (``planned_horizon``,
-``paper_scenario()``: the planner of :class:`tdoa.planner.PlannerConfig` with a 20-step
-look-ahead, co-rotation on R_l and range margins widened by the estimate's uncertainty, fed
-by the SDP fix refined by ML), which gets closer to the physical limit.
+numbers: the paper's method, the one-step CRLB-driven planner with the objective J1 + J2 and SDP fixes
+(``planned``); the same planner with the J1-only objective (``planned_j1``: the ablation; J2 is the
+range information carried by the noise level, docs/math.md); the straight-line baseline
+(``straight``); this suite's default method (``suite``, ``paper_scenario()``: the multi-step trajectory
+planner of :class:`tdoa.planner.TrajectoryPlanner`, global-ML acquisition and the filter of the default
+scenario), which reaches the physical limit (a UAA on R_l); and the 20-step horizon barrier planner with the
+same estimation (``horizon``: ``strategy="barrier"``), the one-heading-per-UAV look-ahead that cannot plan
+arrival phases.
 
 Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``distance_rule.rrd``.
@@ -27,7 +28,7 @@ from tdoa.scenario import Scenario, paper_scenario
 from ._cli import Arm, study_main
 
 STUDY = "distance_rule"
-POLICIES = ("planned", "straight", "planned_j1", "planned_horizon")
+POLICIES = ("planned", "straight", "planned_j1", "suite", "horizon")
 RUNS = 50
 STEPS = 150
 
@@ -38,8 +39,8 @@ distance-dependent range noise (σ0 = 10 m at r ≤ r0 = 1 km, SNR0 = 30 dB, eq 
 constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 m,
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
 `planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
-`planned_horizon` (this suite's default method: 20-step look-ahead, co-rotation on R_l,
-uncertainty-widened range margins, SDP + ML fixes);
+`suite` (this suite's default method: multi-step trajectory planner to a UAA on R_l, global-ML
+acquisition), `horizon` (the 20-step horizon barrier planner with the suite's estimation);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
@@ -60,14 +61,17 @@ def scenario() -> Scenario:
 
 
 def arms() -> list[Arm]:
-    """The paper's planner (planned, straight), its J1-only ablation (planned_j1), and this suite's
-    default method (planned_horizon: 20-step horizon, co-rotation, robust range margins, SDP + ML)."""
+    """The paper's planner (planned, straight), its J1-only ablation (planned_j1), this suite's default
+    method (suite: the trajectory planner) and the horizon barrier planner on the suite's estimation (horizon)."""
     base = scenario()
     j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
+    suite = paper_scenario()
+    horizon = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, strategy="barrier"))
     return [
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
-        Arm("horizon_planner", paper_scenario(), ("planned",), rename={"planned": "planned_horizon"}),
+        Arm("suite", suite, ("planned",), rename={"planned": "suite"}),
+        Arm("horizon_planner", horizon, ("planned",), rename={"planned": "horizon"}),
     ]
 
 

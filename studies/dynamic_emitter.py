@@ -2,8 +2,10 @@
 
 The emitter flies north-east at 50 m/s; the EKF runs the constant-velocity model (4 states,
 white-noise acceleration Q, :class:`tdoa.estimators.ekf.EKFConfig`); the constraints are
-those of §5.2, taken to the estimate. Policies: the CRLB-driven planner (posterior objective
-with the CV prediction) and the straight-line baseline, on common random numbers.
+those of §5.2, taken to the estimate. Policies: the paper's CRLB-driven planner (posterior objective
+with the CV prediction, SDP fixes), the straight-line baseline, and this suite's default method (``suite``:
+the trajectory planner, which predicts the emitter along its plan from the filter's velocity, with
+global-ML acquisition), on common random numbers.
 
 Writes ``OUT/dynamic_emitter/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``dynamic_emitter.rrd``.
@@ -28,7 +30,9 @@ DESCRIPTION = """# Dynamic emitter (paper §5.4, Fig 7)
 **Setup.** M = 4 UAVs from the Table 1 start; the emitter starts at the origin and flies
 at 50 m/s on a straight line heading 45° (x_t(1) = [0, 50/√2, 0, 50/√2], eq 60-61);
 distance-dependent noise and every constraint as in §5.2; constant-velocity EKF.
-Policies: `planned` and `straight`; {runs} Monte Carlo runs × {steps} steps, seed {seed}.
+Policies: `planned` (the paper's), `straight`, and `suite` (this suite's default method: the
+trajectory planner predicting the emitter from the filter's velocity); {runs} Monte Carlo runs ×
+{steps} steps, seed {seed}.
 
 **What to look at.**
 - *map* (north up): Fig 7a — the emitter's track (black trail) with the grey circle R_l
@@ -45,8 +49,9 @@ def scenario() -> Scenario:
 
 
 def arms() -> list[Arm]:
-    """Planned and straight-line on the §5.4 scenario."""
-    return [Arm("default", scenario(), POLICIES)]
+    """Planned and straight-line on the §5.4 scenario, and this suite's default method (suite)."""
+    suite = paper_scenario(emitter="cv")
+    return [Arm("default", scenario(), POLICIES), Arm("suite", suite, ("planned",), rename={"planned": "suite"})]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

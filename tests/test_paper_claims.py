@@ -49,11 +49,12 @@ def angle():
 
 @pytest.fixture(scope="module")
 def distance_seeds() -> dict[int, StudyData]:
-    """distance_rule, every arm (planned, straight, planned_j1, planned_horizon), HEADLINE_RUNS runs x 150 steps
-    at each of SEEDS, as the report loads it (seed in the manifest)."""
+    """distance_rule's arms that the headline claims read (planned, straight, planned_j1, suite; not the
+    horizon planner), HEADLINE_RUNS runs x 150 steps at each of SEEDS, as the report loads it (seed in the manifest)."""
     out = {}
+    arms = [arm for arm in distance_rule.arms() if arm.label != "horizon_planner"]
     for seed in SEEDS:
-        df, cfg = _run("distance_rule", distance_rule.arms(), seed=seed, runs=HEADLINE_RUNS, config=True)
+        df, cfg = _run("distance_rule", arms, seed=seed, runs=HEADLINE_RUNS, config=True)
         out[seed] = StudyData(STUDIES["distance_rule"], Path("distance_rule"), df, cfg, {"seed": seed})
     return out
 
@@ -109,14 +110,8 @@ def test_headline_ablation_at_three_seeds(distance_seeds):
     assert combined.verdict == "inconclusive"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the current default planner (planned_horizon) ends at a median tr CRLB of 152-211 m² at step 150 "
-    "(6 runs, seeds 0-2) against the rule's 1.1 x 100 m²; the planner that replaces it must meet the rule, and then "
-    "this mark is removed (strict: a pass fails until it is).",
-)
 def test_headline_physical_limit_at_three_seeds(distance_seeds):
-    """Physical limit, rule: per run tr CRLB (J1 + J2, truth) at step 150 of the default method (planned_horizon);
+    """Physical limit, rule: per run tr CRLB (J1 + J2, truth) at step 150 of the default method (suite);
     holds if the 95% bootstrap CI of the median over runs is <= LIMIT_MARGIN x tr CRLB of a UAA of M = 4 on R_l
     (100 m² for the Table 1 noise), i.e. <= 110 m². Asserted: "holds" at every one of three seeds at 6 runs.
 

@@ -91,7 +91,7 @@ def _episode(M: int, steps: int, *, moving: bool, decay: float, floor: float, sc
     return data
 
 
-_DECAY = {"planned": (10, 20), "planned_j1": (12, 30), "planned_horizon": (9, 15), "straight": (40, 300)}
+_DECAY = {"planned": (10, 20), "planned_j1": (12, 30), "suite": (9, 15), "straight": (40, 300)}
 
 
 def _save_mc(root: Path, study: str, arms: dict[str, tuple[int, tuple[str, ...]]], *, runs=2, steps=90, moving=False):
@@ -126,7 +126,7 @@ def results(tmp_path_factory) -> Path:
         root / "estimator_efficiency", eff, {"study": "estimator_efficiency"}, manifest(seed=0, wall_time_s=0.1)
     )
     arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
-    _save_mc(root, "distance_rule", {**arms, "horizon_planner": (4, ("planned_horizon",))}, runs=6)
+    _save_mc(root, "distance_rule", {**arms, "suite": (4, ("suite",))}, runs=6)
     _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)}, runs=6)
     _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, runs=6, moving=True)
     return root
@@ -395,9 +395,9 @@ def test_bench_table_absent_and_targets(tmp_path):
 
 
 def _with_last_crlb(sd, values):
-    """A copy of distance_rule whose planned_horizon rows at the last step have tr CRLB ``values`` (one per run)."""
+    """A copy of distance_rule whose suite rows at the last step have tr CRLB ``values`` (one per run)."""
     df = sd.df.copy()
-    last = (df["step"] == df["step"].max()) & (df["policy"] == "planned_horizon")
+    last = (df["step"] == df["step"].max()) & (df["policy"] == "suite")
     runs = df.loc[last, "run"].to_numpy()
     df.loc[last, "crlb_trace"] = np.asarray(values, float)[np.searchsorted(np.unique(runs), runs)]
     return dataclasses.replace(sd, df=df)
@@ -408,7 +408,7 @@ def _claim(studies_, key):
 
 
 def test_physical_limit_claim_compares_the_last_step_with_the_uaa_bound(results):
-    """LIMIT_UAA: the 95% interval of the median tr CRLB of planned_horizon at the last step against 1.1x the UAA
+    """LIMIT_UAA: the 95% interval of the median tr CRLB of suite at the last step against 1.1x the UAA
     bound on R_l (100 m^2 for the Table 1 noise, M = 4): all runs at 105 m^2 hold, at 115 m^2 differ, half at 100
     and half at 130 m^2 (median 115, interval straddling 110) are inconclusive; without the policy: not run."""
     studies_ = load_studies(results)
@@ -419,7 +419,7 @@ def test_physical_limit_claim_compares_the_last_step_with_the_uaa_bound(results)
         assert claim.verdict == verdict, claim.measured
         assert "UAA bound 100 m² = 110 m²" in claim.measured and "95% CI" in claim.measured
         assert "1.1 × bound" in claim.rule
-    studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "planned_horizon"])
+    studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "suite"])
     assert _claim(studies_, "LIMIT_UAA").verdict == "not run"
 
 

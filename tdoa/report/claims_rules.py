@@ -59,7 +59,7 @@ RULES = {
     "wrong side; else inconclusive.",
     "ablation": f"{_TRACK}; ratio = median over runs (planned, J1 + J2 objective) / median (planned_j1, J1 "
     "objective), paired bootstrap. holds if the 95% CI is below 1; differs if above 1; else inconclusive.",
-    "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of planned_horizon (this suite's "
+    "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of suite (this suite's "
     "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
     f"median over runs is ≤ {LIMIT_MARGIN:g} × bound; differs if its lower end is above; else inconclusive.",
     "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "

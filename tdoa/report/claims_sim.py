@@ -229,7 +229,7 @@ def _ablation(sd: StudyData) -> Claim:
     return Claim(key, where, statement, measured, interval_verdict(iv, 1.0), links, sd.runs, rule, (sd.seed,))
 
 
-def uaa_limit(sd: StudyData, policy: str = "planned_horizon") -> float:
+def uaa_limit(sd: StudyData, policy: str = "suite") -> float:
     """tr CRLB [m²] of a UAA of M sensors on R_l, for the scenario ``policy`` ran on (config.json's policy table)."""
     ran_on = (sd.config.get("policies") or {}).get(policy, {}).get("scenarios") or list(sd.scenarios)
     label = next((k for k in ran_on if isinstance(sd.scenarios.get(k, {}).get("noise"), dict)), None)
@@ -251,16 +251,16 @@ def _limit(sd: StudyData) -> Claim:
     if not sd.ok:
         return not_run_claim(key, where, statement, sd, links, rule)
     last = sd.df[sd.df["step"] == sd.df["step"].max()]
-    if "planned_horizon" not in set(last["policy"]):
-        return Claim(key, where, statement, "no planned_horizon policy in the results.", "not run", links, None, rule)
+    if "suite" not in set(last["policy"]):
+        return Claim(key, where, statement, "no suite policy in the results.", "not run", links, None, rule)
     bound = uaa_limit(sd)
-    per_run = last[last["policy"] == "planned_horizon"].groupby("run")["crlb_trace"].first().to_numpy(float)
+    per_run = last[last["policy"] == "suite"].groupby("run")["crlb_trace"].first().to_numpy(float)
     iv = bootstrap(median_of, per_run)
     verdict = interval_verdict(iv, LIMIT_MARGIN * bound)
     med = last.groupby("policy", sort=False)["crlb_trace"].median()
-    others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "planned_horizon")
+    others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "suite")
     measured = (
-        f"median tr CRLB of planned_horizon at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
+        f"median tr CRLB of suite at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
         f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
