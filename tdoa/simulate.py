@@ -4,9 +4,9 @@ One step k of :func:`run_episode` (1-based, as in the paper):
 
 1. the emitter is at ``x_t(k)`` (static, or eq 60-61), the UAVs at ``x_i(k)``;
 2. one TDOA snapshot ``z(k)`` is drawn (eq 2-4, reference ``scenario.ref``);
-3. the fix is computed (SDP by default); the EKF is initialised from the first usable
-   fix (mean = fix, covariance ``init_std^2 I``), then predicted and updated every
-   step (eq 38-42); a step whose fix is unusable is a prediction only;
+3. the fix is computed (SDP by default) and the tracker (:mod:`tdoa.tracker`) gates it and
+   updates the EKF (eq 38-42), starting the track at the first usable fix; a step whose fix
+   is unusable is a prediction only;
 4. the policy picks the headings ``u(k)`` from the EKF estimate and, for the posterior
    objective, the predicted covariance ``P_{k+1|k}`` (eq 51-59);
 5. the UAVs fly to ``x_i(k+1)`` (eq 50).
@@ -37,18 +37,15 @@ import pandas as pd
 
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.ekf import EKFStep, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.result import Status, screen_geometry
+from .estimators.result import EstimateResult, screen_geometry
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
 from .planner import BarrierPlanner, GridPlanner, PlanningState, Policy, StraightLinePolicy, margins
 from .scenario import Scenario
+from .tracker import USABLE_FIX, Tracker, TrackStep, track_step
 
-#: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
-USABLE_FIX = ("ok", "inaccurate")
-
-__all__ = ["Episode", "run_episode", "episode_frame", "run_monte_carlo", "make_policy", "COLUMNS"]
+__all__ = ["Episode", "run_episode", "episode_frame", "run_monte_carlo", "make_policy", "COLUMNS", "USABLE_FIX"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,30 +100,6 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarra
     return res
 
 
-def _gate(pred, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario) -> bool:
-    """Chi-square innovation gate of a fix against the predicted track (2 dof, ``scenario.gate``).
-
-    The innovation covariance is ``P_pred + R`` with the same ``R`` the fix update uses
-    (``J^-1`` where ``scenario.ekf.fix_r_at`` says); an infinite R always passes (the update
-    is then skipped). Only the fix update is gated; the direct TDOA update takes every snapshot.
-    ``pts`` is ``sensors.tolist()``.
-    """
-    px, py = pred.position.tolist()
-    fx, fy = fix_position.tolist()
-    ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
-    try:
-        r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
-    except ValueError:  # a sensor on the point: no information there, R infinite
-        return True
-    if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
-        return True
-    (p11, p12), (_, p22) = pred.position_covariance.tolist()
-    s11, s12, s22 = p11 + r11, p12 + r12, p22 + r22
-    n1, n2 = fx - px, fy - py
-    det = s11 * s22 - s12 * s12
-    return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det <= scenario.gate
-
-
 def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):
     """(tr CRLB J1+J2 at the truth, tr CRLB J1 at the truth, tr CRLB at the estimate, (J11, J12, J22) at the truth).
 
@@ -154,116 +127,103 @@ def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | N
     return crlb_true, crlb_j1, crlb_est, J
 
 
+@dataclass(frozen=True, eq=False)
+class _Plan:
+    headings: np.ndarray  # (M,) u(k)
+    status: str
+    log_objective: float
+
+
+def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario) -> _Plan:
+    """The policy role (§4 Step 4): headings u(k) from the tracker's estimate and ``P_{k+1|k}``."""
+    if tracker.estimate is None:  # nothing to plan against yet: hold the headings
+        return _Plan(H.copy(), "no_estimate", np.nan)
+    P_pred = None if tracker.prediction is None else tracker.prediction.position_covariance
+    state = PlanningState(k=k, positions=X, headings=H, estimate=tracker.estimate, P_pred=P_pred, noise=scenario.noise)
+    plan = policy.plan(state)
+    return _Plan(plan.headings, plan.status.code, plan.log_objective)
+
+
+def _record(
+    k: int,
+    X: np.ndarray,
+    H: np.ndarray,
+    X_next: np.ndarray,
+    x_true: np.ndarray,
+    x_true_next: np.ndarray,
+    fix: EstimateResult,
+    step: TrackStep,
+    plan: _Plan,
+    pts: list[list[float]],
+    scenario: Scenario,
+    times: tuple[float, float],
+) -> dict:
+    """The recorder role: everything :class:`Episode` keeps of step k, as one row (a dict of its fields)."""
+    tracker, cfg = step.tracker, scenario.planner
+    estimate, track = tracker.estimate, tracker.track
+    est_for_margins = x_true * np.nan if estimate is None else estimate
+    # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
+    g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, x_true_next])[:, None, :], cfg)
+    crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, scenario.noise)
+    tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
+    disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
+    return {
+        "t": (k - 1) * cfg.T,
+        "truth": x_true,
+        "uav": X,
+        "headings": plan.headings,
+        "fix": np.asarray(fix.position, dtype=float),
+        "fix_status": fix.status.code,
+        "ekf_mean": estimate if track is not None else np.full(2, np.nan),
+        "ekf_cov": track.position_covariance if track is not None else np.full((2, 2), np.nan),
+        "ekf_status": step.status,
+        "crlb_true": crlb_true,
+        "crlb_true_j1": crlb_j1,
+        "crlb_est": crlb_est,
+        "fim_eig": (0.5 * tr - disc, 0.5 * tr + disc),
+        "margins": [g["range_high"][0].min(), g["range_low"][0].min(), g["comm"][0].min(), g["collision"][0].min()],
+        "margins_true": [g["range_high"][1].min(), g["range_low"][1].min()],
+        "turn": float(np.abs(wrap_angle(plan.headings - H)).max()),
+        "plan_status": plan.status,
+        "log_objective": plan.log_objective,
+        "t_estimate": times[0],
+        "t_plan": times[1],
+    }
+
+
 def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Generator) -> Episode:
-    """Run one closed-loop episode; pure (all randomness from ``rng``, no I/O)."""
+    """Run one closed-loop episode; pure (all randomness from ``rng``, no I/O).
+
+    Each step (module docstring) is one call per role: the fix, the tracker
+    (:func:`tdoa.tracker.track_step`), the policy, the UAVs' move (eq 50) and the recorder.
+    """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator; got {rng!r}")
     policy = make_policy(policy, scenario)
-    n, M, cfg = scenario.n_steps, scenario.M, scenario.planner
-    noise, ref, ekf = scenario.noise, scenario.ref, scenario.ekf
+    n, cfg = scenario.n_steps, scenario.planner
     truth = emitter_trajectory(
         np.array(scenario.emitter_start), n, cfg.T, accel_std=scenario.emitter_accel_std, rng=rng
     )
     truth = truth[:, [0, 2]]
     X = scenario.start_positions
-    H = np.full(M, scenario.heading_start)
-    rec = {key: [] for key in Episode.__dataclass_fields__}
-    track = None
-    pred_next = None  # ekf_predict(track): P_{k+1|k} for the planner at step k, the prediction at step k+1
-    estimate = None
-    rejected = 0
+    H = np.full(scenario.M, scenario.heading_start)
+    tracker = Tracker()
+    rows = []
     for k in range(1, n + 1):
         x_true = truth[k - 1]
-        z = draw_tdoa(X, x_true, noise, ref, rng)
+        z = draw_tdoa(X, x_true, scenario.noise, scenario.ref, rng)
         t0 = time.perf_counter()
         pts = X.tolist()
-        fix = _fix(scenario, z, X, estimate, t0)
-        fx, fy = fix.position.tolist()
-        cx, cy = X.mean(axis=0).tolist()
-        usable = fix.status.code in USABLE_FIX or (
-            fix.status is Status.AMBIGUOUS and track is not None and scenario.ambiguous_fixes == "track"
-        )
-        fix_ok = (
-            usable
-            and math.isfinite(fx)
-            and math.isfinite(fy)
-            and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range
-        )
-        if track is None:
-            if fix_ok:
-                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), ekf)
-                ekf_status = "initialised"
-            else:
-                ekf_status = "no_track"
-        else:
-            pred = pred_next
-            use = fix_ok and (ekf.update == "tdoa" or _gate(pred, fix.position, pts, scenario))
-            if fix_ok and not use:
-                rejected += 1
-            if rejected >= scenario.reinit_after:  # the track has lost the emitter: start again
-                track = ekf_init(fix.position, scenario.init_std**2 * np.eye(2), ekf)
-                ekf_status, rejected = "reinitialised", 0
-            else:
-                meas = z if ekf.update == "tdoa" else (fix.position if use else None)
-                if meas is None:
-                    step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
-                else:
-                    step = update_state(pred, ekf, X, noise, ref, meas, pts)
-                track = step.state
-                ekf_status = "gated" if (fix_ok and not use) else step.status.name.lower()
-                if step.applied:
-                    rejected = 0
-                elif use:  # a usable fix the filter cannot take (singular FIM at the prediction)
-                    rejected += 1
-        if track is not None:
-            estimate, P_est = track.position, track.position_covariance
-            pred_next = predict_state(track, ekf)
-            P_pred = pred_next.position_covariance
-        else:  # no track yet: plan against the latest usable fix (or keep the last estimate)
-            P_est = np.full((2, 2), np.nan)
-            P_pred = None
-            if fix_ok:
-                estimate = np.asarray(fix.position, dtype=float)
+        fix = _fix(scenario, z, X, tracker.estimate, t0)
+        step = track_step(tracker, fix, z, X, pts, scenario)
         t1 = time.perf_counter()
-        if estimate is None:  # nothing to plan against yet: hold the headings
-            headings, plan_status, log_f = H.copy(), "no_estimate", np.nan
-            est_for_margins = x_true * np.nan
-        else:
-            state = PlanningState(k=k, positions=X, headings=H, estimate=estimate, P_pred=P_pred, noise=noise)
-            plan = policy.plan(state)
-            headings, plan_status, log_f = plan.headings, plan.status.code, plan.log_objective
-            est_for_margins = estimate
+        plan = _plan(policy, k, X, H, step.tracker, scenario)
         t2 = time.perf_counter()
-        X_next = step_uavs(X, headings, cfg.v0, cfg.T)
-        # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
-        g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, truth[min(k, n - 1)]])[:, None, :], cfg)
-        crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, noise)
-        tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
-        disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
-        rec["t"].append((k - 1) * cfg.T)
-        rec["truth"].append(x_true)
-        rec["uav"].append(X)
-        rec["headings"].append(headings)
-        rec["fix"].append(np.asarray(fix.position, dtype=float))
-        rec["fix_status"].append(fix.status.code)
-        rec["ekf_mean"].append(estimate if track is not None else np.full(2, np.nan))
-        rec["ekf_cov"].append(P_est)
-        rec["ekf_status"].append(ekf_status)
-        rec["crlb_true"].append(crlb_true)
-        rec["crlb_true_j1"].append(crlb_j1)
-        rec["crlb_est"].append(crlb_est)
-        rec["fim_eig"].append((0.5 * tr - disc, 0.5 * tr + disc))
-        rec["margins"].append(
-            [g["range_high"][0].min(), g["range_low"][0].min(), g["comm"][0].min(), g["collision"][0].min()]
-        )
-        rec["margins_true"].append([g["range_high"][1].min(), g["range_low"][1].min()])
-        rec["turn"].append(float(np.abs(wrap_angle(headings - H)).max()))
-        rec["plan_status"].append(plan_status)
-        rec["log_objective"].append(log_f)
-        rec["t_estimate"].append(t1 - t0)
-        rec["t_plan"].append(t2 - t1)
-        X, H = X_next, headings
-    return Episode(**{key: np.array(val) for key, val in rec.items()})
+        X_next = step_uavs(X, plan.headings, cfg.v0, cfg.T)
+        x_true_next = truth[min(k, n - 1)]
+        rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, pts, scenario, (t1 - t0, t2 - t1)))
+        X, H, tracker = X_next, plan.headings, step.tracker
+    return Episode(**{key: np.array([row[key] for row in rows]) for key in Episode.__dataclass_fields__})
 
 
 #: Columns of the tidy Monte Carlo frame, in order (``{i}`` runs over the M UAVs).

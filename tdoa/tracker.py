@@ -1,0 +1,170 @@
+"""The closed loop's tracker (paper §4 Step 3): which fix feeds the EKF, the innovation gate, the track's life.
+
+One call of :func:`track_step` per step takes the step's fix (an
+:class:`~tdoa.estimators.result.EstimateResult`) and the tracker's carried state
+(:class:`Tracker`) and returns the next state with what happened (:class:`TrackStep`):
+
+* a fix is *usable* if its status is in :data:`USABLE_FIX` (or AMBIGUOUS once a track
+  exists, with ``scenario.ambiguous_fixes == "track"``), finite, and within
+  ``scenario.max_fix_range`` of the swarm's centroid;
+* the first usable fix starts the track (:func:`~tdoa.estimators.ekf.ekf_init`);
+* afterwards each step updates the prediction ``x_{k|k-1}`` (eq 38-42); in fix mode a fix
+  whose normalised innovation squared (NIS, below) exceeds ``scenario.gate`` is not used;
+  ``scenario.reinit_after`` such rejections in a row restart the track at the latest fix;
+* the state carries the prediction ``x_{k+1|k}``: the policy plans with its covariance at
+  step k and the filter updates it at step k+1 (one prediction per step).
+
+The NIS of a fix is ``nu^T S^-1 nu`` with the innovation ``nu = fix - H x_{k|k-1}`` and
+``S = H P_{k|k-1} H^T + R``, ``R = J^-1`` as the fix update uses it (``EKFConfig.fix_r_at``,
+``EKFConfig.variance_term``); for a consistent filter it is chi-square with 2 dof.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
+from .estimators.result import EstimateResult, Status
+from .fim import fim_points, inverse_2x2
+from .scenario import Scenario
+
+__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "fix_nis", "track_step"]
+
+#: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
+USABLE_FIX = ("ok", "inaccurate")
+
+
+@dataclass(frozen=True, eq=False)
+class Tracker:
+    """What the tracker carries from step k to step k+1.
+
+    Attributes
+    ----------
+    track : TrackState or None
+        The EKF state ``x_{k|k}, P_{k|k}`` (None until the first usable fix).
+    prediction : TrackState or None
+        ``x_{k+1|k}, P_{k+1|k}`` (eq 38-39) of ``track``.
+    estimate : ndarray (2,) or None
+        The emitter position the policy plans against: the track's, or before it exists the
+        latest usable fix (None before any).
+    rejected : int
+        Consecutive usable fixes the filter could not take (gated, or a singular FIM).
+    """
+
+    track: TrackState | None = None
+    prediction: TrackState | None = None
+    estimate: np.ndarray | None = None
+    rejected: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class TrackStep:
+    """Result of :func:`track_step`: the new tracker state and what this step did.
+
+    Attributes
+    ----------
+    tracker : Tracker
+    status : str
+        ``no_track``, ``initialised``, ``reinitialised``, ``gated`` or the update's
+        :class:`~tdoa.estimators.ekf.UpdateStatus` in lower case (``applied``, ...).
+    nis : float
+        NIS of the fix against the prediction (NaN where no innovation was formed: no track,
+        an unusable fix, the tdoa update mode, or an infinite R).
+    """
+
+    tracker: Tracker
+    status: str
+    nis: float
+
+
+def fix_nis(pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario) -> float | None:
+    """NIS of a fix against the prediction (module docstring); None when R is infinite (no information).
+
+    ``pts`` is ``sensors.tolist()``; the fix update skips such a fix (a singular J), so the gate passes it.
+    """
+    px, py = pred.position.tolist()
+    fx, fy = fix_position.tolist()
+    ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
+    try:
+        r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
+    except ValueError:  # a sensor on the point: no information there, R infinite
+        return None
+    if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
+        return None
+    (p11, p12), (_, p22) = pred.position_covariance.tolist()
+    s11, s12, s22 = p11 + r11, p12 + r12, p22 + r22
+    n1, n2 = fx - px, fy - py
+    det = s11 * s22 - s12 * s12
+    return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det
+
+
+def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scenario) -> bool:
+    fx, fy = fix.position.tolist()
+    cx, cy = X.mean(axis=0).tolist()
+    usable = fix.status.code in USABLE_FIX or (
+        fix.status is Status.AMBIGUOUS and has_track and scenario.ambiguous_fixes == "track"
+    )
+    return usable and math.isfinite(fx) and math.isfinite(fy) and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range
+
+
+def _start(fix: EstimateResult, scenario: Scenario) -> TrackState:
+    """A new track at the fix (mean = fix, covariance ``init_std^2 I``)."""
+    return ekf_init(fix.position, scenario.init_std**2 * np.eye(2), scenario.ekf)
+
+
+def track_step(
+    tracker: Tracker,
+    fix: EstimateResult,
+    z: np.ndarray,
+    X: np.ndarray,
+    pts: list[list[float]],
+    scenario: Scenario,
+) -> TrackStep:
+    """One step of the tracker: gate and update with this step's fix (or z), then predict (module docstring).
+
+    ``z (M-1,)`` is the step's TDOA snapshot (the tdoa update mode), ``X (M, 2)`` the sensors and
+    ``pts`` their ``tolist()``; all come from the loop itself, so nothing is re-validated.
+    """
+    ekf = scenario.ekf
+    track, rejected, estimate = tracker.track, tracker.rejected, tracker.estimate
+    fix_ok = _usable(fix, X, track is not None, scenario)
+    nis = math.nan
+    if track is None:
+        if fix_ok:
+            track, status = _start(fix, scenario), "initialised"
+        else:
+            status = "no_track"
+    else:
+        pred = tracker.prediction
+        use = fix_ok
+        if fix_ok and ekf.update == "fix":
+            q = fix_nis(pred, fix.position, pts, scenario)
+            if q is not None:
+                nis = q
+                use = q <= scenario.gate
+        if fix_ok and not use:
+            rejected += 1
+        if rejected >= scenario.reinit_after:  # the track has lost the emitter: start again
+            track, status, rejected = _start(fix, scenario), "reinitialised", 0
+        else:
+            meas = z if ekf.update == "tdoa" else (fix.position if use else None)
+            if meas is None:
+                step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
+            else:
+                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts)
+            track = step.state
+            status = "gated" if (fix_ok and not use) else step.status.name.lower()
+            if step.applied:
+                rejected = 0
+            elif use:  # a usable fix the filter cannot take (singular FIM at the prediction)
+                rejected += 1
+    if track is not None:
+        estimate, prediction = track.position, predict_state(track, ekf)
+    else:  # no track yet: plan against the latest usable fix (or keep the last estimate)
+        prediction = None
+        if fix_ok:
+            estimate = np.asarray(fix.position, dtype=float)
+    return TrackStep(Tracker(track, prediction, estimate, rejected), status, nis)
