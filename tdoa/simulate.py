@@ -12,7 +12,9 @@ One step k of :func:`run_episode` (1-based, as in the paper):
 5. the UAVs fly to ``x_i(k+1)`` (eq 50).
 
 Everything at step k is recorded: margins are those of the planned waypoints
-``x(k+1)`` against ``x_hat(k)`` (eq 53-56 as the planner sees them).
+``x(k+1)`` against ``x_hat(k)`` (eq 53-56 as the planner sees them); the filter's consistency
+as the position NEES ``(x_hat - x_t)^T P^-1 (x_hat - x_t)`` after the update and the fix's NIS
+against the prediction (both chi-square with 2 dof when the filter's covariance is honest).
 
 A study runs ~10^5 steps, so the loop avoids repeated work without changing what it computes:
 the arrays it builds itself (waypoints from eq 50, its own TDOA draw, the EKF's states) are
@@ -61,6 +63,8 @@ class Episode:
     ekf_mean: np.ndarray  # (n, 2) EKF position estimate x_hat(k) after the update
     ekf_cov: np.ndarray  # (n, 2, 2) its covariance
     ekf_status: np.ndarray  # (n,) str
+    nees: np.ndarray  # (n,) position NEES (x_hat - x_t)^T P^-1 (x_hat - x_t) after the update (NaN: no track)
+    nis: np.ndarray  # (n,) NIS of the step's fix against the prediction (NaN: none formed, tdoa.tracker)
     crlb_true: np.ndarray  # (n,) tr CRLB (J1+J2) at the truth for x_i(k)
     crlb_true_j1: np.ndarray  # (n,) tr CRLB, J1 only, at the truth
     crlb_est: np.ndarray  # (n,) tr CRLB at the estimate
@@ -127,6 +131,16 @@ def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | N
     return crlb_true, crlb_j1, crlb_est, J
 
 
+def _nees(e: np.ndarray, P: np.ndarray) -> float:
+    """Position NEES ``e^T P^-1 e`` (chi-square, 2 dof, for a consistent filter); inf for a singular P."""
+    e1, e2 = e.tolist()
+    (p11, p12), (_, p22) = P.tolist()
+    det = p11 * p22 - p12 * p12
+    if not det > 0.0:
+        return math.inf
+    return (p22 * e1 * e1 - 2.0 * p12 * e1 * e2 + p11 * e2 * e2) / det
+
+
 @dataclass(frozen=True, eq=False)
 class _Plan:
     headings: np.ndarray  # (M,) u(k)
@@ -165,6 +179,7 @@ def _record(
     # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
     g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, x_true_next])[:, None, :], cfg)
     crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, scenario.noise)
+    nees = math.nan if track is None else _nees(estimate - x_true, track.position_covariance)
     tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
     disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
     return {
@@ -177,6 +192,8 @@ def _record(
         "ekf_mean": estimate if track is not None else np.full(2, np.nan),
         "ekf_cov": track.position_covariance if track is not None else np.full((2, 2), np.nan),
         "ekf_status": step.status,
+        "nees": nees,
+        "nis": step.nis,
         "crlb_true": crlb_true,
         "crlb_true_j1": crlb_j1,
         "crlb_est": crlb_est,
@@ -229,7 +246,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
 #: Columns of the tidy Monte Carlo frame, in order (``{i}`` runs over the M UAVs).
 COLUMNS = (
     "study policy M run step t x_true y_true x_hat y_hat err x_fix y_fix fix_err crlb_trace crlb_trace_j1 "
-    "crlb_trace_est P_trace P_xx P_xy P_yy fim_eig_min fim_eig_max margin_g1 margin_g2 margin_g3 margin_g4 "
+    "crlb_trace_est P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max margin_g1 margin_g2 margin_g3 margin_g4 "
     "margin_g1_true margin_g2_true max_turn "
     "fix_status ekf_status plan_status log_objective t_estimate_s t_plan_s"
 ).split()
@@ -260,6 +277,8 @@ def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataF
         "P_xx": ep.ekf_cov[:, 0, 0],
         "P_xy": ep.ekf_cov[:, 0, 1],
         "P_yy": ep.ekf_cov[:, 1, 1],
+        "nees": ep.nees,
+        "nis": ep.nis,
         "fim_eig_min": ep.fim_eig[:, 0],
         "fim_eig_max": ep.fim_eig[:, 1],
         "margin_g1": ep.margins[:, 0],

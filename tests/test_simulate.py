@@ -122,3 +122,28 @@ def test_ambiguous_fixes_feed_the_filter_only_with_a_track():
             assert ((ep.ekf_status == "applied") & amb).sum() >= 5
     with pytest.raises(ValueError, match="ambiguous_fixes must be 'track' or 'drop'"):
         dataclasses.replace(base, ambiguous_fixes="nearest")
+
+
+def test_nees_and_nis_columns_recompute_from_the_recorded_track():
+    """nees = e^T P^-1 e of the recorded estimate and covariance against the truth; nis = nu^T S^-1 nu of the fix
+    against the previous step's track (static model, Q = 0: the prediction is the previous posterior) with
+    S = P + J1^-1 at the prediction, for every step whose fix was gated or applied (rel 1e-9)."""
+    from tdoa import fim
+
+    for seed in (0, 1):
+        ep = run_episode(SHORT, "planned", rng=np.random.default_rng(seed))
+        e = ep.ekf_mean - ep.truth
+        has = np.isfinite(ep.ekf_mean).all(axis=1)
+        nees = np.einsum("ki,kij,kj->k", e[has], np.linalg.inv(ep.ekf_cov[has]), e[has])
+        np.testing.assert_allclose(ep.nees[has], nees, rtol=1e-9)
+        assert np.isnan(ep.nees[~has]).all()
+        formed = np.flatnonzero(np.isin(ep.ekf_status, ["applied", "gated"]))
+        assert len(formed) >= 5 and formed.min() >= 1
+        for k in formed:
+            pred, P = ep.ekf_mean[k - 1], ep.ekf_cov[k - 1]
+            S = P + np.linalg.inv(fim(ep.uav[k], pred, SHORT.noise, variance_term=False))
+            nu = ep.fix[k] - pred
+            np.testing.assert_allclose(ep.nis[k], nu @ np.linalg.solve(S, nu), rtol=1e-9)
+        assert (ep.nis[ep.ekf_status == "applied"] <= SHORT.gate).all()
+        assert (ep.nis[ep.ekf_status == "gated"] > SHORT.gate).all()
+        assert np.isnan(ep.nis[np.isin(ep.ekf_status, ["no_track", "initialised"])]).all()
