@@ -17,6 +17,7 @@ __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict"
 
 ESTIMATORS = ("sdp+ml", "sdp", "closed_form")
 PRESETS = ("suite", "paper")
+INIT_COVARIANCES = ("fixed", "fix")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -76,10 +77,14 @@ class Scenario:
         Episode length (the paper does not state it; 150).
     ref : int
         Reference sensor of the TDOA differences (UAV1).
+    init_covariance : {"fixed", "fix"}
+        The EKF's initial position covariance (its mean is the first usable fix, and again at
+        each restart): ``"fix"``, the covariance that fix reports (``EstimateResult.covariance``,
+        times ``ekf.init_inflation``; a fix without a finite one cannot start the track), honest
+        only for an estimator that attains its bound at this geometry; ``"fixed"``, ``init_std^2 I``.
     init_std : float
-        Standard deviation [m] per axis of the EKF's initial position covariance; the mean
-        is the first usable fix. The fix's own CRLB is not used: in the far-field threshold
-        region (the Table 1 start) the fix error exceeds the local bound by orders of magnitude.
+        Standard deviation [m] per axis of the initial position covariance with
+        ``init_covariance="fixed"``.
 
     gate : float
         Chi-square threshold (2 dof; 13.82 = 99.9%) of the fix innovation; a fix beyond it is
@@ -115,6 +120,7 @@ class Scenario:
     sdp_reweight: int = 0
     n_steps: int = 150
     ref: int = 0
+    init_covariance: str = "fixed"
     init_std: float = 10_000.0
     gate: float = 13.82
     max_fix_range: float = 30_000.0
@@ -142,6 +148,8 @@ class Scenario:
             raise ValueError(f"n_steps must be an integer >= 1; got {self.n_steps!r}")
         if not (np.isfinite(self.init_std) and self.init_std > 0):
             raise ValueError(f"init_std must be a finite number > 0 [m]; got {self.init_std!r}")
+        if self.init_covariance not in INIT_COVARIANCES:
+            raise ValueError(f"init_covariance must be one of {INIT_COVARIANCES}; got {self.init_covariance!r}")
         if not (np.isfinite(self.gate) and self.gate > 0):
             raise ValueError(f"gate must be a finite chi-square threshold > 0; got {self.gate!r}")
         if not (np.isfinite(self.max_fix_range) and self.max_fix_range > 0):

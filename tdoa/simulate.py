@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
 from .estimators.result import EstimateResult, screen_geometry
@@ -131,16 +132,6 @@ def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | N
     return crlb_true, crlb_j1, crlb_est, J
 
 
-def _nees(e: np.ndarray, P: np.ndarray) -> float:
-    """Position NEES ``e^T P^-1 e`` (chi-square, 2 dof, for a consistent filter); inf for a singular P."""
-    e1, e2 = e.tolist()
-    (p11, p12), (_, p22) = P.tolist()
-    det = p11 * p22 - p12 * p12
-    if not det > 0.0:
-        return math.inf
-    return (p22 * e1 * e1 - 2.0 * p12 * e1 * e2 + p11 * e2 * e2) / det
-
-
 @dataclass(frozen=True, eq=False)
 class _Plan:
     headings: np.ndarray  # (M,) u(k)
@@ -179,7 +170,7 @@ def _record(
     # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
     g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, x_true_next])[:, None, :], cfg)
     crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, scenario.noise)
-    nees = math.nan if track is None else _nees(estimate - x_true, track.position_covariance)
+    q = math.nan if track is None else nees(estimate - x_true, track.position_covariance)
     tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
     disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
     return {
@@ -192,7 +183,7 @@ def _record(
         "ekf_mean": estimate if track is not None else np.full(2, np.nan),
         "ekf_cov": track.position_covariance if track is not None else np.full((2, 2), np.nan),
         "ekf_status": step.status,
-        "nees": nees,
+        "nees": q,
         "nis": step.nis,
         "crlb_true": crlb_true,
         "crlb_true_j1": crlb_j1,

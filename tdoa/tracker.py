@@ -7,7 +7,8 @@ One call of :func:`track_step` per step takes the step's fix (an
 * a fix is *usable* if its status is in :data:`USABLE_FIX` (or AMBIGUOUS once a track
   exists, with ``scenario.ambiguous_fixes == "track"``), finite, and within
   ``scenario.max_fix_range`` of the swarm's centroid;
-* the first usable fix starts the track (:func:`~tdoa.estimators.ekf.ekf_init`);
+* the first usable fix starts the track (:func:`~tdoa.estimators.ekf.ekf_init`) with the
+  covariance ``scenario.init_covariance`` names (the fix's own, or ``init_std^2 I``);
 * afterwards each step updates the prediction ``x_{k|k-1}`` (eq 38-42); in fix mode a fix
   whose normalised innovation squared (NIS, below) exceeds ``scenario.gate`` is not used;
   ``scenario.reinit_after`` such rejections in a row restart the track at the latest fix;
@@ -110,9 +111,19 @@ def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scena
     return usable and math.isfinite(fx) and math.isfinite(fy) and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range
 
 
+def _can_start(fix: EstimateResult, scenario: Scenario) -> bool:
+    """Whether a usable fix can start a track: with ``init_covariance="fix"`` its covariance must be finite, SPD."""
+    if scenario.init_covariance == "fixed":
+        return True
+    (c11, c12), (c21, c22) = fix.covariance.tolist()
+    finite = math.isfinite(c11) and math.isfinite(c12) and math.isfinite(c22) and c12 == c21
+    return finite and c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0
+
+
 def _start(fix: EstimateResult, scenario: Scenario) -> TrackState:
-    """A new track at the fix (mean = fix, covariance ``init_std^2 I``)."""
-    return ekf_init(fix.position, scenario.init_std**2 * np.eye(2), scenario.ekf)
+    """A new track at the fix: covariance ``init_std^2 I`` or the fix's own (``scenario.init_covariance``)."""
+    C = scenario.init_std**2 * np.eye(2) if scenario.init_covariance == "fixed" else fix.covariance
+    return ekf_init(fix.position, C, scenario.ekf)
 
 
 def track_step(
@@ -133,7 +144,7 @@ def track_step(
     fix_ok = _usable(fix, X, track is not None, scenario)
     nis = math.nan
     if track is None:
-        if fix_ok:
+        if fix_ok and _can_start(fix, scenario):
             track, status = _start(fix, scenario), "initialised"
         else:
             status = "no_track"
@@ -147,7 +158,7 @@ def track_step(
                 use = q <= scenario.gate
         if fix_ok and not use:
             rejected += 1
-        if rejected >= scenario.reinit_after:  # the track has lost the emitter: start again
+        if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
             track, status, rejected = _start(fix, scenario), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
