@@ -7,8 +7,8 @@ One step k of :func:`run_episode` (1-based, as in the paper):
 3. the fix is computed (SDP by default) and the tracker (:mod:`tdoa.tracker`) gates it and
    updates the EKF (eq 38-42), starting the track at the first usable fix; a step whose fix
    is unusable is a prediction only;
-4. the policy picks the headings ``u(k)`` from the EKF estimate and, for the posterior
-   objective, the predicted covariance ``P_{k+1|k}`` (eq 51-59);
+4. the policy picks the headings ``u(k)`` from the EKF estimate (and, with the constant-velocity
+   filter, its velocity) and the predicted covariance ``P_{k+1|k}`` (eq 51-59);
 5. the UAVs fly to ``x_i(k+1)`` (eq 50).
 
 Everything at step k is recorded: margins are those of the planned waypoints
@@ -63,6 +63,7 @@ class Episode:
     fix_status: np.ndarray  # (n,) str
     ekf_mean: np.ndarray  # (n, 2) EKF position estimate x_hat(k) after the update
     ekf_cov: np.ndarray  # (n, 2, 2) its covariance
+    ekf_velocity: np.ndarray  # (n, 2) velocity estimate [m/s] of the constant-velocity filter (NaN: static, no track)
     ekf_status: np.ndarray  # (n,) str
     nees: np.ndarray  # (n,) position NEES (x_hat - x_t)^T P^-1 (x_hat - x_t) after the update (NaN: no track)
     nis: np.ndarray  # (n,) NIS of the step's fix against the prediction (NaN: none formed, tdoa.tracker)
@@ -140,11 +141,19 @@ class _Plan:
 
 
 def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario) -> _Plan:
-    """The policy role (§4 Step 4): headings u(k) from the tracker's estimate and ``P_{k+1|k}``."""
+    """The policy role (§4 Step 4): headings u(k) from the tracker's estimate and ``P_{k+1|k}``.
+
+    With a constant-velocity track (§5.4) the policy also gets the track's velocity estimate, so a
+    planner that looks beyond the next waypoint moves the emitter along it.
+    """
     if tracker.estimate is None:  # nothing to plan against yet: hold the headings
         return _Plan(H.copy(), "no_estimate", np.nan)
     P_pred = None if tracker.prediction is None else tracker.prediction.position_covariance
-    state = PlanningState(k=k, positions=X, headings=H, estimate=tracker.estimate, P_pred=P_pred, noise=scenario.noise)
+    track = tracker.track
+    velocity = track.x[1::2] if track is not None and track.x.shape[0] == 4 else None  # [vx, vy] of eq (60)
+    state = PlanningState(
+        k=k, positions=X, headings=H, estimate=tracker.estimate, P_pred=P_pred, noise=scenario.noise, velocity=velocity
+    )
     plan = policy.plan(state)
     return _Plan(plan.headings, plan.status.code, plan.log_objective)
 
@@ -182,6 +191,7 @@ def _record(
         "fix_status": fix.status.code,
         "ekf_mean": estimate if track is not None else np.full(2, np.nan),
         "ekf_cov": track.position_covariance if track is not None else np.full((2, 2), np.nan),
+        "ekf_velocity": track.x[1::2] if track is not None and track.x.shape[0] == 4 else np.full(2, np.nan),
         "ekf_status": step.status,
         "nees": q,
         "nis": step.nis,
@@ -236,8 +246,9 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
 
 #: Columns of the tidy Monte Carlo frame, in order (``{i}`` runs over the M UAVs).
 COLUMNS = (
-    "study policy M run step t x_true y_true x_hat y_hat err x_fix y_fix fix_err crlb_trace crlb_trace_j1 "
-    "crlb_trace_est P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max margin_g1 margin_g2 margin_g3 margin_g4 "
+    "study policy M run step t x_true y_true x_hat y_hat vx_hat vy_hat err x_fix y_fix fix_err crlb_trace "
+    "crlb_trace_j1 crlb_trace_est P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max "
+    "margin_g1 margin_g2 margin_g3 margin_g4 "
     "margin_g1_true margin_g2_true max_turn "
     "fix_status ekf_status plan_status log_objective t_estimate_s t_plan_s"
 ).split()
@@ -257,6 +268,8 @@ def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataF
         "y_true": ep.truth[:, 1],
         "x_hat": ep.ekf_mean[:, 0],
         "y_hat": ep.ekf_mean[:, 1],
+        "vx_hat": ep.ekf_velocity[:, 0],
+        "vy_hat": ep.ekf_velocity[:, 1],
         "err": np.hypot(*(ep.ekf_mean - ep.truth).T),
         "x_fix": ep.fix[:, 0],
         "y_fix": ep.fix[:, 1],

@@ -147,3 +147,36 @@ def test_nees_and_nis_columns_recompute_from_the_recorded_track():
         assert (ep.nis[ep.ekf_status == "applied"] <= SHORT.gate).all()
         assert (ep.nis[ep.ekf_status == "gated"] > SHORT.gate).all()
         assert np.isnan(ep.nis[np.isin(ep.ekf_status, ["no_track", "initialised"])]).all()
+
+
+class _Recording:
+    """A policy that keeps every PlanningState it is given and flies straight."""
+
+    name = "recording"
+
+    def __init__(self, scenario):
+        from tdoa.planner import StraightLinePolicy
+
+        self.inner, self.states = StraightLinePolicy(scenario.planner), []
+
+    def plan(self, state):
+        self.states.append(state)
+        return self.inner.plan(state)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_policy_gets_the_cv_track_velocity(seed):
+    """§5.4: with a constant-velocity track the policy gets its velocity estimate (the recorded one), none before
+    the track exists; the static filter never passes one (and records NaN)."""
+    for emitter in ("cv", "static"):
+        sc = dataclasses.replace(paper_scenario(emitter=emitter), n_steps=40)
+        rec = _Recording(sc)
+        ep = run_episode(sc, rec, rng=np.random.default_rng(seed))
+        has_track = np.isfinite(ep.ekf_mean).all(axis=1)
+        states = {s.k: s for s in rec.states}
+        for k, s in states.items():
+            if emitter == "static" or not has_track[k - 1]:
+                assert s.velocity is None and np.isnan(ep.ekf_velocity[k - 1]).all()
+            else:
+                np.testing.assert_array_equal(s.velocity, ep.ekf_velocity[k - 1])
+        assert len(states) >= 35 and (emitter == "static" or has_track.sum() >= 35)
