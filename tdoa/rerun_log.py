@@ -32,6 +32,10 @@ path                     archetype           content
 ``margin/P/g1`` .. g4    Scalars             constraint margins of eq (53)-(56) [m]
 ``rmse/P``               Scalars             sqrt(mean over runs of err^2) [m], all runs
 ``rmse_log10/P``         Scalars             log10 of the same (the RMSE spans 4 decades)
+``consistency/P/nees``   Scalars             log10 of the median over runs of the position NEES
+``consistency/P/nis``    Scalars             log10 of the median over runs of the fix's NIS
+``consistency/P/lo``, hi Scalars             log10 of the 95% band of that median for a
+                                             consistent filter (chi-square 2 dof, n runs)
 =======================  ==================  ==============================================
 
 Non-finite values (no track yet, a singular FIM, a constraint not in force) are not
@@ -51,6 +55,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from . import metrics
+from .consistency import median_per_step
 from .geometry import bearings, covariance_ellipse
 
 __all__ = [
@@ -225,6 +230,23 @@ def log_study(
         _series(rec, f"rmse/{name}", step, t, value, name=name, color=color)
         with np.errstate(divide="ignore"):
             _series(rec, f"rmse_log10/{name}", step, t, np.log10(value), name=f"log10 {name}", color=color)
+        if {"nees", "nis"} <= set(rows.columns):
+            _log_consistency(rec, rows, name, color)
+
+
+def _log_consistency(rec, rows: pd.DataFrame, name: str, color) -> None:
+    """log10 of the median NEES and NIS over runs per step, and the 95% band of that median (chi-square 2 dof)."""
+    grey = (150, 150, 150)
+    for col in ("nees", "nis"):
+        m = median_per_step(rows, col, by=())
+        step, t = m["step"].to_numpy(dtype=np.int64), m["t"].to_numpy(dtype=float)
+        with np.errstate(divide="ignore"):
+            label = f"log10 median {col.upper()} {name}"
+            _series(rec, f"consistency/{name}/{col}", step, t, np.log10(m["median"]), name=label, color=color)
+            if col == "nees":
+                for side in ("lo", "hi"):
+                    label = f"95% band {name}"
+                    _series(rec, f"consistency/{name}/{side}", step, t, np.log10(m[side]), name=label, color=grey)
 
 
 def study_blueprint(policies: Sequence[str]) -> rrb.Blueprint:
@@ -245,6 +267,7 @@ def study_blueprint(policies: Sequence[str]) -> rrb.Blueprint:
             rrb.TimeSeriesView(origin="crlb_trace", name="tr CRLB [m²]"),
             rrb.TimeSeriesView(origin="P_trace", name="tr P [m²]"),
             rrb.TimeSeriesView(origin="margin", name="constraint margins [m]"),
+            rrb.TimeSeriesView(origin="consistency", name="log10 median NEES / NIS, 95% band"),
         ),
     )
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), rrb.TimePanel(timeline="step"))

@@ -15,9 +15,10 @@ from .planner.config import PlannerConfig
 
 __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
 
-ESTIMATORS = ("sdp+ml", "sdp", "closed_form")
+ESTIMATORS = ("sdp+ml", "ml", "sdp", "closed_form")
+ACQUIRE = ("global_ml", "estimator")
 PRESETS = ("suite", "paper")
-INIT_COVARIANCES = ("fixed", "fix")
+INIT_COVARIANCES = ("fixed", "fix", "likelihood")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -60,13 +61,16 @@ class Scenario:
         Range noise of the TOA measurements (and the model the estimators and planner assume).
     planner : PlannerConfig
     ekf : EKFConfig
-    estimator : {"sdp+ml", "sdp", "closed_form"}
-        Source of the per-step fix: the SDP refined by ML scoring on the full likelihood (this
-        suite's default), the paper's SDP alone (``paper_scenario(preset="paper")``), or Chan-Ho.
-        In closed loop the ML step matters: on the §5.2 scenario (default planner, 50 runs, seed 0)
-        the median error over steps 20-150 falls from 23 m (SDP with one reweighting round) to 8.5 m,
-        and the median tr CRLB at the truth after 150 steps from 157 m^2 to 132 m^2, because the
-        planner steers by the estimate.
+    estimator : {"sdp+ml", "ml", "sdp", "closed_form"}
+        Source of the per-step fix while a track is established: the SDP refined by ML scoring on
+        the full likelihood; the ML refined from the filter's prediction (no SDP); the paper's SDP
+        alone (``paper_scenario(preset="paper")``); or Chan-Ho. The ML step matters in closed loop
+        because the planner steers by the estimate.
+    acquire : {"global_ml", "estimator"}
+        The fix while the tracker is acquiring (before the first track, and after a fix the filter
+        did not take, so that a restart starts from it): the global ML search of the full
+        likelihood (``localize_ml(start="global")``, this suite's default), or ``estimator`` as
+        while tracking (the paper preset: its SDP throughout).
     sdp_reweight : int
         Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``):
         0 with the ML step (it maximises the full likelihood, so a reweighted SDP start changes
@@ -117,6 +121,7 @@ class Scenario:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
     estimator: str = "sdp+ml"
+    acquire: str = "global_ml"
     sdp_reweight: int = 0
     n_steps: int = 150
     ref: int = 0
@@ -142,6 +147,8 @@ class Scenario:
             raise ValueError(f"emitter_accel_std must be a finite number >= 0; got {self.emitter_accel_std!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}; got {self.estimator!r}")
+        if self.acquire not in ACQUIRE:
+            raise ValueError(f"acquire must be one of {ACQUIRE}; got {self.acquire!r}")
         if isinstance(self.sdp_reweight, bool) or not isinstance(self.sdp_reweight, int) or self.sdp_reweight < 0:
             raise ValueError(f"sdp_reweight must be an integer >= 0; got {self.sdp_reweight!r}")
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
@@ -199,7 +206,8 @@ def paper_scenario(
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {PRESETS}; got {preset!r}")
     v = 50.0 / np.sqrt(2.0)
-    method = {"planner": PlannerConfig.paper(), "estimator": "sdp", "sdp_reweight": 1} if preset == "paper" else {}
+    paper = {"planner": PlannerConfig.paper(), "estimator": "sdp", "sdp_reweight": 1, "acquire": "estimator"}
+    method = paper if preset == "paper" else {}
     return Scenario(
         name=f"table1_M{M}_{emitter}",
         uav_start=tuple(map(tuple, initial_positions(M))),

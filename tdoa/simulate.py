@@ -90,19 +90,30 @@ def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
     return table[policy](scenario.planner)
 
 
-def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, hint: np.ndarray | None, t0: float):
-    """The estimator's fix (result object with position, covariance, status).
+def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracker, t0: float) -> EstimateResult:
+    """The step's fix (result object with position, covariance, status).
 
-    ``z`` and ``sensors`` come from the loop itself (finite float arrays of the right shapes), so
-    the estimators' validated-input entry points are called; their public wrappers check the same
-    arrays again and would compute the same result.
+    While the tracker is acquiring (no track yet, or its latest fix was not taken) and
+    ``scenario.acquire == "global_ml"``, the global ML search (``ml_fix(start="global")``);
+    otherwise ``scenario.estimator``: ``"ml"`` refines the likelihood from the filter's
+    prediction ``x_{k|k-1}`` (no SDP), the others as :class:`~tdoa.scenario.Scenario` says, hinted
+    by the latest estimate. ``z`` and ``sensors`` come from the loop itself (finite float arrays
+    of the right shapes), so the estimators' validated-input entry points are called.
     """
+    noise, ref = scenario.noise, scenario.ref
+    acquiring = tracker.track is None or tracker.rejected > 0
+    if (acquiring and scenario.acquire == "global_ml") or (scenario.estimator == "ml" and tracker.prediction is None):
+        return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0)
+    if scenario.estimator == "ml":
+        x0 = np.array(tracker.prediction.position, dtype=float)
+        return ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0)
+    hint = tracker.estimate
     kind = screen_geometry(sensors, 1.0)
     if scenario.estimator == "closed_form":
-        return closed_form.closed_form_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0)
-    res = sdp.sdp_fix(z, sensors, scenario.noise, scenario.ref, hint, kind, t0, reweight=scenario.sdp_reweight)
+        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, kind, t0)
+    res = sdp.sdp_fix(z, sensors, noise, ref, hint, kind, t0, reweight=scenario.sdp_reweight)
     if scenario.estimator == "sdp+ml" and res.ok:
-        res = ml.ml_fix(z, sensors, scenario.noise, scenario.ref, res.position, start="local")
+        res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local")
     return res
 
 
@@ -232,7 +243,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         z = draw_tdoa(X, x_true, scenario.noise, scenario.ref, rng)
         t0 = time.perf_counter()
         pts = X.tolist()
-        fix = _fix(scenario, z, X, tracker.estimate, t0)
+        fix = _fix(scenario, z, X, tracker, t0)
         step = track_step(tracker, fix, z, X, pts, scenario)
         t1 = time.perf_counter()
         plan = _plan(policy, k, X, H, step.tracker, scenario)
@@ -246,7 +257,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
 
 #: Columns of the tidy Monte Carlo frame, in order (``{i}`` runs over the M UAVs).
 COLUMNS = (
-    "study policy M run step t x_true y_true x_hat y_hat vx_hat vy_hat err x_fix y_fix fix_err crlb_trace "
+    "study policy M run step t x_true y_true x_hat y_hat err x_fix y_fix fix_err crlb_trace "
     "crlb_trace_j1 crlb_trace_est P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max "
     "margin_g1 margin_g2 margin_g3 margin_g4 "
     "margin_g1_true margin_g2_true max_turn "
@@ -268,8 +279,6 @@ def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataF
         "y_true": ep.truth[:, 1],
         "x_hat": ep.ekf_mean[:, 0],
         "y_hat": ep.ekf_mean[:, 1],
-        "vx_hat": ep.ekf_velocity[:, 0],
-        "vy_hat": ep.ekf_velocity[:, 1],
         "err": np.hypot(*(ep.ekf_mean - ep.truth).T),
         "x_fix": ep.fix[:, 0],
         "y_fix": ep.fix[:, 1],

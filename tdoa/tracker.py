@@ -28,11 +28,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
+from .estimators.likelihood import neg_log_likelihood_grid
 from .estimators.result import EstimateResult, Status
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
 
-__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "fix_nis", "track_step"]
+__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "fix_nis", "likelihood_spread", "track_step"]
+
+#: Polar grid of :func:`likelihood_spread`: bearings and log-spaced ranges about the sensors' centroid.
+SPREAD_ANGLES, SPREAD_RANGES = 33, 81
+#: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
+SPREAD_SIGMAS = 5.0
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
 USABLE_FIX = ("ok", "inaccurate")
@@ -120,9 +126,52 @@ def _can_start(fix: EstimateResult, scenario: Scenario) -> bool:
     return finite and c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0
 
 
-def _start(fix: EstimateResult, scenario: Scenario) -> TrackState:
-    """A new track at the fix: covariance ``init_std^2 I`` or the fix's own (``scenario.init_covariance``)."""
-    C = scenario.init_std**2 * np.eye(2) if scenario.init_covariance == "fixed" else fix.covariance
+def _polar_moments(z, sensors, scenario, c, th, rad):
+    """Weights ``exp(-l) r^2`` (normalised) of the polar grid ``th (na,) x rad (nr, 1)`` and its points."""
+    x, y = c[0] + rad * np.cos(th), c[1] + rad * np.sin(th)
+    nll = neg_log_likelihood_grid(z, sensors, scenario.noise, scenario.ref, x, y)
+    w = np.exp(-(nll - nll.min())) * rad**2
+    return w / w.sum(), x, y
+
+
+def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, scenario: Scenario) -> np.ndarray:
+    """Second moment ``E[(x - x_fix)(x - x_fix)^T]`` [m^2] (2, 2) of the normalised likelihood ``exp(-l(x))``.
+
+    ``l`` is the full negative log-likelihood of the snapshot ``z`` (eq 2-4, with the ``1/2 log det
+    Sigma(x)`` term), taken under a flat prior on the disc of radius ``scenario.max_fix_range``
+    about the sensors' centroid. In the far field the likelihood is a long, skewed valley along
+    the bearing, and the local bound at the fix (``fix.covariance``) misstates it by the factor by
+    which the bound changes along the valley; the moment is what the fix's error spreads over.
+    Computed on polar grids about the centroid with ``SPREAD_RANGES`` ranges log-spaced from a
+    quarter of the aperture to ``max_fix_range`` (area element ``r^2 d(log r) d theta``): first
+    over the full circle, then over ``SPREAD_SIGMAS`` bearing standard deviations of that first
+    pass about the fix's bearing, ``SPREAD_ANGLES`` bearings.
+    """
+    c = sensors.mean(axis=0)
+    aperture = float(np.ptp(sensors, axis=0).max())
+    R = scenario.max_fix_range
+    rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)[:, None]
+    d = fix.position - c
+    th_hat = math.atan2(d[1], d[0])
+    th = th_hat + np.linspace(-math.pi, math.pi, 2 * SPREAD_ANGLES, endpoint=False)
+    w, _, _ = _polar_moments(z, sensors, scenario, c, th, rad)
+    dth = th - th_hat
+    s_th = math.sqrt(float((w * dth * dth).sum()))
+    half = min(math.pi, SPREAD_SIGMAS * s_th + 2.0 * math.pi / SPREAD_ANGLES)
+    w, x, y = _polar_moments(z, sensors, scenario, c, th_hat + np.linspace(-half, half, SPREAD_ANGLES), rad)
+    ex, ey = x - fix.position[0], y - fix.position[1]
+    sxx, sxy, syy = float((w * ex * ex).sum()), float((w * ex * ey).sum()), float((w * ey * ey).sum())
+    return np.array([[sxx, sxy], [sxy, syy]])
+
+
+def _start(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> TrackState:
+    """A new track at the fix with the covariance ``scenario.init_covariance`` names."""
+    if scenario.init_covariance == "fixed":
+        C = scenario.init_std**2 * np.eye(2)
+    elif scenario.init_covariance == "likelihood":
+        C = likelihood_spread(z, X, fix, scenario)
+    else:
+        C = fix.covariance
     return ekf_init(fix.position, C, scenario.ekf)
 
 
@@ -145,7 +194,7 @@ def track_step(
     nis = math.nan
     if track is None:
         if fix_ok and _can_start(fix, scenario):
-            track, status = _start(fix, scenario), "initialised"
+            track, status = _start(fix, z, X, scenario), "initialised"
         else:
             status = "no_track"
     else:
@@ -159,7 +208,7 @@ def track_step(
         if fix_ok and not use:
             rejected += 1
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
-            track, status, rejected = _start(fix, scenario), "reinitialised", 0
+            track, status, rejected = _start(fix, z, X, scenario), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
             if meas is None:

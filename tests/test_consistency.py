@@ -62,3 +62,52 @@ def test_bad_input(call, match):
     """Bad arguments raise ValueError naming the parameter."""
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_recording_logs_the_consistency_series(tmp_path):
+    """log_study writes consistency/P/{nees,nis,lo,hi}: log10 of median_per_step's median and band (float32)."""
+    import dataclasses
+
+    from rerun.chunk import RrdReader
+
+    from tdoa.rerun_log import close_file_recording, log_study, open_file_recording, study_blueprint
+    from tdoa.scenario import paper_scenario
+    from tdoa.simulate import run_monte_carlo
+
+    sc = dataclasses.replace(paper_scenario(), n_steps=6)
+    df = run_monte_carlo(sc, ("straight",), n_runs=3, seed=0, executor="serial", progress=False)
+    path = tmp_path / "c.rrd"
+    rec = open_file_recording("tdoa_test", "c", path, study_blueprint(["straight"]))
+    log_study(rec, df, description_md="x")
+    close_file_recording(rec, path)
+    logged = {}
+    for c in RrdReader(path).stream().to_chunks():
+        if c.entity_path.startswith("/consistency/") and not c.is_static:
+            b = c.to_record_batch()
+            logged[c.entity_path] = dict(zip(b.column("step").to_pylist(), b.column("Scalars:scalars").to_pylist(),
+                                             strict=True))  # fmt: skip
+    assert set(logged) == {f"/consistency/straight/{s}" for s in ("nees", "nis", "lo", "hi")}
+    for col, key in (("nees", "median"), ("nis", "median"), ("nees", "lo"), ("nees", "hi")):
+        m = median_per_step(df, col).dropna(subset=[key])
+        got = logged[f"/consistency/straight/{col if key == 'median' else key}"]
+        assert sorted(got) == m["step"].tolist()
+        np.testing.assert_allclose([got[s][0] for s in sorted(got)], np.log10(m[key]), rtol=1e-6)
+
+
+def test_consistency_figure(tmp_path):
+    """consistency_figure draws a PNG from a frame with nees/nis; without them it says why ("not available")."""
+    import dataclasses
+
+    from tdoa.report.data import STUDIES, StudyData
+    from tdoa.report.figures_consistency import consistency_figure
+    from tdoa.scenario import paper_scenario
+    from tdoa.simulate import run_monte_carlo
+
+    sc = dataclasses.replace(paper_scenario(), n_steps=5)
+    df = run_monte_carlo(sc, ("straight",), n_runs=2, seed=1, executor="serial", progress=False)
+    spec = next(iter(STUDIES.values()))
+    kw = dict(key="consistency", title="t", caption="c")
+    item = consistency_figure(StudyData(spec, tmp_path, df=df), tmp_path, **kw)
+    assert item.status == "ok" and (tmp_path / item.file).stat().st_size > 1000
+    item = consistency_figure(StudyData(spec, tmp_path, df=df.drop(columns=["nees"])), tmp_path, **kw)
+    assert item.status == "not available" and "nees" in item.note

@@ -1,0 +1,58 @@
+"""The closed loop's tracker: the likelihood spread that starts a track, checked against a dense grid and by NEES."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tdoa.estimators.likelihood import neg_log_likelihood_grid
+from tdoa.estimators.ml import ml_fix
+from tdoa.measurement import simulate_tdoa
+from tdoa.scenario import paper_scenario
+from tdoa.tracker import likelihood_spread
+
+SC = paper_scenario()
+SENSORS = SC.start_positions  # Table 1: a 400 m square ~11 km from the emitter
+
+
+def _dense_spread(z, fix, R):
+    """Oracle: the second moment about the fix of exp(-l) on a dense Cartesian grid over the disc of radius R."""
+    c = SENSORS.mean(axis=0)
+    g = np.linspace(-R, R, 1201)
+    x, y = np.meshgrid(c[0] + g, c[1] + g)
+    inside = np.hypot(x - c[0], y - c[1]) <= R
+    nll = neg_log_likelihood_grid(z, SENSORS, SC.noise, SC.ref, x, y)
+    w = np.where(inside, np.exp(-(nll - nll[inside & np.isfinite(nll)].min())), 0.0)
+    w /= w.sum()
+    ex, ey = x - fix[0], y - fix[1]
+    return np.array([[(w * ex * ex).sum(), (w * ex * ey).sum()], [(w * ex * ey).sum(), (w * ey * ey).sum()]])
+
+
+@pytest.mark.parametrize("emitter", [(0.0, 0.0), (4000.0, 7000.0)])
+def test_likelihood_spread_matches_a_dense_grid(emitter):
+    """The polar-grid moment equals a 1201^2 Cartesian integration to 10% in each principal std (the two grids
+    resolve the likelihood valley differently: 50 m Cartesian cells against 33 x 81 polar ones)."""
+    for seed in range(2):
+        z = simulate_tdoa(SENSORS, np.array(emitter), SC.noise, rng=np.random.default_rng(seed))
+        fix = ml_fix(z, SENSORS, SC.noise, SC.ref)
+        got = likelihood_spread(z, SENSORS, fix, SC)
+        ref = _dense_spread(z, fix.position, SC.max_fix_range)
+        np.testing.assert_allclose(np.sqrt(np.linalg.eigvalsh(got)), np.sqrt(np.linalg.eigvalsh(ref)), rtol=0.10)
+
+
+def test_likelihood_spread_is_an_honest_start():
+    """Table 1 start, global ML fix: the NEES of the fix against its likelihood spread exceeds the chi-square(2)
+    97.5% point (7.38) in at most 6% of 200 snapshots at each of 3 seeds (2.5% if honest; binomial sd 1.1%, so
+    6% is 3 sd above), while against the local bound at the fix (fix.covariance) it does so in over 25%."""
+    from tdoa.consistency import nees
+
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        over_spread = over_local = 0
+        for _ in range(200):
+            z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=rng)
+            fix = ml_fix(z, SENSORS, SC.noise, SC.ref)
+            e = fix.position
+            over_spread += nees(e, likelihood_spread(z, SENSORS, fix, SC)) > 7.38
+            over_local += nees(e, fix.covariance) > 7.38
+        assert over_spread <= 12 and over_local >= 50, (seed, over_spread, over_local)
