@@ -33,14 +33,16 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.result import EstimateResult, screen_geometry
+from .estimators.result import EstimateResult, fit_stats, screen_geometry, weights_at
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
@@ -96,7 +98,8 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     While the tracker is acquiring (no track yet, or its latest fix was not taken) and
     ``scenario.acquire == "global_ml"``, the global ML search (``ml_fix(start="global")``);
     otherwise ``scenario.estimator``: ``"ml"`` refines the likelihood from the filter's
-    prediction ``x_{k|k-1}`` (no SDP), the others as :class:`~tdoa.scenario.Scenario` says, hinted
+    prediction ``x_{k|k-1}`` (no SDP), and searches globally when that local optimum does not fit
+    the data (:func:`_fits`), the others as :class:`~tdoa.scenario.Scenario` says, hinted
     by the latest estimate. ``z`` and ``sensors`` come from the loop itself (finite float arrays
     of the right shapes), so the estimators' validated-input entry points are called.
     """
@@ -106,7 +109,10 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
         return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0)
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
-        return ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0)
+        res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0)
+        if _fits(res, z, sensors, scenario):
+            return res
+        return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0)
     hint = tracker.estimate
     kind = screen_geometry(sensors, 1.0)
     if scenario.estimator == "closed_form":
@@ -115,6 +121,25 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     if scenario.estimator == "sdp+ml" and res.ok:
         res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local")
     return res
+
+
+def _fits(res: EstimateResult, z: np.ndarray, sensors: np.ndarray, scenario: Scenario) -> bool:
+    """A usable fix whose weighted residual ``e^T Sigma^-1 e`` (chi-square, M - 2 dof, at the emitter) is
+    below its 99.9% point: else the local optimum is not the one the data point to. M = 3 fits exactly."""
+    if res.status.code not in USABLE_FIX or not np.isfinite(res.position).all():
+        return False
+    M = sensors.shape[0]
+    if M < 4:
+        return True
+    pts = sensors.tolist()
+    x, y = res.position.tolist()
+    chi2, _ = fit_stats(z.tolist(), pts, scenario.ref, res.position, weights_at(pts, scenario.noise, x, y))
+    return chi2 <= _chi2_999(M - 2)
+
+
+@lru_cache(maxsize=16)
+def _chi2_999(dof: int) -> float:
+    return float(stats.chi2.ppf(0.999, dof))
 
 
 def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):
