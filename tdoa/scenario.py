@@ -15,10 +15,10 @@ from .planner.config import PlannerConfig
 
 __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
 
-ESTIMATORS = ("sdp+ml", "ml", "sdp", "closed_form")
+ESTIMATORS = ("ml", "sdp+ml", "sdp", "closed_form")
 ACQUIRE = ("global_ml", "estimator")
 PRESETS = ("suite", "paper")
-INIT_COVARIANCES = ("fixed", "fix", "likelihood")
+INIT_COVARIANCES = ("likelihood", "fix", "fixed")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -61,11 +61,13 @@ class Scenario:
         Range noise of the TOA measurements (and the model the estimators and planner assume).
     planner : PlannerConfig
     ekf : EKFConfig
-    estimator : {"sdp+ml", "ml", "sdp", "closed_form"}
-        Source of the per-step fix while a track is established: the SDP refined by ML scoring on
-        the full likelihood; the ML refined from the filter's prediction (no SDP); the paper's SDP
-        alone (``paper_scenario(preset="paper")``); or Chan-Ho. The ML step matters in closed loop
-        because the planner steers by the estimate.
+    estimator : {"ml", "sdp+ml", "sdp", "closed_form"}
+        Source of the per-step fix while a track is established: the full-likelihood ML refined
+        from the filter's prediction (this suite's default; a refinement that does not fit the data
+        falls back to the global search), the SDP refined by the ML, the paper's SDP alone
+        (``paper_scenario(preset="paper")``), or Chan-Ho. Why the prediction: the planner steers by
+        the estimate, and a start at the prediction skips the SDP solve, the costliest part of a
+        step, without losing accuracy once a track holds (the comparison is in the project docs).
     acquire : {"global_ml", "estimator"}
         The fix while the tracker is acquiring (before the first track, and after a fix the filter
         did not take, so that a restart starts from it): the global ML search of the full
@@ -73,19 +75,19 @@ class Scenario:
         while tracking (the paper preset: its SDP throughout).
     sdp_reweight : int
         Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``):
-        0 with the ML step (it maximises the full likelihood, so a reweighted SDP start changes
-        nothing: median tr CRLB at step 150 131.8 vs 132.8 m^2, §5.2, 50 runs, seed 0), 1 in
-        ``preset="paper"`` (the SDP alone; there the round halves the median tr CRLB at step 150,
-        373 vs 657 m^2).
+        0 with an ML step (it maximises the full likelihood, so a reweighted SDP start changes
+        little), 1 in ``preset="paper"`` (the SDP alone, where the round matters).
     n_steps : int
         Episode length (the paper does not state it; 150).
     ref : int
         Reference sensor of the TDOA differences (UAV1).
-    init_covariance : {"fixed", "fix"}
+    init_covariance : {"likelihood", "fix", "fixed"}
         The EKF's initial position covariance (its mean is the first usable fix, and again at
-        each restart): ``"fix"``, the covariance that fix reports (``EstimateResult.covariance``,
-        times ``ekf.init_inflation``; a fix without a finite one cannot start the track), honest
-        only for an estimator that attains its bound at this geometry; ``"fixed"``, ``init_std^2 I``.
+        each restart): ``"likelihood"`` (this suite's default), the second moment about the fix
+        of the snapshot's normalised likelihood (:func:`tdoa.tracker.likelihood_spread`); ``"fix"``,
+        the covariance the fix reports (the local bound at the fix, times ``ekf.init_inflation``;
+        in the far field it misstates the error, since the bound changes along the likelihood's
+        valley); ``"fixed"``, ``init_std^2 I`` (the paper preset: the paper leaves it open).
     init_std : float
         Standard deviation [m] per axis of the initial position covariance with
         ``init_covariance="fixed"``.
@@ -104,12 +106,16 @@ class Scenario:
         What the loop does with an AMBIGUOUS fix (M = 3: two exact roots; the estimator returns
         the one nearest the hint, the current estimate). ``"track"``: use it once a track exists
         (the hint then comes from the filter and the innovation gate still screens it); before
-        that, and always with ``"drop"``, it is not used. Measured on swarm_size M = 3 (50 runs,
-        150 steps): one step in three had two roots, so ``"drop"`` discarded a third of the fixes.
+        that, and always with ``"drop"``, it is not used. With M = 3 two roots are common, so
+        ``"drop"`` discards many fixes.
 
-    The EKF default (``EKFConfig(variance_term=False)``) weights each fix by ``J1^-1``:
-    an estimator that sees one TDOA snapshot cannot exploit J2 (MATH.md), and ``(J1 + J2)^-1``
-    at the start is ~5700x too small, which locks the filter onto the first fixes.
+    The EKF default (``EKFConfig(variance_term=False)``) weights each fix by ``R = J1^-1`` at the
+    prediction, the bound of the TDOA mean alone. ``(J1 + J2)^-1`` also credits the range
+    information that the noise level carries (sigma grows with range): only a full-likelihood fix
+    can draw on it, and a filter that trusts it assumes the noise level a/SNR0 is known exactly.
+    In the far field it is orders of magnitude below ``J1^-1``, and evaluated at a prediction
+    kilometres off it makes the filter over-confident; closed-loop, ``J1^-1`` gives the smaller
+    errors and the more consistent filter (measured comparison in the project docs).
     """
 
     name: str = "table1"
@@ -120,12 +126,12 @@ class Scenario:
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
-    estimator: str = "sdp+ml"
+    estimator: str = "ml"
     acquire: str = "global_ml"
     sdp_reweight: int = 0
     n_steps: int = 150
     ref: int = 0
-    init_covariance: str = "fixed"
+    init_covariance: str = "likelihood"
     init_std: float = 10_000.0
     gate: float = 13.82
     max_fix_range: float = 30_000.0
@@ -206,7 +212,13 @@ def paper_scenario(
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {PRESETS}; got {preset!r}")
     v = 50.0 / np.sqrt(2.0)
-    paper = {"planner": PlannerConfig.paper(), "estimator": "sdp", "sdp_reweight": 1, "acquire": "estimator"}
+    paper = {
+        "planner": PlannerConfig.paper(),
+        "estimator": "sdp",
+        "sdp_reweight": 1,
+        "acquire": "estimator",
+        "init_covariance": "fixed",
+    }
     method = paper if preset == "paper" else {}
     return Scenario(
         name=f"table1_M{M}_{emitter}",

@@ -1,30 +1,40 @@
-"""Closed-loop targets of issue 4 on the Table 1 scenario at the issue's scale: 50 runs x 150 steps, seed 0.
+"""Closed-loop checks on the Table 1 scenario (§5.2, M = 4), pooled over three seeds: 16 runs x 150 steps each.
 
-The suite's default method (``paper_scenario()``: horizon planner, SDP + ML fixes) against the
-straight-line baseline, on common random numbers. Measured with this code (median tr CRLB at the
-truth after 150 steps, planned): 131.8 m^2 at seed 0, 151.1 at seed 1, 141.9 at seed 2 (the median
-of 50 runs scatters by ~15 m^2 between seeds); the bound of the best feasible layout (a UAA on
-R_l, M = 4) is 100 m^2.
+The suite's default method (``paper_scenario()``: horizon planner, global-ML acquisition, ML fixes refined
+from the filter's prediction, a track started from the likelihood's spread) against the straight-line
+baseline, on common random numbers. Thresholds are stated with their margin against the values measured
+at 50 runs x 3 seeds (the project docs give them with their intervals).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from tdoa import crlb_trace, paper_noise, uaa
+from tdoa.consistency import chi2_band
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_monte_carlo
 
-N_RUNS = 50
+SEEDS = (0, 1, 2)
+N_RUNS = 16
 # tr CRLB [m^2] of the best feasible layout: a uniform angular array on R_l = 1 km, M = 4 (100 m^2)
 UAA_BOUND = float(crlb_trace(uaa(4, paper_scenario().planner.R_l), np.zeros(2), paper_noise()))
 
 
 @pytest.fixture(scope="module")
 def table1():
-    """50 runs x 150 steps of the planned and straight-line policies, seed 0 (local processes)."""
-    return run_monte_carlo(paper_scenario(), ("planned", "straight"), n_runs=N_RUNS, seed=0, progress=False)
+    """16 runs x 150 steps of the planned and straight-line policies at each of seeds 0, 1, 2 (local processes)."""
+    frames = [
+        run_monte_carlo(paper_scenario(), ("planned", "straight"), n_runs=N_RUNS, seed=s, progress=False).assign(seed=s)
+        for s in SEEDS
+    ]
+    return pd.concat(frames, ignore_index=True)
+
+
+def _runs(df: pd.DataFrame):
+    return df.sort_values("step").groupby(["seed", "run"])
 
 
 def test_planner_never_breaks_uav_constraints_or_the_turn_rate(table1):
@@ -39,8 +49,7 @@ def test_range_violations_come_only_from_estimate_jumps(table1):
     """After a step planned with a viable escape (status ok), a range margin (eq 53-54, to the estimate) can turn
     negative only by as much as the estimate moved: the escape keeps its margin against the old estimate."""
     n_checked = 0
-    for _, run in table1[table1.policy == "planned"].groupby("run"):
-        run = run.sort_values("step")
+    for _, run in _runs(table1[table1.policy == "planned"]):
         jump = np.hypot(np.diff(run.x_hat.to_numpy()), np.diff(run.y_hat.to_numpy()))
         g = np.minimum(run.margin_g1.to_numpy(), run.margin_g2.to_numpy())
         ok = (run.plan_status == "ok").to_numpy()
@@ -49,7 +58,7 @@ def test_range_violations_come_only_from_estimate_jumps(table1):
         for k in after_ok:
             if g[k] < 0:
                 assert -g[k] <= jump[k - 1] + 1.0, f"step {k + 1}: margin {g[k]:.1f} m after a {jump[k - 1]:.1f} m jump"
-    assert n_checked >= 0.5 * N_RUNS * 150
+    assert n_checked >= 0.5 * len(SEEDS) * N_RUNS * 150
 
 
 def test_range_violations_against_the_truth_are_bounded_by_the_estimate_error(table1):
@@ -61,18 +70,34 @@ def test_range_violations_against_the_truth_are_bounded_by_the_estimate_error(ta
 
 
 def test_planned_error_is_below_straight_line(table1):
-    """§5.2: over steps 20-150 the planned policy's median error is below the straight-line policy's."""
+    """§5.2: over steps 20-150 the planned policy's median error is below the straight-line policy's, at every seed."""
     late = table1[table1.step >= 20]
-    med = late.groupby("policy").err.median()
-    assert med["planned"] < med["straight"]
+    med = late.groupby(["seed", "policy"]).err.median().unstack()
+    assert (med["planned"] < med["straight"]).all()
 
 
 def test_planned_geometry_ends_near_the_physical_limit(table1):
-    """Issue 4: after 150 steps the median over runs of tr CRLB at the true emitter is within 1.5x of the best
-    feasible configuration (UAA on R_l); the straight-line swarm, bunched on one side, is far from it."""
+    """Issue 4: after 150 steps the pooled median over runs of tr CRLB at the true emitter is within 1.5x of the best
+    feasible configuration (UAA on R_l; measured 134 m^2 pooled over 150 runs, so the 150 m^2 limit leaves ~2.5
+    standard errors of a 48-run median); the straight-line swarm, bunched on one side, is far from it."""
     last = table1[table1.step == 150].groupby("policy").crlb_trace.median()
     assert last["planned"] <= 1.5 * UAA_BOUND
     assert last["straight"] > 10 * UAA_BOUND
+
+
+def test_no_track_is_lost_at_the_end(table1):
+    """Planned: every run's EKF is within 100 m of the emitter over steps 101-150 (measured RMSE there 2.4 m over
+    150 runs); a track that locked onto a wrong point would stay kilometres off."""
+    late = table1[(table1.policy == "planned") & (table1.step > 100)]
+    assert late.err.max() < 100.0
+
+
+def test_early_filter_is_not_over_confident(table1):
+    """Planned: the pooled median NEES over steps 2-30 is below 1.5x the chi-square(2) 97.5% point (7.38). Measured
+    5.5 over 150 runs (95% interval 4.0-8.1; a fixed 10 km start gave 35): the margin covers the spread of a
+    48-run median, so only a return to an over-confident start fails."""
+    early = table1[(table1.policy == "planned") & (table1.step >= 2) & (table1.step <= 30)]
+    assert np.nanmedian(early.nees) <= 1.5 * chi2_band(2)[1]
 
 
 def test_filter_converges(table1):
