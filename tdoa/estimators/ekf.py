@@ -99,7 +99,9 @@ class EKFConfig:
     init_inflation : float
         Factor >= 1 on the first fix's CRLB for the initial position covariance.
     variance_term : bool
-        Fix mode: ``R = (J1 + J2)^-1`` (True, the paper's J) or ``J1^-1``.
+        Fix mode: ``R = (J1 + J2)^-1`` (True, the paper's J) or ``J1^-1``. J2 is the information
+        the noise level carries about the range (sigma grows with it): a filter that uses it
+        assumes the noise level a/SNR0 is known exactly, and credits it to every fix.
     """
 
     motion: Literal["static", "cv"] = "static"
