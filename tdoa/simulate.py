@@ -33,16 +33,15 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.result import EstimateResult, fit_stats, screen_geometry, weights_at
+from .estimators.problem import trusted_problem
+from .estimators.result import EstimateResult, bounds_at, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
@@ -101,25 +100,26 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     prediction ``x_{k|k-1}`` (no SDP), and searches globally when that local optimum does not fit
     the data (:func:`_fits`), the others as :class:`~tdoa.scenario.Scenario` says, hinted
     by the latest estimate. ``z`` and ``sensors`` come from the loop itself (finite float arrays
-    of the right shapes), so the estimators' validated-input entry points are called.
+    of the right shapes), so the estimators' validated-input entry points are called. Their
+    residual and threshold checks are off (``checks=False``): the loop gates fixes itself
+    (innovation gate, ``max_fix_range``) and starts a track from the likelihood's own spread.
     """
     noise, ref = scenario.noise, scenario.ref
     acquiring = tracker.track is None or tracker.rejected > 0
     if (acquiring and scenario.acquire == "global_ml") or (scenario.estimator == "ml" and tracker.prediction is None):
-        return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0)
+        return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0, checks=False)
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
-        res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0)
+        res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
         if _fits(res, z, sensors, scenario):
             return res
-        return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0)
+        return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
     hint = tracker.estimate
-    kind = screen_geometry(sensors, 1.0)
     if scenario.estimator == "closed_form":
-        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, kind, t0)
-    res = sdp.sdp_fix(z, sensors, noise, ref, hint, kind, t0, reweight=scenario.sdp_reweight)
+        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, t0=t0, checks=False)
+    res = sdp.sdp_fix(z, sensors, noise, ref, hint, reweight=scenario.sdp_reweight, t0=t0, checks=False)
     if scenario.estimator == "sdp+ml" and res.ok:
-        res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local")
+        res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local", checks=False)
     return res
 
 
@@ -131,15 +131,8 @@ def _fits(res: EstimateResult, z: np.ndarray, sensors: np.ndarray, scenario: Sce
     M = sensors.shape[0]
     if M < 4:
         return True
-    pts = sensors.tolist()
-    x, y = res.position.tolist()
-    chi2, _ = fit_stats(z.tolist(), pts, scenario.ref, res.position, weights_at(pts, scenario.noise, x, y))
-    return chi2 <= _chi2_999(M - 2)
-
-
-@lru_cache(maxsize=16)
-def _chi2_999(dof: int) -> float:
-    return float(stats.chi2.ppf(0.999, dof))
+    _, _, chi2, _ = bounds_at(trusted_problem(z, sensors, scenario.noise, scenario.ref), *res.position.tolist())
+    return chi2 <= chi2_999(M - 2)
 
 
 def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):
