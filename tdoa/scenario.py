@@ -109,13 +109,16 @@ class Scenario:
         that, and always with ``"drop"``, it is not used. With M = 3 two roots are common, so
         ``"drop"`` discards many fixes.
 
-    The EKF default (``EKFConfig(variance_term=False)``) weights each fix by ``R = J1^-1`` at the
-    prediction, the bound of the TDOA mean alone. ``(J1 + J2)^-1`` also credits the range
-    information that the noise level carries (sigma grows with range): only a full-likelihood fix
-    can draw on it, and a filter that trusts it assumes the noise level a/SNR0 is known exactly.
-    In the far field it is orders of magnitude below ``J1^-1``, and evaluated at a prediction
-    kilometres off it makes the filter over-confident; closed-loop, ``J1^-1`` gives the smaller
-    errors and the more consistent filter (measured comparison in the project docs).
+    Information model: the filter weights each fix by ``R = (J1 + J2)^-1`` at the prediction
+    (``EKFConfig()``), the same model the planner scores geometries with
+    (``PlannerConfig.variance_term``). J2 is the range information the noise level carries
+    (sigma grows with range); the full-likelihood ML fix draws on it, so it is the bound that fix
+    is judged by, and with it in both roles the planner steers for the information the filter
+    will use. Two costs: the filter assumes the noise level a/SNR0 is known exactly, and in the
+    far field, evaluated at a prediction that is kilometres off, it is over-confident during
+    acquisition (``EKFConfig(variance_term=False)``, ``R = J1^-1``, is the more consistent there,
+    and the paper preset keeps it). The closed-loop comparison of both choices is in the project
+    docs.
     """
 
     name: str = "table1"
@@ -125,7 +128,7 @@ class Scenario:
     emitter_accel_std: float = 0.0
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
+    ekf: EKFConfig = field(default_factory=EKFConfig)
     estimator: str = "ml"
     acquire: str = "global_ml"
     sdp_reweight: int = 0
@@ -225,7 +228,7 @@ def paper_scenario(
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
-        ekf=EKFConfig(motion="cv", variance_term=False) if emitter == "cv" else EKFConfig(variance_term=False),
+        ekf=EKFConfig(motion="cv" if emitter == "cv" else "static", variance_term=preset != "paper"),
         **method,
     )
 

@@ -127,7 +127,8 @@ def test_ambiguous_fixes_feed_the_filter_only_with_a_track():
 def test_nees_and_nis_columns_recompute_from_the_recorded_track():
     """nees = e^T P^-1 e of the recorded estimate and covariance against the truth; nis = nu^T S^-1 nu of the fix
     against the previous step's track (static model, Q = 0: the prediction is the previous posterior) with
-    S = P + J1^-1 at the prediction, for every step whose fix was gated or applied (rel 1e-9)."""
+    S = P + J^-1 at the prediction (the filter's information model), for every step whose fix was gated or
+    applied (rel 1e-9)."""
     from tdoa import fim
 
     for seed in (0, 1):
@@ -141,7 +142,7 @@ def test_nees_and_nis_columns_recompute_from_the_recorded_track():
         assert len(formed) >= 5 and formed.min() >= 1
         for k in formed:
             pred, P = ep.ekf_mean[k - 1], ep.ekf_cov[k - 1]
-            S = P + np.linalg.inv(fim(ep.uav[k], pred, SHORT.noise, variance_term=False))
+            S = P + np.linalg.inv(fim(ep.uav[k], pred, SHORT.noise, variance_term=SHORT.ekf.variance_term))
             nu = ep.fix[k] - pred
             np.testing.assert_allclose(ep.nis[k], nu @ np.linalg.solve(S, nu), rtol=1e-9)
         assert (ep.nis[ep.ekf_status == "applied"] <= SHORT.gate).all()
