@@ -69,6 +69,8 @@ def _episode(M: int, steps: int, *, moving: bool, decay: float, floor: float, sc
         "P_xx": crlb,
         "P_xy": 0.1 * crlb,
         "P_yy": crlb,
+        "nees": np.full(steps, 2.0),
+        "nis": np.full(steps, 2.0),
         "fim_eig_min": 1 / crlb,
         "fim_eig_max": 2 / crlb,
         **{f"margin_g{g}": np.full(steps, 100.0) for g in range(1, 5)},
