@@ -72,7 +72,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..noise import NoiseModel
-from .closed_form import closed_form_solution, line_solution
+from .closed_form import closed_form_solution
+from .collinear import line_solution
 from .problem import COINCIDENT, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
 from .result import EstimateResult, Solution, Status, build_result
 from .rounding import polish
@@ -135,7 +136,8 @@ def localize_sdp(
     Returns
     -------
     EstimateResult
-        ``estimator="sdp"``; ``iterations`` sums Clarabel's interior-point iterations. On a failed
+        ``estimator="sdp"``, ``bound="J1"`` (``covariance`` is ``J1^-1`` at the fix); ``iterations`` sums
+        Clarabel's interior-point iterations. On a failed
         solve the position is the closed-form fix if it has one (``detail`` says so), else NaN.
     """
     t0 = time.perf_counter()
