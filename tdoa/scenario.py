@@ -15,8 +15,10 @@ from .planner.config import PlannerConfig
 
 __all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
 
-ESTIMATORS = ("sdp+ml", "sdp", "closed_form")
+ESTIMATORS = ("ml", "sdp+ml", "sdp", "closed_form")
+ACQUIRE = ("global_ml", "estimator")
 PRESETS = ("suite", "paper")
+INIT_COVARIANCES = ("likelihood", "fix", "fixed")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -59,27 +61,36 @@ class Scenario:
         Range noise of the TOA measurements (and the model the estimators and planner assume).
     planner : PlannerConfig
     ekf : EKFConfig
-    estimator : {"sdp+ml", "sdp", "closed_form"}
-        Source of the per-step fix: the SDP refined by ML scoring on the full likelihood (this
-        suite's default), the paper's SDP alone (``paper_scenario(preset="paper")``), or Chan-Ho.
-        In closed loop the ML step matters: on the §5.2 scenario (default planner, 50 runs, seed 0)
-        the median error over steps 20-150 falls from 23 m (SDP with one reweighting round) to 8.5 m,
-        and the median tr CRLB at the truth after 150 steps from 157 m^2 to 132 m^2, because the
-        planner steers by the estimate.
+    estimator : {"ml", "sdp+ml", "sdp", "closed_form"}
+        Source of the per-step fix while a track is established: the full-likelihood ML refined
+        from the filter's prediction (this suite's default; a refinement that does not fit the data
+        falls back to the global search), the SDP refined by the ML, the paper's SDP alone
+        (``paper_scenario(preset="paper")``), or Chan-Ho. Why the prediction: the planner steers by
+        the estimate, and a start at the prediction skips the SDP solve, the costliest part of a
+        step, without losing accuracy once a track holds (the comparison is in the project docs).
+    acquire : {"global_ml", "estimator"}
+        The fix while the tracker is acquiring (before the first track, and after a fix the filter
+        did not take, so that a restart starts from it): the global ML search of the full
+        likelihood (``localize_ml(start="global")``, this suite's default), or ``estimator`` as
+        while tracking (the paper preset: its SDP throughout).
     sdp_reweight : int
         Extra SDP solves with Sigma re-evaluated at the latest fix (``localize_sdp(reweight=)``):
-        0 with the ML step (it maximises the full likelihood, so a reweighted SDP start changes
-        nothing: median tr CRLB at step 150 131.8 vs 132.8 m^2, §5.2, 50 runs, seed 0), 1 in
-        ``preset="paper"`` (the SDP alone; there the round halves the median tr CRLB at step 150,
-        373 vs 657 m^2).
+        0 with an ML step (it maximises the full likelihood, so a reweighted SDP start changes
+        little), 1 in ``preset="paper"`` (the SDP alone, where the round matters).
     n_steps : int
         Episode length (the paper does not state it; 150).
     ref : int
         Reference sensor of the TDOA differences (UAV1).
+    init_covariance : {"likelihood", "fix", "fixed"}
+        The EKF's initial position covariance (its mean is the first usable fix, and again at
+        each restart): ``"likelihood"`` (this suite's default), the second moment about the fix
+        of the snapshot's normalised likelihood (:func:`tdoa.tracker.likelihood_spread`); ``"fix"``,
+        the covariance the fix reports (the local bound at the fix, times ``ekf.init_inflation``;
+        in the far field it misstates the error, since the bound changes along the likelihood's
+        valley); ``"fixed"``, ``init_std^2 I`` (the paper preset: the paper leaves it open).
     init_std : float
-        Standard deviation [m] per axis of the EKF's initial position covariance; the mean
-        is the first usable fix. The fix's own CRLB is not used: in the far-field threshold
-        region (the Table 1 start) the fix error exceeds the local bound by orders of magnitude.
+        Standard deviation [m] per axis of the initial position covariance with
+        ``init_covariance="fixed"``.
 
     gate : float
         Chi-square threshold (2 dof; 13.82 = 99.9%) of the fix innovation; a fix beyond it is
@@ -95,12 +106,19 @@ class Scenario:
         What the loop does with an AMBIGUOUS fix (M = 3: two exact roots; the estimator returns
         the one nearest the hint, the current estimate). ``"track"``: use it once a track exists
         (the hint then comes from the filter and the innovation gate still screens it); before
-        that, and always with ``"drop"``, it is not used. Measured on swarm_size M = 3 (50 runs,
-        150 steps): one step in three had two roots, so ``"drop"`` discarded a third of the fixes.
+        that, and always with ``"drop"``, it is not used. With M = 3 two roots are common, so
+        ``"drop"`` discards many fixes.
 
-    The EKF default (``EKFConfig(variance_term=False)``) weights each fix by ``J1^-1``:
-    an estimator that sees one TDOA snapshot cannot exploit J2 (MATH.md), and ``(J1 + J2)^-1``
-    at the start is ~5700x too small, which locks the filter onto the first fixes.
+    Information model: the filter weights each fix by ``R = (J1 + J2)^-1`` at the prediction
+    (``EKFConfig()``), the same model the planner scores geometries with
+    (``PlannerConfig.variance_term``). J2 is the range information the noise level carries
+    (sigma grows with range); the full-likelihood ML fix draws on it, so it is the bound that fix
+    is judged by, and with it in both roles the planner steers for the information the filter
+    will use. Two costs: the filter assumes the noise level a/SNR0 is known exactly, and in the
+    far field, evaluated at a prediction that is kilometres off, it is over-confident during
+    acquisition (``EKFConfig(variance_term=False)``, ``R = J1^-1``, is the more consistent there,
+    and the paper preset keeps it). The closed-loop comparison of both choices is in the project
+    docs.
     """
 
     name: str = "table1"
@@ -110,11 +128,13 @@ class Scenario:
     emitter_accel_std: float = 0.0
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    ekf: EKFConfig = field(default_factory=lambda: EKFConfig(variance_term=False))
-    estimator: str = "sdp+ml"
+    ekf: EKFConfig = field(default_factory=EKFConfig)
+    estimator: str = "ml"
+    acquire: str = "global_ml"
     sdp_reweight: int = 0
     n_steps: int = 150
     ref: int = 0
+    init_covariance: str = "likelihood"
     init_std: float = 10_000.0
     gate: float = 13.82
     max_fix_range: float = 30_000.0
@@ -136,12 +156,16 @@ class Scenario:
             raise ValueError(f"emitter_accel_std must be a finite number >= 0; got {self.emitter_accel_std!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}; got {self.estimator!r}")
+        if self.acquire not in ACQUIRE:
+            raise ValueError(f"acquire must be one of {ACQUIRE}; got {self.acquire!r}")
         if isinstance(self.sdp_reweight, bool) or not isinstance(self.sdp_reweight, int) or self.sdp_reweight < 0:
             raise ValueError(f"sdp_reweight must be an integer >= 0; got {self.sdp_reweight!r}")
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1; got {self.n_steps!r}")
         if not (np.isfinite(self.init_std) and self.init_std > 0):
             raise ValueError(f"init_std must be a finite number > 0 [m]; got {self.init_std!r}")
+        if self.init_covariance not in INIT_COVARIANCES:
+            raise ValueError(f"init_covariance must be one of {INIT_COVARIANCES}; got {self.init_covariance!r}")
         if not (np.isfinite(self.gate) and self.gate > 0):
             raise ValueError(f"gate must be a finite chi-square threshold > 0; got {self.gate!r}")
         if not (np.isfinite(self.max_fix_range) and self.max_fix_range > 0):
@@ -191,13 +215,20 @@ def paper_scenario(
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {PRESETS}; got {preset!r}")
     v = 50.0 / np.sqrt(2.0)
-    method = {"planner": PlannerConfig.paper(), "estimator": "sdp", "sdp_reweight": 1} if preset == "paper" else {}
+    paper = {
+        "planner": PlannerConfig.paper(),
+        "estimator": "sdp",
+        "sdp_reweight": 1,
+        "acquire": "estimator",
+        "init_covariance": "fixed",
+    }
+    method = paper if preset == "paper" else {}
     return Scenario(
         name=f"table1_M{M}_{emitter}",
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
-        ekf=EKFConfig(motion="cv", variance_term=False) if emitter == "cv" else EKFConfig(variance_term=False),
+        ekf=EKFConfig(motion="cv" if emitter == "cv" else "static", variance_term=preset != "paper"),
         **method,
     )
 
