@@ -3,7 +3,7 @@ r"""Fisher information and Cramér-Rao bound of the TDOA model (paper eq 7-14, 4
 For a Gaussian ``z ~ N(mu(x), Sigma(x))`` the Slepian-Bangs formula gives
 ``J_kl = d_k mu^T Sigma^-1 d_l mu + 1/2 tr(Sigma^-1 d_k Sigma Sigma^-1 d_l Sigma) = J1 + J2``.
 With ``mu = T r``, ``Sigma = T diag(sigma^2) T^T`` and ``w_i = 1/sigma_i^2`` both
-terms reduce to sums over sensors (MATH.md), with no dependence on ``T`` or the
+terms reduce to sums over sensors (derived in docs/math.md), with no dependence on ``T`` or the
 reference sensor (Theorem 1):
 
 * ``J1 = U^T Pi U = sum_i w_i (u_i - ubar)(u_i - ubar)^T``, ``Pi = diag(w) - w w^T / sum(w)``,

@@ -143,6 +143,6 @@ class DistanceDependentNoise:
 def paper_noise() -> DistanceDependentNoise:
     """The project default: sigma0 = 10 m at r <= r0 = 1000 m, SNR0 = 30 dB, a = 1e5 m^2.
 
-    The paper never gives ``a`` or ``r0``; docs/math.md ("Project defaults") says why these values.
+    The paper never gives ``a`` or ``r0``; docs/math.md (section 8) says why these values.
     """
     return DistanceDependentNoise(a=1.0e5, snr0_db=30.0, r0=1000.0)

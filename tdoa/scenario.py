@@ -44,7 +44,7 @@ def initial_positions(M: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything one closed-loop episode needs (paper §5, Table 1; defaults in MATH.md).
+    """Everything one closed-loop episode needs (paper §5, Table 1; defaults and why in docs/math.md).
 
     Attributes
     ----------

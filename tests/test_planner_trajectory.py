@@ -11,7 +11,7 @@ import pytest
 
 from tdoa import ConstantNoise, crlb_trace, paper_noise, uaa
 from tdoa.planner import PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
-from tdoa.planner.objective import range_buffer
+from tdoa.planner.constraints import range_buffer
 from tdoa.planner.rollout import FIM_EVERY, assign_leads, rollout_plans, step_fim_trace
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode, run_monte_carlo
