@@ -318,4 +318,4 @@ class TrajectoryPlanner:
             return True
         h = state.headings + np.cumsum(plan, axis=0)  # (H, M)
         X = state.positions + cfg.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], axis=-1), axis=0)
-        return bool(viability_margin(X[-1], h[-1], state.estimate, cfg, buffer=b, exact=False) > 0.0)
+        return bool(viability_margin(X[-1], h[-1], state.estimate, cfg, buffer=b) > 0.0)
