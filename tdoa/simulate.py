@@ -27,6 +27,7 @@ FIM kernel and both sets of margins from one batched call.
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -343,9 +344,12 @@ def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataF
 
 
 def _task(args) -> pd.DataFrame:
-    scenario, policy, run, seed_seq, study = args
-    ep = run_episode(scenario, policy, rng=np.random.default_rng(seed_seq))
-    return episode_frame(ep, study=study, policy=policy if isinstance(policy, str) else policy.name, run=run)
+    scenario, policy, name, run, seed_seq, study = args
+    # A policy may keep state between its steps (the trajectory planner's warm start): each episode of a
+    # Monte Carlo plans with its own copy, so episodes that run at the same time (a thread pool) never
+    # share one, and the result does not depend on the executor.
+    ep = run_episode(scenario, copy.deepcopy(policy), rng=np.random.default_rng(seed_seq))
+    return episode_frame(ep, study=study, policy=name, run=run)
 
 
 def _progress(iterable: Iterable, total: int, enabled: bool, desc: str):
@@ -381,12 +385,15 @@ def run_monte_carlo(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
     resolved = [make_policy(p, scenario) for p in policies]
-    names = [p.name for p in resolved]
+    # A policy asked for by name keeps that name in the frame ("planned" is whichever planner the
+    # scenario's configuration selects); a Policy object is named by its own ``name``.
+    names = [p if isinstance(p, str) else p.name for p in policies]
     if len(set(names)) != len(names):
         raise ValueError(f"policies must have distinct names; got {names}")
     seeds = np.random.SeedSequence(int(seed)).spawn(n_runs)
     study = scenario.name if study is None else study
-    tasks = [(scenario, p, r, seeds[r], study) for p in resolved for r in range(n_runs)]
+    pairs = list(zip(resolved, names, strict=True))
+    tasks = [(scenario, p, name, r, seeds[r], study) for p, name in pairs for r in range(n_runs)]
     desc = f"{study}"
     if executor == "serial":
         frames = [_task(t) for t in _progress(tasks, len(tasks), progress, desc)]

@@ -485,18 +485,21 @@ def test_config_parts_group_every_field_once():
         assert isinstance(part, cls)
         assert all(getattr(part, f.name) == getattr(PAPER, f.name) for f in dataclasses.fields(cls))
     differ = {f.name for f in dataclasses.fields(PlannerConfig) if getattr(CFG, f.name) != getattr(PAPER, f.name)}
-    assert differ == {"horizon", "objective", "orbit", "range_sigma", "refine_levels"}
+    assert differ == {"strategy", "horizon", "objective", "orbit", "range_sigma", "refine_levels"}
     assert CFG.orbit_zone == pytest.approx(2 * CFG.platform.turn_radius)  # None: 2 rho
 
 
 def test_make_planner_builds_the_configured_strategy():
-    """config.strategy selects the planner class; an unknown name is refused by the config."""
-    from tdoa.planner import make_planner
+    """config.strategy selects the planner class (the trajectory planner by default, the barrier planner for
+    the paper's preset); an unknown name is refused by the config."""
+    from tdoa.planner import TrajectoryPlanner, make_planner
 
-    assert isinstance(make_planner(CFG), BarrierPlanner)
+    assert isinstance(make_planner(PlannerConfig()), TrajectoryPlanner)
+    assert isinstance(make_planner(PlannerConfig.paper()), BarrierPlanner)
+    assert isinstance(make_planner(dataclasses.replace(CFG, strategy="barrier")), BarrierPlanner)
     grid = make_planner(dataclasses.replace(CFG, strategy="grid"))
     assert isinstance(grid, GridPlanner) and grid.config.strategy == "grid"
-    with pytest.raises(ValueError, match="strategy must be 'barrier' or 'grid'"):
+    with pytest.raises(ValueError, match="strategy must be 'trajectory', 'barrier' or 'grid'"):
         PlannerConfig(strategy="anneal")
 
 
