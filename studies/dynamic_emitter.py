@@ -21,7 +21,7 @@ from tdoa.scenario import Scenario, paper_scenario
 from ._cli import Arm, study_main
 
 STUDY = "dynamic_emitter"
-POLICIES = ("planned", "straight")
+POLICIES = ("planned", "straight", "suite")
 RUNS = 50
 STEPS = 150
 
@@ -51,7 +51,10 @@ def scenario() -> Scenario:
 def arms() -> list[Arm]:
     """Planned and straight-line on the §5.4 scenario, and this suite's default method (suite)."""
     suite = paper_scenario(emitter="cv")
-    return [Arm("default", scenario(), POLICIES), Arm("suite", suite, ("planned",), rename={"planned": "suite"})]
+    return [
+        Arm("default", scenario(), ("planned", "straight")),
+        Arm("suite", suite, ("planned",), rename={"planned": "suite"}),
+    ]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -22,7 +22,7 @@ from ._cli import Arm, study_main
 
 STUDY = "swarm_size"
 SIZES = (3, 4, 5)
-POLICIES = ("planned",)
+POLICIES = ("planned", "suite")
 RUNS = 50
 STEPS = 150
 
@@ -46,7 +46,7 @@ trajectory planner); {runs} Monte Carlo runs × {steps} steps, seed {seed}, the 
 
 def arms() -> list[Arm]:
     """Per swarm size: the paper's planner, and this suite's default method saved as ``suite``."""
-    paper = [Arm(f"M{m}", paper_scenario(m, preset="paper"), POLICIES) for m in SIZES]
+    paper = [Arm(f"M{m}", paper_scenario(m, preset="paper"), ("planned",)) for m in SIZES]
     suite = [Arm(f"M{m}_suite", paper_scenario(m), ("planned",), rename={"planned": "suite"}) for m in SIZES]
     return paper + suite
 
