@@ -208,8 +208,10 @@ def test_every_figure_is_a_png_referenced_in_html_and_markdown(built):
         assert data in embedded, f"{png.name} not embedded in index.html"
         assert f"](figures/{png.name})" in md, f"{png.name} not referenced in report.md"
     for key in ("fig1_trj_surface", "fig2_optimal_geometry", "angle_rule_paths", "distance_rule_ablation",
-                "swarm_size_rmse", "dynamic_emitter_paths", "estimator_efficiency"):  # fmt: skip
+                "swarm_size_rmse", "dynamic_emitter_paths", "estimator_efficiency", "distance_rule_consistency",
+                "dynamic_emitter_consistency"):  # fmt: skip
         assert f"figures/{key}.png" in p.files, key
+    assert "95% band of the median of n χ²₂ values" in md  # the consistency figures say what their band is
     assert "figure failed" not in html_text and "measurement failed" not in html_text
     assert not re.search(r"src=\"(https?:|file:|//)", html_text), "the page must not load anything external"
 
@@ -283,7 +285,8 @@ def test_missing_studies_give_not_run(results, tmp_path):
     assert p.errors == [] and p.stack == []
     assert sorted(p.files) == sorted(f"figures/{f.name}" for f in (out / "figures").glob("*.png"))
     expected = {"fig1_trj_surface", "fig2_optimal_geometry", "static_crlb_maps", "distance_rule_bounds"}
-    assert {"distance_rule_rmse", "distance_rule_ablation"} | expected == {Path(f).stem for f in p.files}
+    drawn = {"distance_rule_rmse", "distance_rule_ablation", "distance_rule_consistency"}  # need no UAV positions
+    assert drawn | expected == {Path(f).stem for f in p.files}
 
 
 def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ..io import atomic_write_bytes, manifest
 from ..metrics import ORBIT_BAND, ORBIT_SWEEP_DEG, ORBIT_WINDOW
+from . import figures_consistency as fc
 from . import figures_mc as mc
 from . import figures_static as st
 from .claims import build_claims
@@ -56,6 +57,13 @@ _RANGES = (
     f"True range of each UAV (planned, run 0), the band [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and the detected "
     "orbit onsets (dotted; definition below)."
 )
+_CONSISTENCY = (
+    "Filter consistency: median over runs per step of the position NEES (left) and of the fix's NIS (right), log "
+    "axis, per policy. Each is χ²₂ (chi-square, 2 dof) when the filter's covariance describes its error; the grey "
+    "band is the 95% band of the median of n χ²₂ values (n the runs at that step), the dotted lines the 95% "
+    "interval of one χ²₂ value. A curve above the band: the covariance is too small for the error (over-confident); "
+    "below: too large."
+)
 _ABLATION = (
     f"Left: {_RMSE} Right: median tr CRLB at the truth (solid J1 + J2, dashed J1 only). Straight-line faded for "
     "reference."
@@ -95,6 +103,8 @@ _LAYOUT = {
              {"policies": ("planned", "straight")}),
             (mc.ablation_figure, "distance_rule", "distance_rule_ablation",
              "Ablation — objective J1 + J2 (planned) vs J1 only (planned_j1)", _ABLATION, {}),
+            (fc.consistency_figure, "distance_rule", "distance_rule_consistency",
+             "§5.2 — filter consistency (NEES, NIS)", _CONSISTENCY, {}),
         ]),
     "swarm_size": (
         "§5.3: number of UAVs (Figure 6)",
@@ -113,6 +123,8 @@ _LAYOUT = {
              "Fig 7b — tracking RMSE, planned vs straight-line", _RMSE, {}),
             (mc.bounds_figure, "dynamic_emitter", "dynamic_emitter_bounds", "tr CRLB and FIM eigenvalues (§5.4)",
              _BOUNDS, {}),
+            (fc.consistency_figure, "dynamic_emitter", "dynamic_emitter_consistency",
+             "§5.4 — filter consistency (NEES, NIS)", _CONSISTENCY, {}),
         ]),
 }  # fmt: skip
 
