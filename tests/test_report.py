@@ -5,6 +5,7 @@ and missing studies give "not run" instead of a crash."""
 from __future__ import annotations
 
 import base64
+import copy
 import dataclasses
 import html
 import json
@@ -18,8 +19,11 @@ import pytest
 
 import studies
 from tdoa.estimators.efficiency import estimator_efficiency
+from tdoa.fim import crlb_trace
+from tdoa.geometry import uaa
 from tdoa.io import manifest, save_results
 from tdoa.metrics import orbit_onsets, rmse_per_step, uav_columns
+from tdoa.planner import formation_time
 from tdoa.report import VERDICTS, build_report, load_studies, theory
 from tdoa.report.__main__ import main as report_main
 from tdoa.report.bootstrap import Interval, bootstrap, interval_verdict, median_ratio
@@ -129,7 +133,7 @@ def results(tmp_path_factory) -> Path:
     )
     arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
     _save_mc(root, "distance_rule", {**arms, "suite": (4, ("suite",))}, runs=6)
-    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)}, runs=6)
+    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned", "suite")) for m in (3, 4, 5)}, runs=6)
     _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, runs=6, moving=True)
     return root
 
@@ -531,3 +535,62 @@ def test_efficiency_each_estimator_against_its_own_bound():
     assert mse_ratio(frame).tolist() == [0.25, 0.25, 4.0]
     assert [target_bound(e) for e in frame["estimator"]] == ["j1", "j1", "j1j2"]
     assert EFFICIENT_BAND == (0.5, 2.0)  # a factor 2 in MSE, not in RMSE
+
+
+def _with_suite_reach(sd, reach, *, scale=1.0):
+    """distance_rule with suite's tr CRLB 1e4 m^2 before step reach[run] and 100 m^2 from it on (None: never),
+    its start layout scaled by ``scale`` about the emitter (a nearer start forms the UAA sooner)."""
+    df = sd.df.copy()
+    suite = df["policy"] == "suite"
+    first = df["run"].map(lambda r: np.inf if reach[r] is None else reach[r])
+    df.loc[suite, "crlb_trace"] = np.where(df.loc[suite, "step"] >= first[suite], 100.0, 1e4)
+    config = copy.deepcopy(sd.config)
+    for scen in config["scenarios"].values():
+        scen["uav_start"] = [[scale * x, scale * y] for x, y in scen["uav_start"]]
+    return dataclasses.replace(sd, df=df, config=config)
+
+
+def test_formation_claim_compares_the_first_step_at_the_limit_with_the_formation_bound(results):
+    """LIMIT_FORMATION: k* = first step with tr CRLB <= 1.2 x the UAA bound (never: K + 1 = 91), k_f = 1 +
+    formation_time(start, pi/2 headings, emitter).steps; holds if the CI of median(k*) - k_f is <= 20, differs
+    if above 20, else inconclusive."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    scen = paper_scenario()
+    for scale in (1.0, 0.5):
+        k_f = 1 + formation_time(scale * scen.start_positions, np.full(4, np.pi / 2), np.zeros(2), scen.planner).steps
+        if scale == 1.0:  # the paper's start: K + 1 - k_f <= 20, so even never reaching the limit holds
+            assert 91 - k_f <= 20
+            cases = [([k_f + 5] * 6, "holds"), ([None] * 6, "holds")]
+        else:
+            assert 91 - k_f > 25
+            cases = [([k_f + 15] * 6, "holds"), ([k_f + 25] * 6, "differs"), ([None] * 6, "differs"),
+                     ([k_f + 10, None] * 3, "inconclusive")]  # fmt: skip
+        for reach, verdict in cases:
+            studies_["distance_rule"] = _with_suite_reach(dr, dict(enumerate(reach)), scale=scale)
+            claim = _claim(studies_, "LIMIT_FORMATION")
+            assert claim.verdict == verdict, (scale, reach, claim.measured)
+            assert f"k_f = {k_f} " in claim.measured and "95% CI" in claim.measured
+            assert "K + 1" in claim.rule
+    studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "suite"])
+    assert _claim(studies_, "LIMIT_FORMATION").verdict == "not run"
+
+
+def test_swarm_limit_claim_needs_every_M_within_its_uaa_bound(results):
+    """S53_LIMIT: per M the CI of suite's median tr CRLB at step K against 1.1 x tr CRLB of a UAA of M on R_l
+    (400/M m^2 for the Table 1 noise); all M at 1.05 x hold, one M at 1.15 x differs."""
+    studies_ = load_studies(results)
+    sw = studies_["swarm_size"]
+    bounds = {M: crlb_trace(uaa(M, 1000.0), np.zeros(2), paper_scenario(M).noise) for M in (3, 4, 5)}
+    for M, b in bounds.items():
+        assert b == pytest.approx(400.0 / M, rel=1e-4)  # 400/M from J1 alone; J2 moves it below 1e-4
+    for factors, verdict in (({3: 1.05, 4: 1.05, 5: 1.05}, "holds"), ({3: 1.05, 4: 1.15, 5: 1.05}, "differs")):
+        df = sw.df.copy()
+        last = (df["step"] == df["step"].max()) & (df["policy"] == "suite")
+        df.loc[last, "crlb_trace"] = df.loc[last, "M"].map({m: f * bounds[m] for m, f in factors.items()})
+        studies_["swarm_size"] = dataclasses.replace(sw, df=df)
+        claim = _claim(studies_, "S53_LIMIT")
+        assert claim.verdict == verdict, claim.measured
+        assert all(f"M = {m}: median tr CRLB" in claim.measured for m in (3, 4, 5))
+    studies_["swarm_size"] = dataclasses.replace(sw, df=sw.df[sw.df["policy"] != "suite"])
+    assert _claim(studies_, "S53_LIMIT").verdict == "not run"

@@ -98,7 +98,9 @@ _LAYOUT = {
             (mc.ranges_figure, "distance_rule", "distance_rule_ranges",
              "§5.2 — ranges to the emitter and orbit onset", _RANGES, {}),
             (mc.bounds_figure, "distance_rule", "distance_rule_bounds", "tr CRLB and FIM eigenvalues (§5.2)",
-             _BOUNDS, {}),
+             _BOUNDS + " Dotted: tr CRLB of a UAA of M on R_l (the limit); dash-dot: the formation-time bound, the "
+             "first step k_f = 1 + formation_time(...).steps at which every UAV can be on its slot of such a UAA "
+             "(speed v0, turn limit u_max), t = (k_f − 1)T.", {"limits": True}),
             (mc.rmse_figure, "distance_rule", "distance_rule_rmse", "Fig 5c — RMSE, planned vs straight-line", _RMSE,
              {"policies": ("planned", "straight")}),
             (mc.ablation_figure, "distance_rule", "distance_rule_ablation",

@@ -16,10 +16,13 @@ from .model import Claim
 
 __all__ = [
     "DROP_RANGE",
+    "FORMATION_MARGIN",
+    "FORMATION_SLACK",
     "LATE_WINDOW",
     "LIMIT_MARGIN",
     "ORBIT_T",
     "RULES",
+    "SWARM_LIMIT_MARGIN",
     "TRACK_WINDOW",
     "common_runs",
     "guarded_claim",
@@ -32,6 +35,12 @@ __all__ = [
 #: The physical-limit row holds if the median tr CRLB of the default method at the last step is at most
 #: this multiple of the UAA-on-R_l bound (100 m² for the Table 1 noise, M = 4).
 LIMIT_MARGIN = 1.1
+#: The formation row: a run "reaches the limit" at the first step with tr CRLB <= FORMATION_MARGIN x the UAA bound;
+#: it holds if the median such step is at most FORMATION_SLACK steps after the formation-time bound (the issue's aim).
+FORMATION_MARGIN = 1.2
+FORMATION_SLACK = 20
+#: The swarm-size limit row: the default method's median tr CRLB at step K within this multiple of the UAA bound, per M.
+SWARM_LIMIT_MARGIN = 1.1
 DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
 ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
 
@@ -62,6 +71,15 @@ RULES = {
     "limit": "per run: tr CRLB (J1 + J2, at the true emitter) at the last step K of suite (this suite's "
     "default method); bound = tr CRLB of a UAA of M on R_l with the study's noise model. holds if the 95% CI of the "
     f"median over runs is ≤ {LIMIT_MARGIN:g} × bound; differs if its lower end is above; else inconclusive.",
+    "formation": "per run: k* = first step at which tr CRLB (J1 + J2, at the true emitter) of suite is ≤ "
+    f"{FORMATION_MARGIN:g} × the UAA-on-R_l bound (a run that never reaches it counts as k* = K + 1); k_f = 1 + "
+    "formation_time(start positions, start headings, emitter, planner).steps, the first step at which a UAA on R_l "
+    "can exist. holds if the 95% CI of median(k*) − k_f is ≤ "
+    f"{FORMATION_SLACK} steps; differs if its lower end is above {FORMATION_SLACK}; else inconclusive.",
+    "swarm_limit": "per run and M: tr CRLB (J1 + J2, at the true emitter) at the last step K of suite; bound(M) = "
+    "tr CRLB of a UAA of M on R_l with the study's noise model (≈ 400/M m² for Table 1's). holds if for every M the "
+    f"95% CI of the median over runs is ≤ {SWARM_LIMIT_MARGIN:g} × bound(M); differs if one lower end is above; "
+    "else inconclusive.",
     "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
     "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
     "is above 1; else inconclusive.",

@@ -20,11 +20,9 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from ..fim import crlb_trace
-from ..geometry import uaa
 from ..metrics import ORBIT_WINDOW, late_stats, orbit_onsets, spread_index, uav_columns
-from ..scenario import scenario_from_dict
 from .bootstrap import bootstrap, combine, interval_verdict, median_diff, median_of, median_ratio
+from .claims_limits import formation_claim, limit_claim, swarm_limit_claim
 from .claims_rules import (
     DROP_RANGE,
     LATE_WINDOW,
@@ -41,6 +39,7 @@ from .claims_rules import (
 )
 from .data import StudyData
 from .fmt import num
+from .limits import uaa_limit
 from .model import Claim
 
 __all__ = [
@@ -229,43 +228,6 @@ def _ablation(sd: StudyData) -> Claim:
     return Claim(key, where, statement, measured, interval_verdict(iv, 1.0), links, sd.runs, rule, (sd.seed,))
 
 
-def uaa_limit(sd: StudyData, policy: str = "suite") -> float:
-    """tr CRLB [m²] of a UAA of M sensors on R_l, for the scenario ``policy`` ran on (config.json's policy table)."""
-    ran_on = (sd.config.get("policies") or {}).get(policy, {}).get("scenarios") or list(sd.scenarios)
-    label = next((k for k in ran_on if isinstance(sd.scenarios.get(k, {}).get("noise"), dict)), None)
-    if label is None:
-        raise ValueError(f"no scenario with a noise model for policy {policy!r} in config.json")
-    scen = scenario_from_dict(sd.scenarios[label])
-    return float(crlb_trace(uaa(scen.M, scen.planner.R_l), np.zeros(2), scen.noise))
-
-
-@guarded_claim
-def _limit(sd: StudyData) -> Claim:
-    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)"
-    statement = (
-        "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
-        f"at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l."
-    )
-    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
-    rule = RULES["limit"]
-    if not sd.ok:
-        return not_run_claim(key, where, statement, sd, links, rule)
-    last = sd.df[sd.df["step"] == sd.df["step"].max()]
-    if "suite" not in set(last["policy"]):
-        return Claim(key, where, statement, "no suite policy in the results.", "not run", links, None, rule)
-    bound = uaa_limit(sd)
-    per_run = last[last["policy"] == "suite"].groupby("run")["crlb_trace"].first().to_numpy(float)
-    iv = bootstrap(median_of, per_run)
-    verdict = interval_verdict(iv, LIMIT_MARGIN * bound)
-    med = last.groupby("policy", sort=False)["crlb_trace"].median()
-    others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "suite")
-    measured = (
-        f"median tr CRLB of suite at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
-        f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({size_text(sd)})."
-    )
-    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
-
-
 @guarded_claim
 def _swarm(sd: StudyData) -> Claim:
     key, where = "S53_M", "§5.3, Fig 6"
@@ -336,8 +298,10 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
             (("Fig 5c", "#distance_rule_rmse"),),
         ),
         _across_seeds(_ablation, dr),
-        _across_seeds(_limit, dr),
+        _across_seeds(limit_claim, dr),
+        _across_seeds(formation_claim, dr),
         _across_seeds(_swarm, studies["swarm_size"]),
+        _across_seeds(swarm_limit_claim, studies["swarm_size"]),
         _across_seeds(
             _beats,
             studies["dynamic_emitter"],

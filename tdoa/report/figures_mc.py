@@ -14,6 +14,7 @@ import pandas as pd
 
 from ..metrics import bearings_deg, orbit_onsets, representative_run, rmse_per_step, spread_index, uav_positions
 from .data import StudyData
+from .limits import formation_step, policy_scenario, uaa_limit
 from .plotting import (
     FigureItem,
     guarded,
@@ -153,8 +154,14 @@ def bearings_figure(
 
 
 @guarded
-def bounds_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: str, policies=None) -> FigureItem:
-    """Median over runs of tr CRLB (J1 + J2 solid, J1 only dashed) and of the FIM eigenvalues."""
+def bounds_figure(
+    sd: StudyData, out: Path, *, key: str, title: str, caption: str, policies=None, limits: bool = False
+) -> FigureItem:
+    """Median over runs of tr CRLB (J1 + J2 solid, J1 only dashed) and of the FIM eigenvalues.
+
+    ``limits``: also draw the UAA-on-R_l bound (horizontal) and the formation-time step k_f (vertical, at
+    t = (k_f − 1) T) of the ``suite`` policy's scenario (:mod:`tdoa.report.limits`).
+    """
     if not sd.ok:
         return missing(key, title, caption, sd.name, sd.reason or "not run")
     df = sd.df
@@ -170,6 +177,11 @@ def bounds_figure(sd: StudyData, out: Path, *, key: str, title: str, caption: st
             if col in sub.columns:
                 m = _median_per_step(sub, col)
                 axes[0, 1].semilogy(m["t"], m["v"].where(m["v"] > 0), ls, color=c, label=f"{pol}, {col[8:]}")
+    if limits:
+        bound, k_f = uaa_limit(sd), formation_step(sd)
+        t_f = (k_f - 1) * policy_scenario(sd).planner.T
+        axes[0, 0].axhline(bound, color="k", ls=":", lw=1.0, label=f"UAA on R_l: {bound:.4g} m²")
+        axes[0, 0].axvline(t_f, color="k", ls="-.", lw=1.0, label=f"formation bound k_f = {k_f} (t = {t_f:g} s)")
     axes[0, 0].set_ylabel("median tr CRLB at the truth [m²]")
     axes[0, 1].set_ylabel("median eigenvalue of J [1/m²]")
     for ax in axes[0]:

@@ -1,0 +1,122 @@
+"""§5 rows that compare the default method ("suite") with the physical limits of :mod:`tdoa.report.limits`.
+
+The UAA-on-R_l bound (how low tr CRLB can go) at the last step for M = 4 and for every swarm
+size, and the formation-time bound (how soon it can get there). Each row reduces a run to one
+number, takes the median over runs and decides on its 95% bootstrap interval
+(:mod:`tdoa.report.bootstrap`); the rule texts are in :data:`tdoa.report.claims_rules.RULES`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .bootstrap import bootstrap, combine, interval_verdict, median_of
+from .claims_rules import (
+    FORMATION_MARGIN,
+    FORMATION_SLACK,
+    LIMIT_MARGIN,
+    RULES,
+    SWARM_LIMIT_MARGIN,
+    guarded_claim,
+    not_run_claim,
+    size_text,
+)
+from .data import StudyData
+from .fmt import num
+from .limits import formation_step, uaa_limit
+from .model import Claim
+
+__all__ = ["first_reach", "formation_claim", "limit_claim", "swarm_limit_claim"]
+
+
+def first_reach(df: pd.DataFrame, level: float) -> np.ndarray:
+    """Per run (sorted ids) the first step with ``crlb_trace <= level``; K + 1 (K the last step) if none."""
+    K = int(df["step"].max())
+    hit = df[df["crlb_trace"] <= level].groupby("run")["step"].min()
+    return hit.reindex(sorted(set(df["run"]))).fillna(K + 1).to_numpy(dtype=float)
+
+
+@guarded_claim
+def limit_claim(sd: StudyData) -> Claim:
+    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)"
+    statement = (
+        "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
+        f"at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l."
+    )
+    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
+    rule = RULES["limit"]
+    if not sd.ok:
+        return not_run_claim(key, where, statement, sd, links, rule)
+    last = sd.df[sd.df["step"] == sd.df["step"].max()]
+    if "suite" not in set(last["policy"]):
+        return Claim(key, where, statement, "no suite policy in the results.", "not run", links, None, rule)
+    bound = uaa_limit(sd)
+    per_run = last[last["policy"] == "suite"].groupby("run")["crlb_trace"].first().to_numpy(float)
+    iv = bootstrap(median_of, per_run)
+    verdict = interval_verdict(iv, LIMIT_MARGIN * bound)
+    med = last.groupby("policy", sort=False)["crlb_trace"].median()
+    others = "; ".join(f"{p} {num(v)} m²" for p, v in med.items() if p != "suite")
+    measured = (
+        f"median tr CRLB of suite at step K = {iv.text(unit='m²')} against {LIMIT_MARGIN:g} × UAA bound "
+        f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({size_text(sd)})."
+    )
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+@guarded_claim
+def formation_claim(sd: StudyData) -> Claim:
+    key, where = "LIMIT_FORMATION", "§5.2, formation-time bound (this suite)"
+    statement = (
+        f"The default method reaches the limit soon after it is reachable: the median first step with tr CRLB ≤ "
+        f"{FORMATION_MARGIN:g}× the UAA-on-R_l bound is at most {FORMATION_SLACK} steps after the formation-time "
+        "bound."
+    )
+    links = (("tr CRLB", "#distance_rule_bounds"), ("ranges", "#distance_rule_ranges"))
+    rule = RULES["formation"]
+    if not sd.ok:
+        return not_run_claim(key, where, statement, sd, links, rule)
+    df = sd.df[sd.df["policy"] == "suite"]
+    if df.empty:
+        return Claim(key, where, statement, "no suite policy in the results.", "not run", links, None, rule)
+    bound, k_f = uaa_limit(sd), formation_step(sd)
+    k_star = first_reach(df, FORMATION_MARGIN * bound)
+    iv = bootstrap(median_of, k_star - k_f)
+    verdict = "holds" if iv.hi <= FORMATION_SLACK else "differs" if iv.lo > FORMATION_SLACK else "inconclusive"
+    K = int(df["step"].max())
+    never = int(np.sum(k_star > K))
+    measured = (
+        f"median k* − k_f = {iv.text(unit='steps')}, k_f = {k_f} (formation-time bound), median k* = "
+        f"{num(np.median(k_star))} against {FORMATION_MARGIN:g} × UAA bound {num(bound)} m² = "
+        f"{num(FORMATION_MARGIN * bound)} m²; {never} of {k_star.size} runs never reach it (counted as K + 1 = "
+        f"{K + 1}) ({size_text(sd)})."
+    )
+    return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+@guarded_claim
+def swarm_limit_claim(sd: StudyData) -> Claim:
+    key, where = "S53_LIMIT", "§5.3 + Theorem 3 (this suite)"
+    statement = (
+        f"For every swarm size M the default method ends within {SWARM_LIMIT_MARGIN:g}× the tr CRLB of a UAA of M "
+        "on R_l (≈ 400/M m² for Table 1's noise)."
+    )
+    links = (("Fig 6", "#swarm_size_rmse"),)
+    rule = RULES["swarm_limit"]
+    if not sd.ok:
+        return not_run_claim(key, where, statement, sd, links, rule)
+    df = sd.df[sd.df["policy"] == "suite"]
+    if df.empty:
+        return Claim(key, where, statement, "no suite policy in the results.", "not run", links, None, rule)
+    parts, verdicts = [], []
+    for M, g in df.groupby("M", sort=True):
+        last = g[g["step"] == g["step"].max()]
+        bound = uaa_limit(sd, "suite", int(M))
+        iv = bootstrap(median_of, last.groupby("run")["crlb_trace"].first().to_numpy(float))
+        verdicts.append(interval_verdict(iv, SWARM_LIMIT_MARGIN * bound))
+        parts.append(
+            f"M = {int(M)}: median tr CRLB at step K = {iv.text(unit='m²')} against {SWARM_LIMIT_MARGIN:g} × "
+            f"{num(bound)} m² = {num(SWARM_LIMIT_MARGIN * bound)} m²"
+        )
+    return Claim(key, where, statement, "; ".join(parts) + f" ({size_text(sd)}).", combine(verdicts), links,
+                 sd.runs, rule, (sd.seed,))  # fmt: skip
