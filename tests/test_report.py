@@ -31,7 +31,7 @@ from tdoa.report.claims import build_claims
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
 from tdoa.report.figures_static import EFFICIENT_BAND, mse_ratio, target_bound
-from tdoa.report.provenance import bench_table
+from tdoa.report.provenance import SOURCES, bench_table, flatten
 from tdoa.report.render import markdown_text
 from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
 from tdoa.simulate import COLUMNS
@@ -257,6 +257,20 @@ def test_provenance_errata_and_performance_sections(built):
     assert "test_planner_step" in md and "≤ 2 ms" in md
     html_text = (built / "index.html").read_text(encoding="utf-8")
     assert "<td>(2)</td>" in html_text
+
+
+def test_every_saved_scenario_key_has_a_source():
+    """Every key of a saved scenario (this suite's default and the paper preset) has a provenance entry; the new
+    acquisition, initial covariance and planner strategy keys are marked as this suite's choices."""
+    keys = set()
+    for preset in ("suite", "paper"):
+        keys |= {k for k in flatten(scenario_to_dict(paper_scenario(preset=preset))) if not k.endswith(".type")}
+    assert keys <= set(SOURCES), sorted(keys - set(SOURCES))
+    for key in ("acquire", "init_covariance", "planner.strategy", "ekf.variance_term"):
+        assert key in keys and SOURCES[key][0] == "paper silent", key
+    for key in ("acquire", "init_covariance", "planner.strategy"):
+        assert "this suite's choice" in SOURCES[key][1], key
+    assert "over-confident" not in SOURCES["ekf.variance_term"][1]
 
 
 def test_missing_studies_give_not_run(results, tmp_path):

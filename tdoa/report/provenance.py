@@ -40,18 +40,52 @@ SOURCES: dict[str, tuple[str, str]] = {
     "planner.turn_handling": (_I, "box bounds; 'clip' = the paper's Step 4"),
     "planner.viability": (_I, "viability wall (not in the paper)"),
     "planner.grid_levels": (_I, "interior-point grid levels"),
+    "planner.refine_levels": (_I, "coordinate refinement lattice (0 = off)"),
+    "planner.refine_sweeps": (_I, "coordinate refinement sweeps"),
+    "planner.objective": (_S, "posterior = eq (51) (the paper preset); crlb = tr (mean over the horizon of J)⁻¹"),
+    "planner.horizon": (_S, "planning horizon in steps (the paper: 1)"),
+    "planner.horizon_stride": (_I, "steps between sampled horizon points"),
+    "planner.horizon_max": (_I, "horizon extended to the steps the farthest UAV needs to reach R_l"),
+    "planner.continuation": (_I, "path beyond R_l inside the horizon: orbit along the circle or project onto it"),
+    "planner.orbit": (_I, "co-rotation rule near R_l (ccw, cw or none; not in the paper)"),
+    "planner.orbit_zone": (_I, "width outside R_l where the co-rotation rule applies (none: 2ρ)"),
+    "planner.range_sigma": (_I, "range margins widened by this many std of the predicted estimate"),
+    "planner.range_margin_cap": (_I, "cap of that widening [m]"),
     "planner.max_iter": (_I, "L-BFGS-B refinement iterations (0 = off)"),
     "ekf.motion": (_P, "§3.2 static / §5.4 constant velocity (eq 60–61)"),
     "ekf.dt": (_P, "eq (61): ΔT = 1 s"),
     "ekf.update": (_S, "how the SDP fix feeds the EKF: eq (40) read as a position fix with covariance J⁻¹"),
-    "ekf.variance_term": (_S, "fix covariance J1⁻¹ (J1 + J2 is ~5700× over-confident at the start)"),
+    "ekf.variance_term": (
+        _S,
+        "the fix's covariance R in the filter: true = (J1 + J2)⁻¹, this suite's default "
+        "(it assumes a/SNR0 known exactly); false = J1⁻¹, the paper preset",
+    ),
     "ekf.fix_r_at": (_S, "where the fix covariance is evaluated"),
     "ekf.position_var": (_S, "EKF Q (static emitter)"),
     "ekf.accel_var": (_S, "EKF Q (constant velocity)"),
     "ekf.init_velocity_std": (_S, "EKF initial P (velocity)"),
     "ekf.init_inflation": (_S, "EKF initial P"),
     "init_std": (_S, "EKF initial P (position)"),
-    "estimator": (_P, "§3.2: SDP"),
+    "estimator": (
+        _P,
+        "§3.2: SDP (the paper preset); ml, the full-likelihood ML from the filter's prediction, is this suite's choice",
+    ),
+    "acquire": (
+        _S,
+        "fix before a track exists: global_ml, the global ML search of the full likelihood (this "
+        "suite's choice); estimator, as while tracking (the paper preset: the SDP throughout)",
+    ),
+    "init_covariance": (
+        _S,
+        "EKF initial position covariance: likelihood, the second moment of the snapshot's "
+        "normalised likelihood about the fix (this suite's choice); fix, the fix's reported "
+        "covariance; fixed, init_std² I (the paper preset)",
+    ),
+    "planner.strategy": (
+        _S,
+        "trajectory, multi-step heading sequences to a UAA on R_l (this suite's choice); "
+        "barrier, the one-step / horizon barrier planner (the paper preset, horizon 1)",
+    ),
     "sdp_reweight": (_I, "extra SDP solves with Σ at the latest fix"),
     "n_steps": (_S, "episode length not stated"),
     "ref": (_P, "§4: UAV1 is the reference"),
