@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 
 import studies
+from studies.distance_rule import POLICIES as DISTANCE_RULE_POLICIES
 from tdoa.estimators.efficiency import estimator_efficiency
 from tdoa.fim import crlb_trace
 from tdoa.geometry import uaa
@@ -31,6 +32,7 @@ from tdoa.report.claims import build_claims
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
 from tdoa.report.figures_static import EFFICIENT_BAND, mse_ratio, target_bound
+from tdoa.report.plotting import policy_color
 from tdoa.report.provenance import SOURCES, bench_table, flatten
 from tdoa.report.render import markdown_text
 from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
@@ -608,3 +610,12 @@ def test_swarm_limit_claim_needs_every_M_within_its_uaa_bound(results):
         assert all(f"M = {m}: median tr CRLB" in claim.measured for m in (3, 4, 5))
     studies_["swarm_size"] = dataclasses.replace(sw, df=sw.df[sw.df["policy"] != "suite"])
     assert _claim(studies_, "S53_LIMIT").verdict == "not run"
+
+
+def test_every_study_policy_has_its_own_colour():
+    """The policies the studies save (planned, straight, planned_j1, suite, horizon) get fixed, distinct colours,
+    and a policy without a fixed colour never takes one of theirs."""
+    fixed = [policy_color(p) for p in DISTANCE_RULE_POLICIES]
+    assert len(set(fixed)) == len(DISTANCE_RULE_POLICIES)
+    assert policy_color("suite", 3) == policy_color("suite", 0)  # the same colour whatever the drawing order
+    assert not {policy_color("other", j) for j in range(10)} & set(fixed)

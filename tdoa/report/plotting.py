@@ -30,8 +30,15 @@ __all__ = [
 ]
 
 DPI = 100
-_POLICY_COLORS = {"planned": "#1f77b4", "straight": "#ff7f0e", "planned_j1": "#2ca02c"}
-_EXTRA = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f")
+#: One colour per policy of the studies, the same in every figure; ``suite`` (this suite's default method) red.
+_POLICY_COLORS = {
+    "planned": "#1f77b4",
+    "straight": "#ff7f0e",
+    "planned_j1": "#2ca02c",
+    "suite": "#d62728",
+    "horizon": "#9467bd",
+}
+_EXTRA = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")  # other policies: none of the above
 _UAV_COLORS = ("#e6194b", "#3cb44b", "#0082c8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#808000")
 
 
@@ -94,6 +101,7 @@ def legend_below(fig: Figure, axes, *, fontsize: float = 7.0, ncols: int = 6) ->
 
 
 def policy_color(policy: str, order: int = 0) -> str:
+    """The policy's fixed colour; a policy without one gets the ``order``-th of the spare colours."""
     return _POLICY_COLORS.get(policy, _EXTRA[order % len(_EXTRA)])
 
 
