@@ -5,6 +5,7 @@ and missing studies give "not run" instead of a crash."""
 from __future__ import annotations
 
 import base64
+import copy
 import dataclasses
 import html
 import json
@@ -17,9 +18,13 @@ import pandas as pd
 import pytest
 
 import studies
+from studies.distance_rule import POLICIES as DISTANCE_RULE_POLICIES
 from tdoa.estimators.efficiency import estimator_efficiency
+from tdoa.fim import crlb_trace
+from tdoa.geometry import uaa
 from tdoa.io import manifest, save_results
 from tdoa.metrics import orbit_onsets, rmse_per_step, uav_columns
+from tdoa.planner import formation_time
 from tdoa.report import VERDICTS, build_report, load_studies, theory
 from tdoa.report.__main__ import main as report_main
 from tdoa.report.bootstrap import Interval, bootstrap, interval_verdict, median_ratio
@@ -27,7 +32,8 @@ from tdoa.report.claims import build_claims
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
 from tdoa.report.figures_static import EFFICIENT_BAND, mse_ratio, target_bound
-from tdoa.report.provenance import bench_table
+from tdoa.report.plotting import policy_color
+from tdoa.report.provenance import SOURCES, bench_table, flatten
 from tdoa.report.render import markdown_text
 from tdoa.scenario import initial_positions, paper_scenario, scenario_to_dict
 from tdoa.simulate import COLUMNS
@@ -129,7 +135,7 @@ def results(tmp_path_factory) -> Path:
     )
     arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
     _save_mc(root, "distance_rule", {**arms, "suite": (4, ("suite",))}, runs=6)
-    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned",)) for m in (3, 4, 5)}, runs=6)
+    _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned", "suite")) for m in (3, 4, 5)}, runs=6)
     _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, runs=6, moving=True)
     return root
 
@@ -208,8 +214,10 @@ def test_every_figure_is_a_png_referenced_in_html_and_markdown(built):
         assert data in embedded, f"{png.name} not embedded in index.html"
         assert f"](figures/{png.name})" in md, f"{png.name} not referenced in report.md"
     for key in ("fig1_trj_surface", "fig2_optimal_geometry", "angle_rule_paths", "distance_rule_ablation",
-                "swarm_size_rmse", "dynamic_emitter_paths", "estimator_efficiency"):  # fmt: skip
+                "swarm_size_rmse", "dynamic_emitter_paths", "estimator_efficiency", "distance_rule_consistency",
+                "dynamic_emitter_consistency"):  # fmt: skip
         assert f"figures/{key}.png" in p.files, key
+    assert "95% band of the median of n χ²₂ values" in md  # the consistency figures say what their band is
     assert "figure failed" not in html_text and "measurement failed" not in html_text
     assert not re.search(r"src=\"(https?:|file:|//)", html_text), "the page must not load anything external"
 
@@ -253,6 +261,20 @@ def test_provenance_errata_and_performance_sections(built):
     assert "<td>(2)</td>" in html_text
 
 
+def test_every_saved_scenario_key_has_a_source():
+    """Every key of a saved scenario (this suite's default and the paper preset) has a provenance entry; the new
+    acquisition, initial covariance and planner strategy keys are marked as this suite's choices."""
+    keys = set()
+    for preset in ("suite", "paper"):
+        keys |= {k for k in flatten(scenario_to_dict(paper_scenario(preset=preset))) if not k.endswith(".type")}
+    assert keys <= set(SOURCES), sorted(keys - set(SOURCES))
+    for key in ("acquire", "init_covariance", "planner.strategy", "ekf.variance_term"):
+        assert key in keys and SOURCES[key][0] == "paper silent", key
+    for key in ("acquire", "init_covariance", "planner.strategy"):
+        assert "this suite's choice" in SOURCES[key][1], key
+    assert "over-confident" not in SOURCES["ekf.variance_term"][1]
+
+
 def test_missing_studies_give_not_run(results, tmp_path):
     """Missing, unreadable and UAV-less results: "not run" claims, "not run"/"not available" figures, no crash."""
     partial = tmp_path / "results"
@@ -283,7 +305,8 @@ def test_missing_studies_give_not_run(results, tmp_path):
     assert p.errors == [] and p.stack == []
     assert sorted(p.files) == sorted(f"figures/{f.name}" for f in (out / "figures").glob("*.png"))
     expected = {"fig1_trj_surface", "fig2_optimal_geometry", "static_crlb_maps", "distance_rule_bounds"}
-    assert {"distance_rule_rmse", "distance_rule_ablation"} | expected == {Path(f).stem for f in p.files}
+    drawn = {"distance_rule_rmse", "distance_rule_ablation", "distance_rule_consistency"}  # need no UAV positions
+    assert drawn | expected == {Path(f).stem for f in p.files}
 
 
 def test_numerical_faults_are_counted_per_study_and_policy(tmp_path):
@@ -528,3 +551,71 @@ def test_efficiency_each_estimator_against_its_own_bound():
     assert mse_ratio(frame).tolist() == [0.25, 0.25, 4.0]
     assert [target_bound(e) for e in frame["estimator"]] == ["j1", "j1", "j1j2"]
     assert EFFICIENT_BAND == (0.5, 2.0)  # a factor 2 in MSE, not in RMSE
+
+
+def _with_suite_reach(sd, reach, *, scale=1.0):
+    """distance_rule with suite's tr CRLB 1e4 m^2 before step reach[run] and 100 m^2 from it on (None: never),
+    its start layout scaled by ``scale`` about the emitter (a nearer start forms the UAA sooner)."""
+    df = sd.df.copy()
+    suite = df["policy"] == "suite"
+    first = df["run"].map(lambda r: np.inf if reach[r] is None else reach[r])
+    df.loc[suite, "crlb_trace"] = np.where(df.loc[suite, "step"] >= first[suite], 100.0, 1e4)
+    config = copy.deepcopy(sd.config)
+    for scen in config["scenarios"].values():
+        scen["uav_start"] = [[scale * x, scale * y] for x, y in scen["uav_start"]]
+    return dataclasses.replace(sd, df=df, config=config)
+
+
+def test_formation_claim_compares_the_first_step_at_the_limit_with_the_formation_bound(results):
+    """LIMIT_FORMATION: k* = first step with tr CRLB <= 1.2 x the UAA bound (never: K + 1 = 91), k_f = 1 +
+    formation_time(start, pi/2 headings, emitter).steps; holds if the CI of median(k*) - k_f is <= 20, differs
+    if above 20, else inconclusive."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    scen = paper_scenario()
+    for scale in (1.0, 0.5):
+        k_f = 1 + formation_time(scale * scen.start_positions, np.full(4, np.pi / 2), np.zeros(2), scen.planner).steps
+        if scale == 1.0:  # the paper's start: K + 1 - k_f <= 20, so even never reaching the limit holds
+            assert 91 - k_f <= 20
+            cases = [([k_f + 5] * 6, "holds"), ([None] * 6, "holds")]
+        else:
+            assert 91 - k_f > 25
+            cases = [([k_f + 15] * 6, "holds"), ([k_f + 25] * 6, "differs"), ([None] * 6, "differs"),
+                     ([k_f + 10, None] * 3, "inconclusive")]  # fmt: skip
+        for reach, verdict in cases:
+            studies_["distance_rule"] = _with_suite_reach(dr, dict(enumerate(reach)), scale=scale)
+            claim = _claim(studies_, "LIMIT_FORMATION")
+            assert claim.verdict == verdict, (scale, reach, claim.measured)
+            assert f"k_f = {k_f} " in claim.measured and "95% CI" in claim.measured
+            assert "K + 1" in claim.rule
+    studies_["distance_rule"] = dataclasses.replace(dr, df=dr.df[dr.df["policy"] != "suite"])
+    assert _claim(studies_, "LIMIT_FORMATION").verdict == "not run"
+
+
+def test_swarm_limit_claim_needs_every_M_within_its_uaa_bound(results):
+    """S53_LIMIT: per M the CI of suite's median tr CRLB at step K against 1.1 x tr CRLB of a UAA of M on R_l
+    (400/M m^2 for the Table 1 noise); all M at 1.05 x hold, one M at 1.15 x differs."""
+    studies_ = load_studies(results)
+    sw = studies_["swarm_size"]
+    bounds = {M: crlb_trace(uaa(M, 1000.0), np.zeros(2), paper_scenario(M).noise) for M in (3, 4, 5)}
+    for M, b in bounds.items():
+        assert b == pytest.approx(400.0 / M, rel=1e-4)  # 400/M from J1 alone; J2 moves it below 1e-4
+    for factors, verdict in (({3: 1.05, 4: 1.05, 5: 1.05}, "holds"), ({3: 1.05, 4: 1.15, 5: 1.05}, "differs")):
+        df = sw.df.copy()
+        last = (df["step"] == df["step"].max()) & (df["policy"] == "suite")
+        df.loc[last, "crlb_trace"] = df.loc[last, "M"].map({m: f * bounds[m] for m, f in factors.items()})
+        studies_["swarm_size"] = dataclasses.replace(sw, df=df)
+        claim = _claim(studies_, "S53_LIMIT")
+        assert claim.verdict == verdict, claim.measured
+        assert all(f"M = {m}: median tr CRLB" in claim.measured for m in (3, 4, 5))
+    studies_["swarm_size"] = dataclasses.replace(sw, df=sw.df[sw.df["policy"] != "suite"])
+    assert _claim(studies_, "S53_LIMIT").verdict == "not run"
+
+
+def test_every_study_policy_has_its_own_colour():
+    """The policies the studies save (planned, straight, planned_j1, suite, horizon) get fixed, distinct colours,
+    and a policy without a fixed colour never takes one of theirs."""
+    fixed = [policy_color(p) for p in DISTANCE_RULE_POLICIES]
+    assert len(set(fixed)) == len(DISTANCE_RULE_POLICIES)
+    assert policy_color("suite", 3) == policy_color("suite", 0)  # the same colour whatever the drawing order
+    assert not {policy_color("other", j) for j in range(10)} & set(fixed)
