@@ -31,6 +31,9 @@ path                     archetype           content
                                              from UAV i, unwrapped over time
 ``fim_eig/P/min``, max   Scalars             eigenvalues of J at the truth [1/m^2]
 ``crlb_trace/P``         Scalars             tr CRLB (J1 + J2) at the truth [m^2]
+``crlb_trace/P/uaa``     Scalars             tr CRLB of the UAA on R_l around the emitter
+                                             [m^2], from the formation step k_f on
+                                             (:func:`uaa_limit`; static emitter, R_l in force)
 ``P_trace/P``            Scalars             tr P of the EKF [m^2]
 ``margin/P/g1`` .. g4    Scalars             constraint margins of eq (53)-(56) [m]
 ``rmse/P``               Scalars             sqrt(mean over runs of err^2) [m], all runs
@@ -62,7 +65,10 @@ import rerun.blueprint as rrb
 
 from . import metrics
 from .consistency import median_per_step
-from .geometry import bearings, covariance_ellipse
+from .fim import crlb_trace
+from .geometry import bearings, covariance_ellipse, uaa
+from .planner import formation_time
+from .scenario import scenario_from_dict
 
 __all__ = [
     "close_file_recording",
@@ -74,6 +80,7 @@ __all__ = [
     "rmse_per_step",
     "series_names",
     "study_blueprint",
+    "uaa_limit",
 ]
 
 #: One colour per policy (RGB), in the order the policies appear in the frame.
@@ -88,6 +95,13 @@ FIX_COLOR = (128, 128, 128)
 RANGE_COLOR = (150, 150, 150)
 #: Points per R_l circle.
 CIRCLE_POINTS = 73
+#: Appended to the description panel when a recording holds a ``crlb_trace/P/uaa`` series.
+LIMIT_NOTE = (
+    "\n\n**UAA limit.** In the tr CRLB panel, *UAA limit P* is the bound of the uniform angular array "
+    "on R_l around the emitter, the best layout the range constraint allows; it starts at the first step "
+    "the swarm could have flown into it (the formation-time bound from the start), so before that step "
+    "no policy can reach it.\n"
+)
 #: Blank border of a framed map, as a fraction of the data's extent on each side.
 MAP_MARGIN = 0.08
 
@@ -170,22 +184,54 @@ def _circles(centres: np.ndarray, radius: float) -> np.ndarray:
     return centres[:, None, :] + ring[None, :, :]
 
 
-def range_low_radius(config: dict | None, series: str, M: int) -> float | None:
-    """R_l [m] of the scenario a series ran on when its range constraint (eq 54) is in force, else None.
-
-    ``config`` is a study's ``config.json`` content (``scenarios`` by arm label, ``policies``
-    naming each result policy's arms); the arm with ``M`` UAVs is chosen when there are several.
-    """
+def _series_scenario(config: dict | None, series: str, M: int) -> dict | None:
+    """The scenario (``config.json`` form) a series ran on; the arm with ``M`` UAVs when there are several."""
     if not config or "scenarios" not in config:
         return None
     policy = series.rsplit("_M", 1)[0] if series not in config.get("policies", {}) else series
     labels = config.get("policies", {}).get(policy, {}).get("scenarios", list(config["scenarios"]))
     scenarios = [config["scenarios"][a] for a in labels if a in config["scenarios"]]
     scenarios = [sc for sc in scenarios if len(sc.get("uav_start", ())) == M] or scenarios
-    if not scenarios:
+    return scenarios[0] if scenarios else None
+
+
+def range_low_radius(config: dict | None, series: str, M: int) -> float | None:
+    """R_l [m] of the scenario a series ran on when its range constraint (eq 54) is in force, else None.
+
+    ``config`` is a study's ``config.json`` content (``scenarios`` by arm label, ``policies``
+    naming each result policy's arms); the arm with ``M`` UAVs is chosen when there are several.
+    """
+    sc = _series_scenario(config, series, M)
+    if sc is None:
         return None
-    planner = scenarios[0].get("planner", {})
+    planner = sc.get("planner", {})
     return float(planner["R_l"]) if "range_low" in planner.get("constraints", ()) else None
+
+
+def uaa_limit(config: dict | None, series: str, M: int) -> tuple[int, float] | None:
+    """The formation step k_f and tr CRLB [m^2] of the UAA on R_l around the emitter, or None.
+
+    The limit is ``tr CRLB`` (J1 + J2, the scenario's noise and reference sensor) of
+    :func:`tdoa.geometry.uaa` (M, R_l) centred on the emitter, the best layout the range
+    constraint allows (eq 54, Theorem 1). No swarm reaches it before the formation-time
+    bound (:func:`tdoa.planner.formation_time` from the start waypoints and headings); the
+    closed loop's first row is the start, so the layout can first exist at
+    ``k_f = 1 + steps``. None unless the range constraint is in force and the emitter is
+    static (zero start velocity and no acceleration noise): a moving emitter has no fixed
+    layout to form.
+    """
+    sc = _series_scenario(config, series, M)
+    if sc is None or range_low_radius(config, series, M) is None:
+        return None
+    x, vx, y, vy = (float(v) for v in sc["emitter_start"])
+    if vx != 0.0 or vy != 0.0 or float(sc.get("emitter_accel_std", 0.0)) != 0.0:
+        return None
+    scenario = scenario_from_dict(sc)
+    start = np.asarray(scenario.uav_start, dtype=float)
+    emitter = np.array([x, y])
+    bound = formation_time(start, np.full(len(start), scenario.heading_start), emitter, scenario.planner)
+    best = uaa(len(start), scenario.planner.R_l, center=emitter)
+    return 1 + int(bound.steps), float(crlb_trace(best, emitter, scenario.noise, ref=scenario.ref))
 
 
 def map_bounds(
@@ -296,18 +342,24 @@ def log_study(
     runs = set(df["run"].unique().tolist())
     if representative_run not in runs:
         raise ValueError(f"representative_run must be one of the runs {sorted(runs)}; got {representative_run!r}")
-    text = description_md
-    if config is not None:
-        text += "\n\n## Scenario (config.json)\n\n```json\n" + json.dumps(config, indent=2, sort_keys=True) + "\n```\n"
-    rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
     rmse = rmse_per_step(df)
     series = series_names(df)
+    limits = False
     for k, name in enumerate(dict.fromkeys(series.tolist())):
         color = _color(POLICY_COLORS, k)
         rows = df[series == name]
         M = int(rows["M"].iloc[0]) if "M" in rows.columns else _n_uavs(rows)
         run = rows[rows["run"] == representative_run]
         _log_run(rec, run, name, M, color, r_l=range_low_radius(config, name, M))
+        limit = uaa_limit(config, name, M)
+        if limit is not None:
+            k_f, value = limit
+            step = np.unique(run["step"].to_numpy(dtype=np.int64))
+            step = step[step >= k_f]
+            t = run.groupby("step")["t"].first().loc[step].to_numpy(dtype=float)
+            values = np.full(step.shape, value)
+            _series(rec, f"crlb_trace/{name}/uaa", step, t, values, name=f"UAA limit {name}", color=color)
+            limits = True
         r = rmse[rmse["series"] == name]
         step, t, value = r["step"].to_numpy(dtype=np.int64), r["t"].to_numpy(dtype=float), r["rmse"].to_numpy()
         _series(rec, f"rmse/{name}", step, t, value, name=name, color=color)
@@ -315,6 +367,10 @@ def log_study(
             _series(rec, f"rmse_log10/{name}", step, t, np.log10(value), name=f"log10 {name}", color=color)
         if {"nees", "nis"} <= set(rows.columns):
             _log_consistency(rec, rows, name, color)
+    text = description_md + (LIMIT_NOTE if limits else "")
+    if config is not None:
+        text += "\n\n## Scenario (config.json)\n\n```json\n" + json.dumps(config, indent=2, sort_keys=True) + "\n```\n"
+    rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
 def _log_consistency(rec, rows: pd.DataFrame, name: str, color) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -164,3 +165,64 @@ def test_compare_detects_a_changed_result(smoke_runs, tmp_path):
     close_file_recording(rec, rrd)
     out = subprocess.run([RERUN_CLI, "rrd", "compare", str(folder / "angle_rule.rrd"), str(rrd)], capture_output=True)
     assert out.returncode != 0
+
+
+def _limit_config(config: dict, **changes) -> dict:
+    """``config`` with its one scenario replaced by the paper scenario, a ring 1.2 R_l around the emitter."""
+    from tdoa.geometry import uaa
+    from tdoa.scenario import paper_scenario, scenario_to_dict
+
+    base = paper_scenario()
+    ring = tuple(map(tuple, uaa(4, 1.2 * base.planner.R_l, theta0=0.3)))
+    sc = scenario_to_dict(dataclasses.replace(base, uav_start=ring, **changes))
+    return {**config, "scenarios": {"default": sc}}
+
+
+def test_uaa_limit_series_starts_at_the_formation_step(smoke_runs, tmp_path):
+    """``crlb_trace/P/uaa`` holds tr CRLB of the UAA on R_l from step 1 + formation_time(start).steps on.
+
+    The expected values come from the public pieces directly (formation_time, uaa, crlb_trace); the
+    scenario starts close enough to R_l that the formation step falls inside the smoke run, so the
+    check is not vacuous, and the angle_rule recording itself (no R_l) has no such series.
+    """
+    from tdoa.fim import crlb_trace
+    from tdoa.geometry import uaa
+    from tdoa.planner import formation_time
+    from tdoa.rerun_log import LIMIT_NOTE, close_file_recording, open_file_recording, study_blueprint
+    from tdoa.scenario import paper_scenario
+
+    folder, _ = smoke_runs
+    assert not any(c.entity_path.endswith("/uaa") for c in _chunks(folder / "angle_rule.rrd"))
+    df = pd.read_parquet(folder / "results.parquet")
+    config = _limit_config(json.loads((folder / "config.json").read_text()))
+    sc = config["scenarios"]["default"]
+    start = np.array(sc["uav_start"])
+    emitter = np.array(sc["emitter_start"])[[0, 2]]
+    base = paper_scenario()
+    k_f = 1 + formation_time(start, np.full(4, sc["heading_start"]), emitter, base.planner).steps
+    assert 1 < k_f <= _cli.SMOKE_STEPS
+    limit = float(crlb_trace(uaa(4, base.planner.R_l, center=emitter), emitter, base.noise))
+
+    rrd = tmp_path / "limit.rrd"
+    rec = open_file_recording("tdoa_test", "limit", rrd, study_blueprint(angle_rule.POLICIES))
+    log_study(rec, df, config, description_md="test")
+    close_file_recording(rec, rrd)
+    chunks = _chunks(rrd)
+    for policy in angle_rule.POLICIES:
+        rows = pa_rows(chunks, f"/crlb_trace/{policy}/uaa", "Scalars:scalars")
+        assert [s for s, _ in rows] == list(range(k_f, _cli.SMOKE_STEPS + 1))
+        np.testing.assert_allclose([v[0] for _, v in rows], limit, rtol=1e-12)
+    (doc,) = [c for c in chunks if c.entity_path == "/description"]
+    assert LIMIT_NOTE.strip() in str(doc.to_record_batch().column("TextDocument:text").to_pylist())
+
+
+def test_no_uaa_limit_for_a_moving_emitter(smoke_runs, tmp_path):
+    """A moving emitter has no fixed layout to form: no ``crlb_trace/P/uaa`` series, no note."""
+    from tdoa.rerun_log import uaa_limit
+
+    folder, _ = smoke_runs
+    config = json.loads((folder / "config.json").read_text())
+    assert uaa_limit(_limit_config(config), "planned", 4) is not None
+    assert uaa_limit(_limit_config(config, emitter_start=(0.0, 5.0, 0.0, 0.0)), "planned", 4) is None
+    assert uaa_limit(_limit_config(config, emitter_accel_std=0.1), "planned", 4) is None
+    assert uaa_limit(config, "planned", 4) is None  # angle_rule: no R_l
