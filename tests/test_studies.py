@@ -61,8 +61,11 @@ def test_layout_config_and_rows(smoke, name):
     config = json.loads((folder / "config.json").read_text())
     module = studies.load(name)
     df = pd.read_parquet(folder / "results.parquet")
-    assert config["study"] == name and set(config["policies"]) == set(module.POLICIES)
-    assert set(df["policy"]) == set(module.POLICIES) and set(df["study"]) == {name}
+    # The result names the arms ask for (renames applied), whatever name the policy object carries.
+    names = {arm.rename.get(p, p) for arm in module.arms() for p in arm.policies}
+    assert set(module.POLICIES) <= names
+    assert config["study"] == name and set(config["policies"]) == names
+    assert set(df["policy"]) == names and set(df["study"]) == {name}
     per_policy = {p: len(v["scenarios"]) for p, v in config["policies"].items()}
     assert len(df) == sum(per_policy.values()) * _cli.SMOKE_RUNS * _cli.SMOKE_STEPS
     for scenario in config["scenarios"].values():
