@@ -17,7 +17,7 @@ A sweep's TOML file (``studies/sweeps/example.toml``)::
     # M = 3
     # [fixed]                   # overrides for every point (not result columns)
     # planner.u_max_deg = 20.0  # every PlannerConfig field is a key: planner.horizon, planner.orbit, ...
-    # gate = 9.21               # and the closed loop's settings: estimator, sdp_reweight, gate, reinit_after, ...
+    # gate = 9.21               # and the closed loop's settings: estimator, acquire, init_covariance, gate, ...
 
 :func:`validate_sweep` checks everything before any work and reports every problem, one
 line each (under 200 characters), naming the key as written, the value and the allowed range
@@ -43,8 +43,8 @@ from typing import Any
 import numpy as np
 
 from .noise import ConstantNoise, DistanceDependentNoise
-from .planner import CONSTRAINTS, PlannerConfig
-from .scenario import ESTIMATORS, Scenario, paper_scenario, scenario_problems
+from .planner import CONSTRAINTS, STRATEGIES, PlannerConfig
+from .scenario import ACQUIRE, ESTIMATORS, INIT_COVARIANCES, Scenario, paper_scenario, scenario_problems
 
 __all__ = [
     "BASES",
@@ -137,6 +137,7 @@ class Key:
 _PLANNER_LIMITS: dict[str, dict[str, Any]] = {
     "v0": dict(unit="m/s", low=0, low_open=True, doc="flight speed"),
     "T": dict(unit="s", low=0, low_open=True, doc="waypoint interval (the EKF's dt follows it)"),
+    "strategy": dict(choices=STRATEGIES, doc="the planner make_planner builds (trajectory: this suite's default)"),
     "u_max_deg": dict(unit="deg", low=0, high=180, low_open=True, doc="turn limit per step, eq (52)"),
     "R_h": dict(unit="m", low=0, low_open=True, doc="maximum UAV-emitter distance, eq (53)"),
     "R_l": dict(unit="m", low=0, low_open=True, doc="minimum UAV-emitter distance, eq (54)"),
@@ -190,6 +191,8 @@ KEYS: dict[str, Key] = {
     "noise.r0": Key(float, "m", 0, None, True, doc="noise knee r0 of eq (6)"),
     **_planner_keys(),
     "estimator": Key(str, choices=ESTIMATORS, doc="source of the per-step fix"),
+    "acquire": Key(str, choices=ACQUIRE, doc="the fix while acquiring: global ML search, or as the estimator"),
+    "init_covariance": Key(str, choices=INIT_COVARIANCES, doc="the track's initial covariance (init_std: 'fixed')"),
     # the closed loop's own settings (Scenario fields of the same names)
     "sdp_reweight": Key(int, "", 0, None, doc="extra SDP solves with Sigma at the latest fix"),
     "gate": Key(float, "", 0, None, True, doc="chi-square gate (2 dof) of a fix against the track (13.82: 99.9%)"),
@@ -201,8 +204,8 @@ KEYS: dict[str, Key] = {
 }
 
 #: The keys that set a :class:`~tdoa.scenario.Scenario` field of the same name.
-SCENARIO_KEYS = ("estimator", "sdp_reweight", "gate", "max_fix_range", "reinit_after", "init_std",
-                 "ambiguous_fixes", "emitter_accel_std")  # fmt: skip
+SCENARIO_KEYS = ("estimator", "acquire", "init_covariance", "sdp_reweight", "gate", "max_fix_range",
+                 "reinit_after", "init_std", "ambiguous_fixes", "emitter_accel_std")  # fmt: skip
 
 _TOP = ("name", "study", "policies", "runs", "seed", "steps", "grid", "points", "fixed")
 

@@ -220,6 +220,24 @@ BAD = [
     ("gate-zero", {}, G + "gate = [0.0, 9.0]\n", [], ["grid.gate = 0.0", "0 < gate"]),
     ("reinit_after-zero", {}, "[fixed]\nreinit_after = 0\n", [], ["reinit_after = 0", "1 <= reinit_after"]),
     ("sdp_reweight-float", {}, "[fixed]\nsdp_reweight = 1.5\n", [], ["sdp_reweight = 1.5", "not an integer"]),
+    (
+        "acquire-unknown",
+        {},
+        '[fixed]\nacquire = "sdp"\n',
+        [],
+        ["fixed.acquire = 'sdp'", "one of ['global_ml', 'estimator']"],
+    ),
+    ("acquire-typo", {}, '[fixed]\naquire = "estimator"\n', [], ["fixed.aquire: unknown", "did you mean acquire?"]),
+    (
+        "init_covariance-unknown",
+        {},
+        G + 'init_covariance = ["fix", "prior"]\n',
+        [],
+        ["grid.init_covariance = 'prior'", "one of ['likelihood', 'fix', 'fixed']"],
+    ),
+    ("init_cov-typo", {}, G + 'init_covariances = ["fix"]\n', [], ["did you mean init_covariance?"]),
+    ("strategy-unknown", {}, '[fixed]\nplanner.strategy = "greedy"\n', [], ["'greedy'", "one of ['trajectory',"]),
+    ("strategy-typo", {}, '[fixed]\nplanner.stratgy = "grid"\n', [], ["did you mean planner.strategy?"]),
     ("ambiguous-unknown", {}, '[fixed]\nambiguous_fixes = "keep"\n', [], ["'keep'", "one of ['track', 'drop']"]),
     ("accel-negative", {}, G + "emitter_accel_std = [-0.5]\n", [], ["-0.5", "0 <= emitter_accel_std"]),
     ("invalid-toml", {}, "[grid\nM = [3]\n", [], ["bad.toml", "not valid TOML"]),
@@ -381,10 +399,12 @@ def test_point_scenario_overrides():
 
 
 def test_scenario_keys_set_the_scenario_fields_of_the_same_name():
-    """gate, max_fix_range, reinit_after, init_std, sdp_reweight, ambiguous_fixes, emitter_accel_std and
-    estimator each land in the point's Scenario (and nothing else moves)."""
+    """gate, max_fix_range, reinit_after, init_std, sdp_reweight, ambiguous_fixes, emitter_accel_std,
+    estimator, acquire and init_covariance each land in the point's Scenario (and nothing else moves)."""
     values = {
         "estimator": "sdp",
+        "acquire": "estimator",
+        "init_covariance": "fix",
         "sdp_reweight": 2,
         "gate": 9.21,
         "max_fix_range": 12_000.0,
@@ -720,3 +740,12 @@ def test_resume_removes_every_temporary_file_it_owns(finished, capsys):
     assert sweep_main([*argv, "--resume"]) == 0
     assert [p for p in ours if p.exists()] == []
     assert all(p.exists() for p in theirs)
+
+
+def test_planner_strategy_key_selects_the_planner():
+    """planner.strategy lands in the point's PlannerConfig, so a sweep can compare the planners."""
+    base = point_scenario(SweepSpec(), {})
+    for strategy in ("barrier", "grid"):
+        sc = point_scenario(SweepSpec(), {"planner.strategy": strategy})
+        assert sc.planner.strategy == strategy != base.planner.strategy
+        assert dataclasses.replace(sc.planner, strategy=base.planner.strategy) == base.planner
