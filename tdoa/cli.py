@@ -10,6 +10,7 @@ The study modules (and with them rerun) are imported only by the study commands.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -112,17 +113,30 @@ def _rerun_cli() -> str | None:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    """Open ``OUT/NAME/NAME.rrd`` in the Rerun viewer."""
+    """Open ``OUT/NAME/NAME.rrd`` in the Rerun viewer.
+
+    Where no native viewer can open (no ``rerun`` on PATH, no display), one line says how to
+    open the file, in a browser too (``rerun --web-viewer PATH``), and the exit code is 0: the
+    recording is there, only the window is not (the studies say the same).
+    """
     if args.name not in _studies().STUDIES:
         raise ValueError(f"study must be one of {list(_studies().STUDIES)}; got {args.name!r}")
     rrd = Path(args.out) / args.name / f"{args.name}.rrd"
     if not rrd.is_file():
         raise ValueError(f"no recording at {rrd}; run `tdoa study {args.name}` first (or pass --out)")
+    from studies._cli import open_hint, viewer_problem
+
     cli = _rerun_cli()
-    if cli is None:
-        raise ValueError("the rerun viewer is not installed (pip install rerun-sdk)")
-    if args.print_only:
+    if args.print_only and cli is not None:
         print(f"{cli} {rrd}")
+        return 0
+    if cli is None:
+        problem = "the Rerun viewer `rerun` is not installed"
+    else:  # the viewer found (maybe beside this interpreter, off PATH) counts as on PATH
+        env = {**os.environ, "PATH": os.pathsep.join([str(Path(cli).parent), os.environ.get("PATH", "")])}
+        problem = viewer_problem(env)
+    if problem is not None:
+        print(f"tdoa view: no viewer opened ({problem}); {open_hint(rrd)}")
         return 0
     return subprocess.call([cli, str(rrd)])
 
