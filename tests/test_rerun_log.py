@@ -139,14 +139,32 @@ def test_rrd_verify(smoke_runs):
     assert out.returncode == 0, out.stderr
 
 
+def _content(rrd: Path) -> list[str]:
+    """Every chunk's entity path, static flag and columns (row ids dropped), as sorted text: order-free."""
+    rows = []
+    for c in _chunks(rrd):
+        batch = c.to_record_batch()
+        cols = {n: batch.column(n).to_pylist() for n in batch.schema.names if n != "rerun.controls.RowId"}
+        rows.append(repr((c.entity_path, c.is_static, sorted(cols.items()))))
+    return sorted(rows)
+
+
 def test_same_seed_same_recording(smoke_runs):
+    """Same seed, same data: ``rrd compare --unordered``, and every chunk's content equal as a multiset.
+
+    The order of chunks in the file is not part of the data (the Rerun data model is unordered, and
+    the encoder's batching can reorder chunks under load), so the comparison ignores it; the
+    multiset check shows the files hold the same chunks, row for row, and not merely the same
+    store after a merge.
+    """
     a, b = smoke_runs
     out = subprocess.run(
-        [RERUN_CLI, "rrd", "compare", str(a / "angle_rule.rrd"), str(b / "angle_rule.rrd")],
+        [RERUN_CLI, "rrd", "compare", "--unordered", str(a / "angle_rule.rrd"), str(b / "angle_rule.rrd")],
         capture_output=True,
         text=True,
     )
     assert out.returncode == 0, out.stderr[-4000:]
+    assert _content(a / "angle_rule.rrd") == _content(b / "angle_rule.rrd")
 
 
 def test_compare_detects_a_changed_result(smoke_runs, tmp_path):
@@ -163,8 +181,9 @@ def test_compare_detects_a_changed_result(smoke_runs, tmp_path):
     rec = open_file_recording(entry.application_id, entry.recording_id, rrd, study_blueprint(angle_rule.POLICIES))
     log_study(rec, df, config, description_md=text)
     close_file_recording(rec, rrd)
-    out = subprocess.run([RERUN_CLI, "rrd", "compare", str(folder / "angle_rule.rrd"), str(rrd)], capture_output=True)
-    assert out.returncode != 0
+    compare = [RERUN_CLI, "rrd", "compare", "--unordered", str(folder / "angle_rule.rrd"), str(rrd)]
+    assert subprocess.run(compare, capture_output=True).returncode != 0
+    assert _content(folder / "angle_rule.rrd") != _content(rrd)
 
 
 def _limit_config(config: dict, **changes) -> dict:
