@@ -352,9 +352,9 @@ def log_study(
         run = rows[rows["run"] == representative_run]
         _log_run(rec, run, name, M, color, r_l=range_low_radius(config, name, M))
         limit = uaa_limit(config, name, M)
-        if limit is not None:
+        step = np.unique(run["step"].to_numpy(dtype=np.int64))
+        if limit is not None and (step >= limit[0]).any():  # an episode shorter than k_f: no series
             k_f, value = limit
-            step = np.unique(run["step"].to_numpy(dtype=np.int64))
             step = step[step >= k_f]
             t = run.groupby("step")["t"].first().loc[step].to_numpy(dtype=float)
             values = np.full(step.shape, value)

@@ -207,8 +207,8 @@ def test_uaa_limit_series_starts_at_the_formation_step(smoke_runs, tmp_path):
     from tdoa.fim import crlb_trace
     from tdoa.geometry import uaa
     from tdoa.planner import formation_time
-    from tdoa.rerun_log import LIMIT_NOTE, close_file_recording, open_file_recording, study_blueprint
-    from tdoa.scenario import paper_scenario
+    from tdoa.rerun_log import LIMIT_NOTE, close_file_recording, open_file_recording, study_blueprint, uaa_limit
+    from tdoa.scenario import paper_scenario, scenario_to_dict
 
     folder, _ = smoke_runs
     assert not any(c.entity_path.endswith("/uaa") for c in _chunks(folder / "angle_rule.rrd"))
@@ -233,6 +233,17 @@ def test_uaa_limit_series_starts_at_the_formation_step(smoke_runs, tmp_path):
         np.testing.assert_allclose([v[0] for _, v in rows], limit, rtol=1e-12)
     (doc,) = [c for c in chunks if c.entity_path == "/description"]
     assert LIMIT_NOTE.strip() in str(doc.to_record_batch().column("TextDocument:text").to_pylist())
+
+    # The paper's start is too far out to form the UAA within the smoke run: no series, no note.
+    far = {**config, "scenarios": {"default": scenario_to_dict(base)}}
+    assert uaa_limit(far, "planned", 4)[0] > _cli.SMOKE_STEPS
+    rec = open_file_recording("tdoa_test", "far", tmp_path / "far.rrd", study_blueprint(angle_rule.POLICIES))
+    log_study(rec, df, far, description_md="test")
+    close_file_recording(rec, tmp_path / "far.rrd")
+    chunks = _chunks(tmp_path / "far.rrd")
+    assert not any(c.entity_path.endswith("/uaa") for c in chunks)
+    (doc,) = [c for c in chunks if c.entity_path == "/description"]
+    assert LIMIT_NOTE.strip() not in str(doc.to_record_batch().column("TextDocument:text").to_pylist())
 
 
 def test_no_uaa_limit_for_a_moving_emitter(smoke_runs, tmp_path):
