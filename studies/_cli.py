@@ -44,7 +44,7 @@ from tdoa.rerun_log import (
     study_blueprint,
 )
 from tdoa.scenario import Scenario, scenario_to_dict
-from tdoa.simulate import make_policy, run_monte_carlo
+from tdoa.simulate import run_monte_carlo
 
 __all__ = [
     "SMOKE_RUNS",
@@ -217,10 +217,7 @@ def run_arms(study: str, arms: Sequence[Arm], args: StudyArgs, *, progress: bool
                 progress=progress,
                 study=study,
             )
-            # A policy's result name is its object's name ('planned' on the trajectory strategy runs
-            # as 'trajectory'): map it back to the name the arm asked for, then apply the renames.
-            asked = {make_policy(p, scenario).name: p for p in arm.policies}
-            df["policy"] = df["policy"].map(lambda n, arm=arm, asked=asked: arm.rename.get(asked[n], asked[n]))
+            df["policy"] = df["policy"].map(lambda p, arm=arm: arm.rename.get(p, p))
             frames.append(df)
             scenarios[arm.label] = scenario_to_dict(scenario)
     wall = time.perf_counter() - t0
