@@ -68,17 +68,25 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     names = list(st.STUDIES)
     options = ["--headless", "--out", str(args.out), "--seed", str(args.seed)] + (["--smoke"] if args.quick else [])
     walls = {}
-    for name in names:
-        print(f"tdoa reproduce: {name} ({st.STUDIES[name][0]})", flush=True)
+    # Every study at the root seed, then the replicated ones at the next two seeds (results/seeds/<seed>/),
+    # so the report can say whether a headline verdict holds at every seed.
+    jobs = [(name, args.seed, options) for name in names]
+    for seed in (args.seed + 1, args.seed + 2):
+        out = Path(args.out) / "seeds" / str(seed)
+        extra = ["--headless", "--out", str(out), "--seed", str(seed)] + (["--smoke"] if args.quick else [])
+        jobs += [(name, seed, extra) for name in st.REPLICATED]
+    for name, seed, argv in jobs:
+        label = name if seed == args.seed else f"{name} (seed {seed})"
+        print(f"tdoa reproduce: {label} ({st.STUDIES[name][0]})", flush=True)
         t0 = time.perf_counter()
-        code = int(st.load(name).main(options) or 0)
-        walls[name] = time.perf_counter() - t0
+        code = int(st.load(name).main(argv) or 0)
+        walls[label] = time.perf_counter() - t0
         if code:
-            msg = f"tdoa reproduce: study {name} failed (exit {code}); the studies before it are saved"
+            msg = f"tdoa reproduce: study {label} failed (exit {code}); the studies before it are saved"
             print(msg, file=sys.stderr)
             return code
     for name, wall in walls.items():
-        print(f"  {name:<22} {wall:7.1f} s")
+        print(f"  {name:<32} {wall:7.1f} s")
     if args.no_report:
         return 0
     from .report import build_report
@@ -124,7 +132,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     rrd = Path(args.out) / args.name / f"{args.name}.rrd"
     if not rrd.is_file():
         raise ValueError(f"no recording at {rrd}; run `tdoa study {args.name}` first (or pass --out)")
-    from studies._cli import open_hint, viewer_problem
+    from studies import open_hint, viewer_problem
 
     cli = _rerun_cli()
     if args.print_only and cli is not None:
