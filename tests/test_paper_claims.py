@@ -132,9 +132,7 @@ def sizes():
 
 @pytest.fixture(scope="module")
 def dynamic():
-    from studies._cli import Arm
-
-    return _run("dynamic_emitter", [Arm("default", dynamic_emitter.scenario(), dynamic_emitter.POLICIES)])
+    return _run("dynamic_emitter", [arm for arm in dynamic_emitter.arms() if arm.label == "default"])
 
 
 def _spread(df: pd.DataFrame) -> np.ndarray:
