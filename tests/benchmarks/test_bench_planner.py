@@ -1,8 +1,9 @@
 """Planner and closed-loop speed (run with `nox -s bench`; skipped in the normal test run).
 
-Targets (issue 4), M = 4, one core: planner step <= 2 ms; one closed-loop step
-(estimation + planning) <= 4 ms; a 50-run x 150-step x 2-policy Monte Carlo of
-the Table 1 scenario <= 60 s wall on the 2-core machine.
+M = 4, one core. The barrier planner (the paper's preset and the 20-step horizon planner, the trajectory
+planner's recovery) is timed here, the default trajectory planner in test_bench_trajectory.py. Targets: one
+closed-loop step of the default method (estimation + planning) <= 2 ms; a 50-run x 150-step x 2-policy Monte
+Carlo of the Table 1 scenario <= 60 s wall on the 2-core machine.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def states():
 
 @pytest.mark.parametrize("kind", ["ok", "recovering"])
 def test_planner_step(benchmark, states, kind):
-    """One BarrierPlanner.plan call, M = 4, default planner (horizon objective, coordinate refinement), cycling
+    """One BarrierPlanner.plan call, M = 4, the horizon barrier planner (horizon objective, refinement), cycling
     through the states of real episodes where the planner found admissible headings ("ok") or had to recover
     ("recovering": mostly early steps, while the far-field estimate sits among the UAVs)."""
     planner = BarrierPlanner(PlannerConfig())
@@ -89,8 +90,9 @@ def test_formation_time(benchmark):
 
 
 def test_closed_loop_step(benchmark):
-    """One closed-loop step (TDOA draw, SDP + ML fix, EKF, planner), as the per-step mean of a full 150-step
-    episode. One warm-up episode first: it builds the SDP model and its solver, once per process."""
+    """One closed-loop step of the default method (TDOA draw, the fix: global ML while acquiring, else ML from
+    the filter's prediction; EKF; the trajectory planner), as the per-step mean of a full 150-step episode. One
+    warm-up episode first: it compiles (or loads) the planner's kernels and builds the solvers, once per process."""
     sc = paper_scenario()
     ep = benchmark.pedantic(
         run_episode, args=(sc, "planned"), kwargs={"rng": np.random.default_rng(1)}, rounds=5, warmup_rounds=1
@@ -101,8 +103,8 @@ def test_closed_loop_step(benchmark):
     benchmark.extra_info["estimate_s_mean"] = float(np.mean(ep.t_estimate))
     benchmark.extra_info["plan_s_median"] = float(np.median(ep.t_plan))
     benchmark.extra_info["plan_s_mean"] = float(np.mean(ep.t_plan))
-    benchmark.extra_info["target_s"] = 4e-3
-    benchmark.extra_info["meets_target"] = per_step <= 4e-3
+    benchmark.extra_info["target_s"] = 2e-3
+    benchmark.extra_info["meets_target"] = per_step <= 2e-3
 
 
 def test_monte_carlo_50x150x2(benchmark):
