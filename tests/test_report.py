@@ -619,3 +619,20 @@ def test_every_study_policy_has_its_own_colour():
     assert len(set(fixed)) == len(DISTANCE_RULE_POLICIES)
     assert policy_color("suite", 3) == policy_color("suite", 0)  # the same colour whatever the drawing order
     assert not {policy_color("other", j) for j in range(10)} & set(fixed)
+
+
+def test_efficiency_mse_ratio_counts_every_fix_against_its_own_bound():
+    """The efficiency figure's MSE is over every finite fix (rmse_all), not the few 'ok' ones, and each
+    estimator is divided by its own bound: J1 for the mean-only estimators, J1 + J2 for ML."""
+    from tdoa.report.figures_static import mse_ratio
+
+    frame = pd.DataFrame(
+        {
+            "estimator": ["sdp", "ml"],
+            "rmse": [10.0, 10.0],  # over 'ok' fixes only: must not be used
+            "rmse_all": [200.0, 60.0],
+            "crlb_rmse": [50.0, 50.0],  # sqrt tr CRLB(J1 + J2)
+            "crlb_rmse_j1": [400.0, 400.0],  # sqrt tr CRLB(J1)
+        }
+    )
+    np.testing.assert_allclose(mse_ratio(frame), [(200.0 / 400.0) ** 2, (60.0 / 50.0) ** 2], rtol=1e-15)

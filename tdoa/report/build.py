@@ -46,7 +46,8 @@ _FIG1 = (
     "stars: grid maxima (merged within 10°)."
 )
 _EFFICIENCY = (
-    "Mean-square error over Monte Carlo snapshots divided by tr CRLB, log axes, one panel per geometry. Each "
+    "Mean-square error over Monte Carlo snapshots (every finite fix, whatever its status) divided by tr CRLB, "
+    "log axes, one panel per geometry. Each "
     "estimator is divided by the bound it can reach: the mean-only estimators (closed form, SDP: they use only "
     "the mean structure of the TDOAs and cannot exploit J2) by tr CRLB(J1), the full-likelihood ML by "
     f"tr CRLB(J1 + J2). Grey band: efficient, MSE/CRLB in [{st.EFFICIENT_BAND[0]:g}, {st.EFFICIENT_BAND[1]:g}] "

@@ -192,10 +192,16 @@ def target_bound(estimator: str) -> str:
 
 
 def mse_ratio(frame: pd.DataFrame) -> np.ndarray:
-    """MSE / tr CRLB of each row against its estimator's own bound (:func:`target_bound`)."""
+    """MSE / tr CRLB of each row against its estimator's own bound (:func:`target_bound`).
+
+    The MSE is over every finite fix whatever its status (``rmse_all``): in the far field almost no fix is
+    ``ok``, and the few that are would describe the status test, not the estimator. Frames without that
+    column (older results) fall back to the ``ok`` fixes.
+    """
     j1 = frame["crlb_rmse_j1"] if "crlb_rmse_j1" in frame.columns else frame["crlb_rmse"]
     own = np.where([target_bound(e) == "j1j2" for e in frame["estimator"]], frame["crlb_rmse"], j1)
-    return (frame["rmse"].to_numpy(float) / np.asarray(own, float)) ** 2
+    rmse = frame["rmse_all"] if "rmse_all" in frame.columns else frame["rmse"]
+    return (rmse.to_numpy(float) / np.asarray(own, float)) ** 2
 
 
 def efficiency_thresholds(df: pd.DataFrame) -> pd.DataFrame:
