@@ -52,7 +52,9 @@ _EFFICIENCY = (
     "the mean structure of the TDOAs and cannot exploit J2) by tr CRLB(J1), the full-likelihood ML by "
     f"tr CRLB(J1 + J2). Grey band: efficient, MSE/CRLB in [{st.EFFICIENT_BAND[0]:g}, {st.EFFICIENT_BAND[1]:g}] "
     "(within a factor 2 in MSE); line at 1: the bound; dashed vertical lines: threshold σ0, the first σ0 outside "
-    "the band. Using J2 assumes a/SNR0 is known exactly."
+    "the band. Far below the band means a biased estimator, which the CRLB does not bound: at the Table 1 start "
+    "the mean-only fixes collapse into the swarm, ~11 km short, while their J1 bound is ~400 km. Using J2 assumes "
+    "a/SNR0 is known exactly."
 )
 _RANGES = (
     f"True range of each UAV (planned, run 0), the band [{ORBIT_BAND[0]}, {ORBIT_BAND[1]}]·R_l and the detected "
