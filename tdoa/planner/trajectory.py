@@ -3,7 +3,7 @@ r"""Receding-horizon trajectory planner: multi-step heading plans towards a UAA 
 The optimum the planner steers to is known (Theorem 3 with the distance rule): the M UAVs on
 a uniform angular array (UAA) on the smallest circle the range constraint allows about the
 emitter, ``R_star = R_l + b + orbit_margin`` (``b`` the robust range buffer of
-:func:`~tdoa.planner.objective.range_buffer`). UAVs at the same speed on one circle keep
+:func:`~tdoa.planner.constraints.range_buffer`). UAVs at the same speed on one circle keep
 their relative angles, so the whole difficulty is the *arrival phases*. Each step:
 
 1. Candidates. ``n_samples`` plans of H steps (heading changes ``(H, M)``; H from the farthest
@@ -19,7 +19,7 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    tr CRLB over the UAA bound on ``R_star``); the smallest margins of eq (53)-(56) along the
    *whole* plan, against the estimate with the range limits widened by ``b``.
 3. Choose the cheapest plan whose every step keeps every margin and whose last waypoint
-   passes the viability wall (:func:`~tdoa.planner.viability.viability_margin`: a safe
+   passes the viability wall (:func:`~tdoa.planner.constraints.viability_margin`: a safe
    continuation exists beyond the horizon; with a moving emitter, for which the wall's
    closed form does not hold, the plan's own margins are the guarantee). Fly its first
    step, keep the plan for the next step's warm start.
