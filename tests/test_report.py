@@ -136,7 +136,8 @@ def results(tmp_path_factory) -> Path:
     arms = {"default": (4, ("planned", "straight")), "j1_objective": (4, ("planned_j1",))}
     _save_mc(root, "distance_rule", {**arms, "suite": (4, ("suite",))}, runs=6)
     _save_mc(root, "swarm_size", {f"M{m}": (m, ("planned", "suite")) for m in (3, 4, 5)}, runs=6)
-    _save_mc(root, "dynamic_emitter", {"default": (4, ("planned", "straight"))}, runs=6, moving=True)
+    dyn = {"default": (4, ("planned", "straight")), "suite": (4, ("suite",))}
+    _save_mc(root, "dynamic_emitter", dyn, runs=6, moving=True)
     return root
 
 
@@ -610,6 +611,55 @@ def test_swarm_limit_claim_needs_every_M_within_its_uaa_bound(results):
         assert all(f"M = {m}: median tr CRLB" in claim.measured for m in (3, 4, 5))
     studies_["swarm_size"] = dataclasses.replace(sw, df=sw.df[sw.df["policy"] != "suite"])
     assert _claim(studies_, "S53_LIMIT").verdict == "not run"
+
+
+def test_moving_limit_and_suite_tracking_claims_of_the_dynamic_emitter(results):
+    """S54_LIMIT: the LIMIT_UAA rule on dynamic_emitter (the UAA bound about the moving emitter is the static
+    one, 100 m^2, since the CRLB depends only on the geometry relative to it). S54_SUITE: the tracking-window
+    median error ratio suite/planned, paired by run; the synthetic suite errors decay faster (holds), swapped
+    errors give the reciprocal ratio (differs)."""
+    studies_ = load_studies(results)
+    dyn = studies_["dynamic_emitter"]
+    for values, verdict in (([105.0] * 6, "holds"), ([115.0] * 6, "differs")):
+        studies_["dynamic_emitter"] = _with_last_crlb(dyn, values)
+        claim = _claim(studies_, "S54_LIMIT")
+        assert claim.verdict == verdict and "UAA bound 100 m² = 110 m²" in claim.measured, claim.measured
+    studies_["dynamic_emitter"] = dyn
+    claim = _claim(studies_, "S54_SUITE")
+    assert claim.verdict == "holds" and "ratio suite/planned" in claim.measured, claim.measured
+    df = dyn.df.copy()
+    df["policy"] = df["policy"].map({"suite": "planned", "planned": "suite"}).fillna(df["policy"])
+    studies_["dynamic_emitter"] = dataclasses.replace(dyn, df=df)
+    assert _claim(studies_, "S54_SUITE").verdict == "differs"
+
+
+def test_safety_claim_counts_every_violation_of_the_default_method(results):
+    """SAFETY: a count over every suite run of distance_rule (with its seeds), swarm_size and dynamic_emitter:
+    none holds; one step inside R_l of the truth, one pair closer than c_l or one turn above u_max differs; the
+    paper's planner is counted but does not decide."""
+    studies_ = load_studies(results)
+    claim = _claim(studies_, "SAFETY")
+    assert claim.verdict == "holds", claim.measured
+    assert claim.measured.startswith("suite: 0 steps inside R_l")
+    u_max = paper_scenario().planner.u_max
+    sw = studies_["swarm_size"]
+    for column, value, text in (
+        ("margin_g2_true", -1.0, "suite: 1 steps inside R_l of the true emitter (in 1 runs)"),
+        ("margin_g4", -1.0, "1 UAV-pair steps closer than c_l"),
+        ("max_turn", u_max * (1 + 1e-6), "1 turns above u_max"),
+    ):
+        df = sw.df.copy()
+        row = df.index[(df["policy"] == "suite") & (df["run"] == 2)][40]
+        df.loc[row, column] = value
+        studies_["swarm_size"] = dataclasses.replace(sw, df=df)
+        claim = _claim(studies_, "SAFETY")
+        assert claim.verdict == "differs" and text in claim.measured, claim.measured
+    df = sw.df.copy()
+    df.loc[df["policy"] == "planned", "margin_g2_true"] = -1.0
+    df.loc[df["policy"] == "suite", "max_turn"] = u_max  # exactly u_max is allowed
+    studies_["swarm_size"] = dataclasses.replace(sw, df=df)
+    claim = _claim(studies_, "SAFETY")
+    assert claim.verdict == "holds" and "The paper's planner (reported only): " in claim.measured
 
 
 def test_every_study_policy_has_its_own_colour():

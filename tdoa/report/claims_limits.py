@@ -27,7 +27,20 @@ from .fmt import num
 from .limits import formation_step, uaa_limit
 from .model import Claim
 
-__all__ = ["first_reach", "formation_claim", "limit_claim", "swarm_limit_claim"]
+__all__ = [
+    "SAFETY_STUDIES",
+    "first_reach",
+    "formation_claim",
+    "limit_claim",
+    "moving_limit_claim",
+    "safety_claim",
+    "swarm_limit_claim",
+]
+
+#: The closed-loop studies whose every suite run the safety row counts (with their extra seeds).
+SAFETY_STUDIES = ("distance_rule", "swarm_size", "dynamic_emitter")
+#: A turn counts as above u_max beyond this relative tolerance (the planner clips headings to u_max exactly).
+TURN_RTOL = 1e-9
 
 
 def first_reach(df: pd.DataFrame, level: float) -> np.ndarray:
@@ -37,14 +50,8 @@ def first_reach(df: pd.DataFrame, level: float) -> np.ndarray:
     return hit.reindex(sorted(set(df["run"]))).fillna(K + 1).to_numpy(dtype=float)
 
 
-@guarded_claim
-def limit_claim(sd: StudyData) -> Claim:
-    key, where = "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)"
-    statement = (
-        "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
-        f"at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l."
-    )
-    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
+def _limit_row(sd: StudyData, key: str, where: str, statement: str, links) -> Claim:
+    """The UAA-on-R_l row of one study: the suite's median tr CRLB at step K against LIMIT_MARGIN × the bound."""
     rule = RULES["limit"]
     if not sd.ok:
         return not_run_claim(key, where, statement, sd, links, rule)
@@ -62,6 +69,76 @@ def limit_claim(sd: StudyData) -> Claim:
         f"{num(bound)} m² = {num(LIMIT_MARGIN * bound)} m². Other policies' medians: {others} ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+@guarded_claim
+def limit_claim(sd: StudyData) -> Claim:
+    statement = (
+        "The planned swarm ends close to the best feasible configuration: after K steps the median tr CRLB "
+        f"at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l."
+    )
+    links = (("ranges", "#distance_rule_ranges"), ("test", "tests/test_paper_claims.py"))
+    return _limit_row(sd, "LIMIT_UAA", "§3 Theorem 3 + §5.2 (this suite)", statement, links)
+
+
+@guarded_claim
+def moving_limit_claim(sd: StudyData) -> Claim:
+    """§5.4: the same bound around the moving emitter (the CRLB depends only on the geometry relative to it)."""
+    statement = (
+        "With the moving emitter the default method also ends close to the best configuration: after K steps "
+        f"the median tr CRLB at the true emitter is within {LIMIT_MARGIN:g}× that of a UAA on R_l about it."
+    )
+    links = (("tr CRLB", "#dynamic_emitter_bounds"), ("Fig 7a", "#dynamic_emitter_paths"))
+    return _limit_row(sd, "S54_LIMIT", "§5.4 + Theorem 3 (this suite)", statement, links)
+
+
+@guarded_claim
+def safety_claim(studies: dict[str, StudyData]) -> Claim:
+    """Every closed-loop run of the default method, every study and seed: constraint violations against the truth.
+
+    Counted, not estimated: a step inside R_l of the true emitter (``margin_g2_true < 0``), a UAV pair
+    closer than c_l (``margin_g4 < 0``; the pair limits do not depend on the emitter, so the planned margin
+    is the true one) and a turn above u_max (``max_turn``). The paper's planner is counted for reference.
+    """
+    key, where = "SAFETY", "§4 eq (52)–(56) (this suite)"
+    statement = (
+        "The default method keeps every constraint against the true emitter: no step inside R_l, no UAV pair "
+        "closer than c_l and no turn above u_max, in any run of any closed-loop study."
+    )
+    rule = RULES["safety"]
+    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
+    seen, seeds = [], set()
+    for name in SAFETY_STUDIES:
+        sd0 = studies.get(name)
+        if sd0 is None:
+            continue
+        for sd in (sd0, *sd0.replicas):
+            if not sd.ok or not {"margin_g2_true", "margin_g4", "max_turn"} <= set(sd.df.columns):
+                continue
+            u_max = float(sd.scenario_value("planner", "u_max", default=np.inf))
+            for policy, c in counts.items():
+                g = sd.df[sd.df["policy"] == policy]
+                if g.empty:
+                    continue
+                inside = g["margin_g2_true"] < 0
+                c[0] += int(inside.sum())
+                c[1] += int(g.loc[inside, "run"].nunique())
+                c[2] += int((g["margin_g4"] < 0).sum())
+                c[3] += int((g["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
+                if policy == "suite":
+                    seen.append(f"{name} seed {sd.seed}")
+                    seeds.add(sd.seed)
+    if not seen:
+        return Claim(key, where, statement, "no closed-loop study with a suite policy.", "not run", (), None, rule)
+    s, p = counts["suite"], counts["planned"]
+    verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
+    measured = (
+        f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "
+        f"c_l, {s[3]} turns above u_max. The paper's planner (reported only): {p[0]} steps inside R_l (in {p[1]} "
+        f"runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
+    )
+    return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), None, rule,
+                 tuple(sorted(s for s in seeds if isinstance(s, int))))  # fmt: skip
 
 
 @guarded_claim

@@ -80,6 +80,10 @@ RULES = {
     "tr CRLB of a UAA of M on R_l with the study's noise model (≈ 400/M m² for Table 1's). holds if for every M the "
     f"95% CI of the median over runs is ≤ {SWARM_LIMIT_MARGIN:g} × bound(M); differs if one lower end is above; "
     "else inconclusive.",
+    "safety": "counted over every step of every run of the suite policy in distance_rule (all seeds), swarm_size "
+    "and dynamic_emitter: steps inside R_l of the true emitter (g2 against the truth < 0), UAV-pair steps closer "
+    "than c_l (g4 < 0) and turns above u_max. holds if all three counts are 0; differs otherwise (a count, no "
+    "interval). The paper's planner is counted for reference only.",
     "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
     "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
     "is above 1; else inconclusive.",

@@ -22,7 +22,7 @@ import pandas as pd
 
 from ..metrics import ORBIT_WINDOW, late_stats, orbit_onsets, spread_index, uav_columns
 from .bootstrap import bootstrap, combine, interval_verdict, median_diff, median_of, median_ratio
-from .claims_limits import formation_claim, limit_claim, swarm_limit_claim
+from .claims_limits import formation_claim, limit_claim, moving_limit_claim, safety_claim, swarm_limit_claim
 from .claims_rules import (
     DROP_RANGE,
     LATE_WINDOW,
@@ -276,7 +276,7 @@ def _across_seeds(fn, sd: StudyData, *args, **kw) -> Claim:
 
 def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
     """The §5 rows, in paper order."""
-    ar, dr = studies["angle_rule"], studies["distance_rule"]
+    ar, dr, dyn = studies["angle_rule"], studies["distance_rule"], studies["dynamic_emitter"]
     return [
         _across_seeds(_spread, ar),
         _across_seeds(_drop, ar),
@@ -304,11 +304,23 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
         _across_seeds(swarm_limit_claim, studies["swarm_size"]),
         _across_seeds(
             _beats,
-            studies["dynamic_emitter"],
+            dyn,
             "S54_TRACK",
             "§5.4, Fig 7b",
             "Moving emitter: the accuracy after path optimisation stays high and stable, unlike straight-line paths.",
             (("Fig 7a", "#dynamic_emitter_paths"), ("Fig 7b", "#dynamic_emitter_rmse")),
             stability=True,
         ),
+        _across_seeds(moving_limit_claim, dyn),
+        _across_seeds(
+            _beats,
+            dyn,
+            "S54_SUITE",
+            "§5.4 (this suite)",
+            "Moving emitter: this suite's default method localises better than the paper's planner.",
+            (("Fig 7b", "#dynamic_emitter_rmse"), ("tr CRLB", "#dynamic_emitter_bounds")),
+            "suite",
+            "planned",
+        ),
+        safety_claim(studies),
     ]
