@@ -189,9 +189,18 @@ def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker
         return _Plan(H.copy(), "no_estimate", np.nan)
     P_pred = None if tracker.prediction is None else tracker.prediction.position_covariance
     track = tracker.track
-    velocity = track.x[1::2] if track is not None and track.x.shape[0] == 4 else None  # [vx, vy] of eq (60)
+    cv = track is not None and track.x.shape[0] == 4
+    velocity = track.x[1::2] if cv else None  # [vx, vy] of eq (60)
+    velocity_cov = track.P[1::2, 1::2] if cv else None
     state = PlanningState(
-        k=k, positions=X, headings=H, estimate=tracker.estimate, P_pred=P_pred, noise=scenario.noise, velocity=velocity
+        k=k,
+        positions=X,
+        headings=H,
+        estimate=tracker.estimate,
+        P_pred=P_pred,
+        noise=scenario.noise,
+        velocity=velocity,
+        velocity_covariance=velocity_cov,
     )
     plan = policy.plan(state)
     return _Plan(plan.headings, plan.status.code, plan.log_objective)

@@ -278,6 +278,8 @@ def test_bad_settings_and_noise_raise_value_errors():
         TrajectorySettings(horizon=50, min_horizon=60)
     with pytest.raises(ValueError, match="orbit_margin"):
         TrajectorySettings(orbit_margin=-1.0)
+    with pytest.raises(ValueError, match="velocity_hedge"):
+        TrajectorySettings(velocity_hedge=-1.0)
     with pytest.raises(ValueError, match="config"):
         TrajectoryPlanner(object())
 
@@ -312,6 +314,29 @@ def test_moving_emitter_plans_follow_the_velocity():
     em = np.arange(1, plan.shape[0] + 1)[:, None] * v
     r = np.hypot(*(X - em[:, None, :]).transpose(2, 0, 1))
     assert r.min() >= CFG.R_l and r[-1].min() <= CFG.R_l + 15.0 and r[-1].mean() < 1300.0
+
+
+@pytest.mark.parametrize("hedge", [0.0, 1.0, 4.0])
+def test_moving_emitter_prediction_shrinks_the_velocity_by_its_uncertainty(hedge):
+    """The plans move the emitter along s v with s = |v|^2 / (|v|^2 + hedge tr P_v): the plan equals the one
+    made for a velocity s v known exactly (no covariance, no hedge); hedge 0 ignores P_v."""
+    v = np.array([40.0, -25.0])
+    P_v = np.array([[900.0, 200.0], [200.0, 1600.0]])
+    ang = 2 * np.pi * np.arange(4) / 4
+    pos = 4000.0 * np.stack([np.cos(ang), np.sin(ang)], -1)
+    base = dict(k=1, positions=pos, headings=ang + np.pi / 2, estimate=np.zeros(2), P_pred=np.eye(2))
+    state = PlanningState(**base, noise=paper_noise(), velocity=v, velocity_covariance=P_v)
+    s = float(v @ v) / (float(v @ v) + hedge * float(np.trace(P_v)))
+    known = PlanningState(**base, noise=paper_noise(), velocity=s * v)
+    a = TrajectoryPlanner(CFG, TrajectorySettings(velocity_hedge=hedge))
+    b = TrajectoryPlanner(CFG, TrajectorySettings(velocity_hedge=0.0))
+    a.plan(state)
+    b.plan(known)
+    assert a.last_plan is not None
+    np.testing.assert_array_equal(a.last_plan, b.last_plan)
+    if hedge > 0:  # and the shrunk prediction is a different plan from the unshrunk one
+        b.plan(PlanningState(**base, noise=paper_noise(), velocity=v))
+        assert not np.array_equal(a.last_plan, b.last_plan)
 
 
 def test_closed_loop_pooled_median_over_three_seeds():

@@ -167,8 +167,9 @@ class _Recording:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_policy_gets_the_cv_track_velocity(seed):
-    """§5.4: with a constant-velocity track the policy gets its velocity estimate (the recorded one), none before
-    the track exists; the static filter never passes one (and records NaN)."""
+    """§5.4: with a constant-velocity track the policy gets its velocity estimate (the recorded one) and the
+    track's velocity covariance, none before the track exists; the static filter never passes one (and records
+    NaN)."""
     for emitter in ("cv", "static"):
         sc = dataclasses.replace(paper_scenario(emitter=emitter), n_steps=40)
         rec = _Recording(sc)
@@ -177,7 +178,10 @@ def test_policy_gets_the_cv_track_velocity(seed):
         states = {s.k: s for s in rec.states}
         for k, s in states.items():
             if emitter == "static" or not has_track[k - 1]:
-                assert s.velocity is None and np.isnan(ep.ekf_velocity[k - 1]).all()
+                assert s.velocity is None and s.velocity_covariance is None
+                assert np.isnan(ep.ekf_velocity[k - 1]).all()
             else:
                 np.testing.assert_array_equal(s.velocity, ep.ekf_velocity[k - 1])
+                P = s.velocity_covariance  # the track's velocity block: symmetric, positive definite
+                assert P.shape == (2, 2) and P[0, 1] == P[1, 0] and np.linalg.eigvalsh(P).min() > 0
         assert len(states) >= 35 and (emitter == "static" or has_track.sum() >= 35)

@@ -34,6 +34,9 @@ class PlanningState:
     velocity : ndarray (2,) or None
         Emitter velocity estimate [m/s] (constant-velocity track); the planning horizon then
         moves the emitter along it. None (the default): a static emitter at the estimate.
+    velocity_covariance : ndarray (2, 2) or None
+        Covariance of ``velocity`` [m^2/s^2] (the track's); a planner that predicts the emitter
+        along its horizon hedges with it. None: unknown.
     """
 
     k: int
@@ -43,6 +46,7 @@ class PlanningState:
     P_pred: np.ndarray | None
     noise: NoiseModel
     velocity: np.ndarray | None = None
+    velocity_covariance: np.ndarray | None = None
 
 
 class PlanStatus(enum.Enum):

@@ -79,6 +79,12 @@ class TrajectorySettings:
         Per-step cost cap, in units of the UAA limit.
     log_weight : float
         Weight of the per-step log term of the cost.
+    velocity_hedge : float
+        With a moving emitter the plans move it along ``s v``, the velocity estimate ``v``
+        shrunk by ``s = |v|^2 / (|v|^2 + velocity_hedge tr P_v)`` (``P_v`` its covariance,
+        ``state.velocity_covariance``): a velocity known poorly against its own size moves the
+        planned orbit little, a well-known one fully. 0: the estimate as it is; 1: trust ``P_v``
+        as the filter reports it; larger values widen a filter that reports ``P_v`` too small.
     seed : int
         Seed of the candidate draws (mixed with the step number: the plan is a function of the
         planning states of the episode so far).
@@ -97,6 +103,7 @@ class TrajectorySettings:
     fade: float = 2000.0
     cap: float = 10.0
     log_weight: float = 0.2
+    velocity_hedge: float = 4.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -108,6 +115,9 @@ class TrajectorySettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
+        hedge = self.velocity_hedge
+        if isinstance(hedge, bool) or not (isinstance(hedge, (int, float)) and math.isfinite(hedge) and hedge >= 0):
+            raise ValueError(f"TrajectorySettings.velocity_hedge must be a finite number >= 0; got {hedge!r}")
         if self.min_horizon > self.horizon:
             raise ValueError(
                 f"TrajectorySettings.min_horizon must be <= horizon = {self.horizon}; got {self.min_horizon!r}"
@@ -216,8 +226,7 @@ class TrajectoryPlanner:
         _, b = range_buffer(state, cfg)
         R_lo, R_hi = cfg.R_l + b, cfg.R_h - b
         R_star = R_lo + st.orbit_margin
-        v = state.velocity
-        drift = np.zeros(2) if v is None else cfg.T * np.asarray(v, dtype=float)
+        drift = self._drift(state)
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
@@ -231,6 +240,21 @@ class TrajectoryPlanner:
             "buffer": b,
             "H": self._horizon(state, R_star),
         }
+
+    def _drift(self, state: PlanningState) -> np.ndarray:
+        """Emitter displacement per step [m] the plans assume: ``T s v``, the velocity estimate
+        shrunk by ``s = |v|^2 / (|v|^2 + velocity_hedge tr P_v)``."""
+        v = state.velocity
+        if v is None:
+            return np.zeros(2)
+        v = np.asarray(v, dtype=float)
+        s = 1.0
+        Pv = state.velocity_covariance
+        if Pv is not None and self.settings.velocity_hedge > 0.0:
+            vv = float(v @ v)
+            tr = float(np.trace(np.asarray(Pv, dtype=float)))
+            s = vv / (vv + self.settings.velocity_hedge * tr) if vv + tr > 0.0 else 0.0
+        return self.config.T * s * v
 
     def _rollout(self, p: dict, params, prefix, n_prefix):
         N, H, M = prefix.shape
