@@ -87,7 +87,7 @@ def _limits(R_lo=1000.0, R_star=1010.0):
 
 
 def _geometry():
-    return np.array([CFG.step_length, CFG.turn_radius, 2000.0, 10.0, 0.2])
+    return np.array([CFG.step_length, CFG.turn_radius, 2000.0, 10.0, 0.2, 1.5])
 
 
 def _run(pos, head, params, prefix, n_prefix, centre=None, drift=None, R_lo=1000.0, R_star=1010.0):

@@ -21,8 +21,9 @@ Guidance law (in the frame of the emitter, which moves with the velocity estimat
   rule: ``R_star``, the smallest radius the range constraint allows).
 * Heading. Within one step of that circle the heading that puts the next waypoint on
   it (``|q + L e(u)| = R_i``, ``q`` the position relative to where the emitter will be);
-  farther out the vector-field loiter law ``u = phi - (pi/2 - atan((d - R_i)/(CAPTURE rho)))``
-  (``phi`` the bearing to the emitter, ``rho`` the turn radius at u_max), plus a per-UAV approach bias ``b_i`` that
+  farther out the vector-field loiter law ``u = phi - (pi/2 - atan((d - R_i)/(kappa rho)))``
+  (``phi`` the bearing to the emitter, ``rho`` the turn radius at u_max, ``kappa`` the capture
+  gain: larger approaches the circle more gently), plus a per-UAV approach bias ``b_i`` that
   fades out within ``2 rho + fade`` of the circle: the bias changes the path length and
   the side of approach, i.e. the arrival phase. Every change is clipped to ``u_max``.
 
@@ -40,12 +41,10 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "CAPTURE", "FIM_EVERY"]
+__all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "FIM_EVERY"]
 
 #: Steps between re-assignments of the slots along a rollout (the leads change slowly).
 LEAD_EVERY = 4
-#: Gain of the loiter field in units of the turn radius: larger approaches the circle more gently.
-CAPTURE = 1.5
 #: Steps between FIM evaluations along a rollout (each stands for this many steps; the last step is one).
 FIM_EVERY = 2
 
@@ -175,7 +174,7 @@ def _trace(px, py, var0, r0, distance_dependent, variance_term, work):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _guidance(qx, qy, h, R, bias, L, rho, fade, vx, vy):
+def _guidance(qx, qy, h, R, bias, L, rho, fade, capture, vx, vy):
     """Desired ground heading of one UAV (module docstring): ``(qx, qy)`` its position relative to
     where the emitter will be after the step, ``h`` its heading, ``R`` the target radius."""
     d = math.sqrt(qx * qx + qy * qy)
@@ -185,7 +184,7 @@ def _guidance(qx, qy, h, R, bias, L, rho, fade, vx, vy):
             # next waypoint on the circle, counter-clockwise (relative displacement L e(u) - T v ~ L e(u))
             return math.atan2(qy, qx) + math.acos(c)
     phi = math.atan2(-qy, -qx)
-    des = phi - (0.5 * math.pi - math.atan((d - R) / (CAPTURE * rho)))
+    des = phi - (0.5 * math.pi - math.atan((d - R) / (capture * rho)))
     far = (d - R - 2.0 * rho) / fade
     if far > 0.0:
         des += bias * min(far, 1.0)
@@ -224,7 +223,8 @@ def rollout_plans(
     prefix : (N, H, M) open-loop heading changes [rad] flown for the first ``n_prefix[n]`` steps.
     n_prefix : (N,) int.
     limits : (6,) ``R_l + b, R_h - b, c_l, c_h`` [m], ``u_max`` [rad], ``R_star`` [m].
-    geometry : (5,) step length L [m], turn radius rho [m], bias fade [m], cost cap, weight of the log term.
+    geometry : (6,) step length L [m], turn radius rho [m], bias fade [m], cost cap, weight of the log term,
+        capture gain ``kappa`` of the loiter field.
     noise : (5,) ``var0`` [m^2], ``r0`` [m], distance-dependent flag, J2 flag, the cost's limit [m^2].
     out_delta : (N, H, M) heading changes of each plan (written).
     out_cost : (N,) cost (written).
@@ -238,7 +238,14 @@ def rollout_plans(
     H = prefix.shape[1]
     M = pos.shape[0]
     R_lo, R_hi, c_lo, c_hi, u_max, R_star = limits[0], limits[1], limits[2], limits[3], limits[4], limits[5]
-    L, rho, fade, cap, log_weight = geometry[0], geometry[1], geometry[2], geometry[3], geometry[4]
+    L, rho, fade, cap, log_weight, capture = (
+        geometry[0],
+        geometry[1],
+        geometry[2],
+        geometry[3],
+        geometry[4],
+        geometry[5],
+    )
     var0, r0, dd, vt, lim = noise[0], noise[1], noise[2] > 0.5, noise[3] > 0.5, noise[4]
     dx, dy = drift[0], drift[1]
     x = np.empty(M)
@@ -269,7 +276,7 @@ def rollout_plans(
                     dl = prefix[n, t, i]
                 else:
                     R = R_star + kr * lead[i]
-                    des = _guidance(x[i] - dx, y[i] - dy, h[i], R, params[n, i], L, rho, fade, dx, dy)
+                    des = _guidance(x[i] - dx, y[i] - dy, h[i], R, params[n, i], L, rho, fade, capture, dx, dy)
                     dl = _wrap(des - h[i])
                 if dl > u_max:
                     dl = u_max

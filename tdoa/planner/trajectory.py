@@ -79,6 +79,11 @@ class TrajectorySettings:
         Per-step cost cap, in units of the UAA limit.
     log_weight : float
         Weight of the per-step log term of the cost.
+    capture, capture_moving : float
+        Capture gain ``kappa`` of the loiter field in units of the turn radius (larger approaches
+        the orbit more gently), for a static emitter and for a moving one (``state.velocity``
+        given; the UAVs' speeds relative to it then vary with their phase about it, and a sharp
+        capture overshoots towards R_l).
     velocity_hedge : float
         With a moving emitter the plans move it along ``s v``, the velocity estimate ``v``
         shrunk by ``s = |v|^2 / (|v|^2 + velocity_hedge tr P_v)`` (``P_v`` its covariance,
@@ -103,6 +108,8 @@ class TrajectorySettings:
     fade: float = 2000.0
     cap: float = 10.0
     log_weight: float = 0.2
+    capture: float = 0.75
+    capture_moving: float = 1.5
     velocity_hedge: float = 4.0
     seed: int = 0
 
@@ -111,7 +118,17 @@ class TrajectorySettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"TrajectorySettings.{name} must be an integer >= {low}; got {value!r}")
-        for name in ("bias_max", "bias_step", "gain_step", "orbit_margin", "fade", "cap", "log_weight"):
+        for name in (
+            "bias_max",
+            "bias_step",
+            "gain_step",
+            "orbit_margin",
+            "fade",
+            "cap",
+            "log_weight",
+            "capture",
+            "capture_moving",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
@@ -227,6 +244,8 @@ class TrajectoryPlanner:
         R_lo, R_hi = cfg.R_l + b, cfg.R_h - b
         R_star = R_lo + st.orbit_margin
         drift = self._drift(state)
+        L = cfg.step_length
+        capture = st.capture if state.velocity is None else st.capture_moving
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
@@ -235,7 +254,7 @@ class TrajectoryPlanner:
             "centre": np.ascontiguousarray(state.estimate, dtype=float),
             "drift": drift,
             "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
-            "geometry": np.array([cfg.step_length, cfg.turn_radius, st.fade, st.cap, st.log_weight]),
+            "geometry": np.array([L, cfg.turn_radius, st.fade, st.cap, st.log_weight, capture]),
             "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
             "buffer": b,
             "H": self._horizon(state, R_star),
