@@ -14,7 +14,9 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    previous step's best parameters, and the previous plan shifted by one step (open loop,
    then the guidance law); the others perturb the best parameters or draw new ones.
 2. Rollout and score, all candidates in one compiled call: eq (50) with the turn limit of
-   eq (52) at every step, the emitter predicted along ``state.velocity`` when given; the
+   eq (52) at every step, the emitter predicted along ``state.velocity`` when given (shrunk
+   by its uncertainty, see :class:`TrajectorySettings`: a plan that commits to orbiting where
+   a poorly known velocity puts the emitter 100 steps ahead flies far from it); the
    cost of :mod:`~tdoa.planner.rollout` (per step ``min(r, cap) + log_weight ln r``, ``r`` the
    tr CRLB over the UAA bound on ``R_star``); the smallest margins of eq (53)-(56) along the
    *whole* plan, against the estimate with the range limits widened by ``b``.
