@@ -234,7 +234,7 @@ def test_warm_start_is_the_shifted_previous_plan(table1_log):
     """Replaying an episode's states in order reproduces its headings exactly (determinism, warm start
     included), and a state handed out of order plans afresh, exactly as a new planner would. On a share of
     the steps the plan flown is the previous plan shifted by one step (the warm-start candidate won;
-    9-16% of the steps in the episodes of seeds 0-2, asserted >= 6% here)."""
+    9-25% of the steps in the episodes of seeds 0-2, asserted >= 6% here)."""
     planner = TrajectoryPlanner(CFG)
     for state, res, _ in table1_log:
         np.testing.assert_array_equal(planner.plan(state).headings, res.headings)

@@ -75,8 +75,10 @@ class TrajectorySettings:
         Standard deviations of the perturbations of the best parameters [rad], [m/rad].
     orbit_margin : float
         Orbit radius above the widened range limit, ``R_star - (R_l + b)`` [m].
-    fade : float
-        Distance [m] over which the approach bias fades out (beyond ``2 rho`` of the orbit).
+    fade, fade_moving : float
+        Distance [m] over which the approach bias fades out (beyond ``2 rho`` of the orbit), for a
+        static and for a moving emitter: a short fade keeps the bias, and so the side of approach,
+        until close to the orbit.
     cap : float
         Per-step cost cap, in units of the UAA limit.
     log_weight : float
@@ -107,7 +109,8 @@ class TrajectorySettings:
     bias_step: float = 0.1
     gain_step: float = 80.0
     orbit_margin: float = 10.0
-    fade: float = 2000.0
+    fade: float = 500.0
+    fade_moving: float = 2000.0
     cap: float = 10.0
     log_weight: float = 0.2
     capture: float = 0.75
@@ -126,6 +129,7 @@ class TrajectorySettings:
             "gain_step",
             "orbit_margin",
             "fade",
+            "fade_moving",
             "cap",
             "log_weight",
             "capture",
@@ -247,7 +251,8 @@ class TrajectoryPlanner:
         R_star = R_lo + st.orbit_margin
         drift = self._drift(state)
         L = cfg.step_length
-        capture = st.capture if state.velocity is None else st.capture_moving
+        static = state.velocity is None
+        capture, fade = (st.capture, st.fade) if static else (st.capture_moving, st.fade_moving)
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
@@ -256,7 +261,7 @@ class TrajectoryPlanner:
             "centre": np.ascontiguousarray(state.estimate, dtype=float),
             "drift": drift,
             "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
-            "geometry": np.array([L, cfg.turn_radius, st.fade, st.cap, st.log_weight, capture]),
+            "geometry": np.array([L, cfg.turn_radius, fade, st.cap, st.log_weight, capture]),
             "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
             "buffer": b,
             "H": self._horizon(state, R_star),
