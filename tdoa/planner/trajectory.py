@@ -14,7 +14,9 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    previous step's best parameters, and the previous plan shifted by one step (open loop,
    then the guidance law); the others perturb the best parameters or draw new ones.
 2. Rollout and score, all candidates in one compiled call: eq (50) with the turn limit of
-   eq (52) at every step, the emitter predicted along ``state.velocity`` when given; the
+   eq (52) at every step, the emitter predicted along ``state.velocity`` when given (shrunk
+   by its uncertainty, see :class:`TrajectorySettings`: a plan that commits to orbiting where
+   a poorly known velocity puts the emitter 100 steps ahead flies far from it); the
    cost of :mod:`~tdoa.planner.rollout` (per step ``min(r, cap) + log_weight ln r``, ``r`` the
    tr CRLB over the UAA bound on ``R_star``); the smallest margins of eq (53)-(56) along the
    *whole* plan, against the estimate with the range limits widened by ``b``.
@@ -73,12 +75,25 @@ class TrajectorySettings:
         Standard deviations of the perturbations of the best parameters [rad], [m/rad].
     orbit_margin : float
         Orbit radius above the widened range limit, ``R_star - (R_l + b)`` [m].
-    fade : float
-        Distance [m] over which the approach bias fades out (beyond ``2 rho`` of the orbit).
+    fade, fade_moving : float
+        Distance [m] over which the approach bias fades out (beyond ``2 rho`` of the orbit), for a
+        static and for a moving emitter: a short fade keeps the bias, and so the side of approach,
+        until close to the orbit.
     cap : float
         Per-step cost cap, in units of the UAA limit.
     log_weight : float
         Weight of the per-step log term of the cost.
+    capture, capture_moving : float
+        Capture gain ``kappa`` of the loiter field in units of the turn radius (larger approaches
+        the orbit more gently), for a static emitter and for a moving one (``state.velocity``
+        given; the UAVs' speeds relative to it then vary with their phase about it, and a sharp
+        capture overshoots towards R_l).
+    velocity_hedge : float
+        With a moving emitter the plans move it along ``s v``, the velocity estimate ``v``
+        shrunk by ``s = |v|^2 / (|v|^2 + velocity_hedge tr P_v)`` (``P_v`` its covariance,
+        ``state.velocity_covariance``): a velocity known poorly against its own size moves the
+        planned orbit little, a well-known one fully. 0: the estimate as it is; 1: trust ``P_v``
+        as the filter reports it; larger values widen a filter that reports ``P_v`` too small.
     seed : int
         Seed of the candidate draws (mixed with the step number: the plan is a function of the
         planning states of the episode so far).
@@ -94,9 +109,13 @@ class TrajectorySettings:
     bias_step: float = 0.1
     gain_step: float = 80.0
     orbit_margin: float = 10.0
-    fade: float = 2000.0
+    fade: float = 500.0
+    fade_moving: float = 2000.0
     cap: float = 10.0
     log_weight: float = 0.2
+    capture: float = 0.75
+    capture_moving: float = 1.5
+    velocity_hedge: float = 4.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -104,10 +123,24 @@ class TrajectorySettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"TrajectorySettings.{name} must be an integer >= {low}; got {value!r}")
-        for name in ("bias_max", "bias_step", "gain_step", "orbit_margin", "fade", "cap", "log_weight"):
+        for name in (
+            "bias_max",
+            "bias_step",
+            "gain_step",
+            "orbit_margin",
+            "fade",
+            "fade_moving",
+            "cap",
+            "log_weight",
+            "capture",
+            "capture_moving",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
+        hedge = self.velocity_hedge
+        if isinstance(hedge, bool) or not (isinstance(hedge, (int, float)) and math.isfinite(hedge) and hedge >= 0):
+            raise ValueError(f"TrajectorySettings.velocity_hedge must be a finite number >= 0; got {hedge!r}")
         if self.min_horizon > self.horizon:
             raise ValueError(
                 f"TrajectorySettings.min_horizon must be <= horizon = {self.horizon}; got {self.min_horizon!r}"
@@ -216,8 +249,10 @@ class TrajectoryPlanner:
         _, b = range_buffer(state, cfg)
         R_lo, R_hi = cfg.R_l + b, cfg.R_h - b
         R_star = R_lo + st.orbit_margin
-        v = state.velocity
-        drift = np.zeros(2) if v is None else cfg.T * np.asarray(v, dtype=float)
+        drift = self._drift(state)
+        L = cfg.step_length
+        static = state.velocity is None
+        capture, fade = (st.capture, st.fade) if static else (st.capture_moving, st.fade_moving)
         angles = 2.0 * np.pi * np.arange(M) / M
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
@@ -226,11 +261,26 @@ class TrajectoryPlanner:
             "centre": np.ascontiguousarray(state.estimate, dtype=float),
             "drift": drift,
             "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
-            "geometry": np.array([cfg.step_length, cfg.turn_radius, st.fade, st.cap, st.log_weight]),
+            "geometry": np.array([L, cfg.turn_radius, fade, st.cap, st.log_weight, capture]),
             "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
             "buffer": b,
             "H": self._horizon(state, R_star),
         }
+
+    def _drift(self, state: PlanningState) -> np.ndarray:
+        """Emitter displacement per step [m] the plans assume: ``T s v``, the velocity estimate
+        shrunk by ``s = |v|^2 / (|v|^2 + velocity_hedge tr P_v)``."""
+        v = state.velocity
+        if v is None:
+            return np.zeros(2)
+        v = np.asarray(v, dtype=float)
+        s = 1.0
+        Pv = state.velocity_covariance
+        if Pv is not None and self.settings.velocity_hedge > 0.0:
+            vv = float(v @ v)
+            tr = float(np.trace(np.asarray(Pv, dtype=float)))
+            s = vv / (vv + self.settings.velocity_hedge * tr) if vv + tr > 0.0 else 0.0
+        return self.config.T * s * v
 
     def _rollout(self, p: dict, params, prefix, n_prefix):
         N, H, M = prefix.shape
