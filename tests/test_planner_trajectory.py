@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from tdoa import ConstantNoise, crlb_trace, paper_noise, uaa
+from tdoa.dynamics import wrap_angle as wrap
 from tdoa.planner import PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
 from tdoa.planner.constraints import range_buffer
 from tdoa.planner.rollout import FIM_EVERY, assign_leads, rollout_plans, step_fim_trace
@@ -90,16 +91,19 @@ def _geometry():
     return np.array([CFG.step_length, CFG.turn_radius, 2000.0, 10.0, 0.2])
 
 
-def _run(pos, head, params, prefix, n_prefix, centre=None, drift=None, R_lo=1000.0, R_star=1010.0):
+def _run(
+    pos, head, params, prefix, n_prefix, centre=None, drift=None, R_lo=1000.0, R_star=1010.0, keep=None, end=False
+):
     centre = np.zeros(2) if centre is None else centre
     drift = np.zeros(2) if drift is None else drift
+    keep = np.zeros((0, 2)) if keep is None else keep
     N, H, M = prefix.shape
-    delta, cost, margin = np.empty((N, H, M)), np.empty(N), np.empty((N, 3))
+    delta, cost, margin, out_end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
     rollout_plans(
-        pos, head, centre, drift, params, prefix, n_prefix, _limits(R_lo, R_star), _geometry(),
-        _noise_row(paper_noise()), delta, cost, margin,
+        pos, head, centre, drift, keep, params, prefix, n_prefix, _limits(R_lo, R_star), _geometry(),
+        _noise_row(paper_noise()), delta, cost, margin, out_end, np.empty(N), False,
     )  # fmt: skip
-    return delta, cost, margin
+    return (delta, cost, margin, out_end) if end else (delta, cost, margin)
 
 
 def test_rollout_of_an_open_loop_plan_matches_a_numpy_reference():
@@ -111,7 +115,10 @@ def test_rollout_of_an_open_loop_plan_matches_a_numpy_reference():
     head = np.zeros(M)
     prefix = rng.uniform(-0.1, 0.1, (3, H, M))
     prefix[:, 3, :] = [0.5, -0.5, 0.3, -0.3]  # beyond u_max: clipped
-    delta, cost, margin = _run(pos, head, np.zeros((3, M + 1)), prefix, np.full(3, H), centre=np.array([50.0, -20.0]))
+    keep = np.array([[-6000.0, 3000.0], [-2000.0, -1500.0]])  # keep-out hypotheses, relative to the estimate
+    delta, cost, margin, end = _run(
+        pos, head, np.zeros((3, M + 1)), prefix, np.full(3, H), centre=np.array([50.0, -20.0]), keep=keep, end=True
+    )
     assert np.isfinite(cost).all()  # flown to the end (no margin violated)
     for n in range(3):
         d = np.clip(prefix[n], -CFG.u_max, CFG.u_max)
@@ -122,7 +129,12 @@ def test_rollout_of_an_open_loop_plan_matches_a_numpy_reference():
         r = np.hypot(rel[..., 0], rel[..., 1])
         i, j = np.triu_indices(M, 1)
         sep = np.hypot(*(X[:, i] - X[:, j]).transpose(2, 0, 1))
-        assert margin[n, 0] == pytest.approx(np.minimum(r - 1000.0, CFG.R_h - r).min(), rel=1e-12)
+        r_keep = np.hypot(*(rel[:, :, None, :] - keep).transpose(3, 0, 1, 2)).min(axis=-1)  # (H, M)
+        want_range = np.minimum(np.minimum(r - 1000.0, CFG.R_h - r), r_keep - 1000.0).min()
+        assert want_range < np.minimum(r - 1000.0, CFG.R_h - r).min()  # a hypothesis is the binding limit
+        assert margin[n, 0] == pytest.approx(want_range, rel=1e-12)
+        np.testing.assert_allclose(end[n, :, :2], rel[-1], rtol=0, atol=1e-9)  # the plan's last waypoint
+        np.testing.assert_allclose(end[n, :, 2], h[-1], rtol=0, atol=1e-12)
         assert margin[n, 1] == pytest.approx(np.minimum(sep - CFG.c_l, CFG.c_h - sep).min(), rel=1e-12)
         steps = np.arange(H)[(H - 1 - np.arange(H)) % FIM_EVERY == 0]
         ratio = crlb_trace(rel[steps], np.zeros(2), paper_noise()) / 100.0
@@ -334,3 +346,92 @@ def test_closed_loop_pooled_median_over_three_seeds():
         assert df.max_turn.max() <= sc.planner.u_max + 1e-12
     assert np.median(finals) <= 110.0
     assert dataclasses.is_dataclass(TrajectorySettings())
+
+
+def test_keep_out_hypotheses_are_kept_along_the_plan_and_by_the_escape(table1_log):
+    """A keep-out hypothesis no plan can reach changes nothing (bit-identical headings); one the swarm is heading
+    for is kept R_l + b of along the whole flown plan, or, when no guidance plan can keep it, by the
+    constant-turn escape (next waypoints outside R_l + b of it, status ok); bad hypotheses raise ValueError."""
+    a, b_ = TrajectoryPlanner(CFG), TrajectoryPlanner(CFG)
+    checked = escaped = 0
+    for state, _, _ in table1_log[:150]:
+        far = dataclasses.replace(state, keep_out=state.estimate + np.array([[0.0, 1e6]]))
+        np.testing.assert_array_equal(a.plan(state).headings, b_.plan(far).headings)
+    for state, _, _ in table1_log[40:150:10]:
+        _, b = range_buffer(state, CFG)
+        for i in range(state.positions.shape[0]):  # ahead of UAV i, on its way to the estimate
+            u = state.estimate - state.positions[i]
+            hyp = state.positions[i] + (CFG.R_l + b + 300.0) * u / np.hypot(*u)
+            if np.hypot(*(state.positions - hyp).T).min() <= CFG.R_l + b + CFG.step_length:
+                continue  # another UAV is already inside (or one step from) its keep-out circle
+            planner = TrajectoryPlanner(CFG)
+            res = planner.plan(dataclasses.replace(state, keep_out=hyp[None]))
+            X1 = state.positions + CFG.step_length * np.stack([np.cos(res.headings), np.sin(res.headings)], -1)
+            assert np.hypot(*(X1 - hyp).T).min() >= CFG.R_l + b - 1e-6
+            plan = planner.last_plan
+            if plan is None:
+                escaped += 1
+                assert res.status.code in ("ok", "recovering")
+            else:
+                h = state.headings + np.cumsum(plan, axis=0)
+                X = state.positions + CFG.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], -1), axis=0)
+                assert np.hypot(*(X - hyp).transpose(2, 0, 1)).min() >= CFG.R_l + b - 1e-6
+            checked += 1
+    assert checked >= 5
+    with pytest.raises(ValueError, match="keep_out"):
+        TrajectoryPlanner(CFG).plan(dataclasses.replace(table1_log[0][0], keep_out=np.array([[np.nan, 0.0]])))
+
+
+def test_viability_with_a_keep_out_point_is_the_wall_of_that_point():
+    """With the lower range limit alone and the estimate out of reach, the wall against a keep-out point equals
+    the wall with that point as the estimate (the same closed form), and adding the estimate itself as a
+    keep-out point changes no margin."""
+    from tdoa.planner.constraints import viability_margin
+
+    low = dataclasses.replace(CFG, constraints=("range_low",))
+    rng = np.random.default_rng(3)
+    p = np.array([100.0, -200.0])
+    r, a = rng.uniform(1000.0, 1600.0, (40, 4)), rng.uniform(-np.pi, np.pi, (40, 4))
+    X = p + np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+    h = rng.uniform(-np.pi, np.pi, (40, 4))
+    far = np.array([1e6, 0.0])
+    got = viability_margin(X, h, far, low, buffer=30.0, keep_out=p[None])
+    want = viability_margin(X, h, p, low, buffer=30.0)
+    assert (want <= 0).any() and (want > 0).any()
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    est = np.array([-300.0, 50.0])
+    np.testing.assert_allclose(
+        viability_margin(X, h, est, CFG, buffer=30.0, keep_out=est[None]),
+        viability_margin(X, h, est, CFG, buffer=30.0),
+        rtol=0,
+        atol=1e-9,
+    )
+
+
+def test_recovery_after_an_estimate_jump_gets_out_and_keeps_the_uav_separation(table1_log):
+    """An estimate that jumps to 600 m from a UAV (inside R_l + b): no plan keeps every margin, so the planner
+    recovers (status recovering); flying its headings with the estimate held there, every UAV is outside
+    R_l + b within 40 steps, and c_l <= |x_i - x_j| <= c_h and the turn limit hold at every step."""
+    from tdoa.dynamics import step_uavs
+
+    checked = 0
+    for state, _, _ in table1_log[90:150:12]:
+        u = state.positions[1] - state.estimate
+        est = state.positions[1] - 600.0 * u / np.hypot(*u)
+        s = dataclasses.replace(state, estimate=est)
+        _, b = range_buffer(s, CFG)
+        planner = TrajectoryPlanner(CFG)
+        statuses = []
+        for _ in range(40):
+            res = planner.plan(s)
+            statuses.append(res.status.code)
+            assert np.abs(wrap(res.headings - s.headings)).max() <= CFG.u_max + 1e-12
+            X = step_uavs(s.positions, res.headings, CFG.v0, CFG.T)
+            i, j = np.triu_indices(X.shape[0], 1)
+            sep = np.hypot(*(X[i] - X[j]).T)
+            assert sep.min() >= CFG.c_l and sep.max() <= CFG.c_h
+            s = dataclasses.replace(s, k=s.k + 1, positions=X, headings=res.headings)
+        assert statuses[0] == "recovering"
+        assert np.hypot(*(s.positions - est).T).min() >= CFG.R_l + b - 1e-6
+        checked += 1
+    assert checked == 5

@@ -254,16 +254,20 @@ def viability_margin(
     families: tuple[str, ...] = ("range", "pair"),
     buffer: float = 0.0,
     per_family: bool = False,
+    keep_out: np.ndarray | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Margin [m] of the best joint escape from waypoints ``X (..., M, 2)`` flown with ``heading (..., M)``.
 
     :func:`viability_margin_z` for points as rows; ``> 0`` means a safe continuation exists.
     """
     heading = np.asarray(heading, dtype=float)
-    return viability_margin_z(_as_z(X), heading, estimate, config, families, buffer, per_family)
+    keep = None if keep_out is None else _as_z(np.asarray(keep_out, dtype=float).reshape(-1, 2))
+    return viability_margin_z(_as_z(X), heading, estimate, config, families, buffer, per_family, keep)
 
 
-def viability_margin_z(Z, heading, estimate, config, families=("range", "pair"), buffer=0.0, per_family=False):
+def viability_margin_z(
+    Z, heading, estimate, config, families=("range", "pair"), buffer=0.0, per_family=False, keep_out=None
+):
     """Viability margin [m] of next waypoints ``Z = x + i y (..., M)`` flown with ``heading (..., M)``: shape (...).
 
     The escape: every UAV turns at u_max forever, each to the side of an assignment in
@@ -276,6 +280,8 @@ def viability_margin_z(Z, heading, estimate, config, families=("range", "pair"),
     minimum over the active constraints. ``families`` restricts it to the emitter-distance
     ("range") or the UAV-UAV ("pair") constraints; ``buffer`` [m] tightens the range limits to
     ``[R_l + buffer, R_h - buffer]``; ``per_family=True`` returns ``(joint, pair family alone)``.
+    ``keep_out`` (complex (K,), None: none) are further emitter positions the escape keeps
+    ``R_l + buffer`` of (the lower range limit only), jointly with the estimate's limits.
     A limit no escape circle can reach (every future waypoint lies within 2 rho of the current
     one) is skipped, as +inf: the margin's sign, and its value wherever it is <= 0, are those of
     the full closed form. Why a wall: a one-step plan can otherwise steer into a state from which
@@ -290,9 +296,14 @@ def viability_margin_z(Z, heading, estimate, config, families=("range", "pair"),
     Zt = Z.reshape(-1, M).T  # (M, N): the UAV (pair) axis first, the candidates last
     i, j = pairs(M)
     low = high = coll = comm = False
+    keep = None
     if "range" in families and ("range_low" in active or "range_high" in active):
         d = np.abs(Zt - ez)
         low = "range_low" in active and float(d.min()) - reach <= config.R_l + buffer
+        if "range_low" in active and keep_out is not None and len(keep_out):
+            dk = np.abs(Zt[..., None] - keep_out).min(axis=-1)  # (M, N): to the nearest hypothesis
+            keep = keep_out if float(dk.min()) - reach <= config.R_l + buffer else None
+            low = low or keep is not None
         high = "range_high" in active and float(d.max()) + reach >= config.R_h - buffer
     if "pair" in families and ("comm" in active or "collision" in active) and M > 1:
         sep = np.abs(Zt[i] - Zt[j])
@@ -312,6 +323,8 @@ def viability_margin_z(Z, heading, estimate, config, families=("range", "pair"),
         m = None
         if low:
             m = dc - (rho + config.R_l + buffer)
+            if keep is not None:
+                m = np.minimum(m, np.abs(C[..., None] - keep).min(axis=-1) - (rho + config.R_l + buffer))
         if high:
             hi = (config.R_h - buffer - rho) - dc
             m = hi if m is None else np.minimum(m, hi)

@@ -34,6 +34,11 @@ class PlanningState:
     velocity : ndarray (2,) or None
         Emitter velocity estimate [m/s] (constant-velocity track); the planning horizon then
         moves the emitter along it. None (the default): a static emitter at the estimate.
+    keep_out : ndarray (K, 2) or None
+        Other emitter positions [m] the data cannot rule out (e.g. recent fixes the filter's
+        estimate does not explain): a planner that honours them keeps every UAV at least as far
+        from each as it keeps from the estimate against eq (54) (they move with the estimate's
+        velocity). None (the default): the estimate alone.
     """
 
     k: int
@@ -43,6 +48,7 @@ class PlanningState:
     P_pred: np.ndarray | None
     noise: NoiseModel
     velocity: np.ndarray | None = None
+    keep_out: np.ndarray | None = None
 
 
 class PlanStatus(enum.Enum):

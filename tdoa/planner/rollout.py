@@ -204,6 +204,7 @@ def rollout_plans(
     head,
     centre,
     drift,
+    keep,
     params,
     prefix,
     n_prefix,
@@ -213,6 +214,9 @@ def rollout_plans(
     out_delta,
     out_cost,
     out_margin,
+    out_end,
+    out_violation,
+    full,
 ):
     """Fly N candidate plans over H steps and score them (module docstring).
 
@@ -220,6 +224,8 @@ def rollout_plans(
     ----------
     pos : (M, 2) current waypoints [m]; head : (M,) headings flown into them [rad].
     centre : (2,) emitter estimate [m]; drift : (2,) its displacement per step, T v [m].
+    keep : (K, 2) keep-out hypotheses relative to the estimate [m] (other emitter positions the data
+        cannot rule out; they move with it): every waypoint keeps ``R_l + b`` of each, in the range margin.
     params : (N, M + 1) per candidate: the approach biases ``b_i`` [rad], then ``k_r`` [m/rad].
     prefix : (N, H, M) open-loop heading changes [rad] flown for the first ``n_prefix[n]`` steps.
     n_prefix : (N,) int.
@@ -230,13 +236,20 @@ def rollout_plans(
     out_cost : (N,) cost (written).
     out_margin : (N, 3) smallest margin along the plan [m] of the range limits, the UAV
         separation limits, and the range limits from step 2 on (written).
+    out_end : (N, M, 3) last waypoint flown relative to the estimate at step k [m] and its heading
+        [rad] (written; for the viability wall at the plan's end).
+    out_violation : (N,) summed range violation ``sum_t sum_i max(0, -g_i(t))`` [m] along the plan (written).
+    full : bool
+        Fly every plan to its end even after a violated margin (the recovery's scoring: the margins are
+        then the smallest over the whole plan and ``out_violation`` says how deep and long it is inside).
 
-    A plan is flown up to its first violated margin only: its cost is then +inf, its margins
-    those met so far (one of them negative) and its later heading changes are left unset.
+    Unless ``full``, a plan is flown up to its first violated margin only: its cost is then +inf, its
+    margins those met so far (one of them negative) and its later heading changes are left unset.
     """
     N = params.shape[0]
     H = prefix.shape[1]
     M = pos.shape[0]
+    K = keep.shape[0]
     R_lo, R_hi, c_lo, c_hi, u_max, R_star = limits[0], limits[1], limits[2], limits[3], limits[4], limits[5]
     L, rho, fade, cap, log_weight = geometry[0], geometry[1], geometry[2], geometry[3], geometry[4]
     var0, r0, dd, vt, lim = noise[0], noise[1], noise[2] > 0.5, noise[3] > 0.5, noise[4]
@@ -255,6 +268,7 @@ def rollout_plans(
             y[i] = pos[i, 1] - centre[1]
             h[i] = head[i]
         cost = 0.0
+        viol = 0.0
         m_range = math.inf
         m_pair = math.inf
         m_later = math.inf
@@ -279,9 +293,19 @@ def rollout_plans(
                 h[i] += dl
                 x[i] += L * math.cos(h[i]) - dx
                 y[i] += L * math.sin(h[i]) - dy
+            s2_lo = math.inf  # smallest and largest squared separation of this step
+            s2_hi = 0.0
             for i in range(M):
                 d = math.sqrt(x[i] * x[i] + y[i] * y[i])
                 g = min(d - R_lo, R_hi - d)
+                for q in range(K):
+                    kx = x[i] - keep[q, 0]
+                    ky = y[i] - keep[q, 1]
+                    gq = math.sqrt(kx * kx + ky * ky) - R_lo
+                    if gq < g:
+                        g = gq
+                if g < 0.0:
+                    viol -= g
                 if g < m_range:
                     m_range = g
                 if t > 0 and g < m_later:
@@ -289,17 +313,27 @@ def rollout_plans(
                 for j in range(i + 1, M):
                     sx = x[i] - x[j]
                     sy = y[i] - y[j]
-                    s = math.sqrt(sx * sx + sy * sy)
-                    gp = min(s - c_lo, c_hi - s)
-                    if gp < m_pair:
-                        m_pair = gp
-            if m_range < 0.0 or m_pair < 0.0:  # inadmissible: the rest of the plan is not flown
+                    s2 = sx * sx + sy * sy
+                    if s2 < s2_lo:
+                        s2_lo = s2
+                    if s2 > s2_hi:
+                        s2_hi = s2
+            if M > 1:  # sqrt is monotone: the extreme separations give the smallest pair margin exactly
+                gp = min(math.sqrt(s2_lo) - c_lo, c_hi - math.sqrt(s2_hi))
+                if gp < m_pair:
+                    m_pair = gp
+            if (m_range < 0.0 or m_pair < 0.0) and not full:  # inadmissible: the rest of the plan is not flown
                 cost = math.inf
                 break
             if (H - 1 - t) % FIM_EVERY == 0:
                 ratio = _trace(x, y, var0, r0, dd, vt, work) / lim
                 cost += FIM_EVERY * (min(ratio, cap) + log_weight * math.log(max(ratio, 1e-300)))
-        out_cost[n] = cost
+        out_cost[n] = cost if m_range >= 0.0 and m_pair >= 0.0 else math.inf
+        out_violation[n] = viol
+        for i in range(M):
+            out_end[n, i, 0] = x[i]
+            out_end[n, i, 1] = y[i]
+            out_end[n, i, 2] = h[i]
         out_margin[n, 0] = m_range
         out_margin[n, 1] = m_pair
         out_margin[n, 2] = m_later

@@ -24,9 +24,19 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    closed form does not hold, the plan's own margins are the guarantee). Fly its first
    step, keep the plan for the next step's warm start.
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
-   puts a UAV inside ``R_l + b``), the one-step barrier planner
-   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings, with its recovery
-   search; the warm start is dropped.
+   puts a UAV inside ``R_l + b``), the warm start is dropped and the constant-turn escapes
+   (every UAV turns left or right at u_max, or flies straight) are scored the same way: the
+   cheapest one that qualifies is flown. If none does, the planner recovers over the whole
+   horizon: every candidate and escape is flown to its end, and the one that keeps the UAV-UAV
+   limits at every step with the least summed range violation ``sum_t sum_i max(0, -g_i)`` is
+   flown (status ``recovering``): out of ``R_l + b`` as fast as the turn limit allows, without
+   trading the separation for it. Only when no plan keeps the separation does the one-step barrier
+   planner (:class:`~tdoa.planner.barrier.BarrierPlanner`) pick the headings with its recovery search.
+
+The range limits hold against the estimate and against every keep-out hypothesis of
+``state.keep_out`` (other emitter positions the data cannot rule out, e.g. the other root of an
+exactly determined M = 3 fix): each waypoint keeps ``R_l + b`` of each, along the whole plan, in
+the viability wall at its end and in the recovery's violation.
 
 With a moving emitter the UAVs' speeds relative to it depend on their phase about it, so the
 slot law cannot hold an exact UAA in its frame; the plans then trade phase errors against range.
@@ -130,6 +140,24 @@ def _noise_constants(noise) -> tuple[float, float, float]:
     raise ValueError(f"state.noise must be a ConstantNoise or DistanceDependentNoise; got {noise!r}")
 
 
+def _keep_out(state: PlanningState) -> np.ndarray:
+    """The state's keep-out hypotheses relative to the estimate, ``(K, 2)`` (K = 0 when there are none)."""
+    if state.keep_out is None:
+        return np.zeros((0, 2))
+    keep = np.asarray(state.keep_out, dtype=float).reshape(-1, 2)
+    if not np.isfinite(keep).all():
+        raise ValueError(f"state.keep_out must be finite positions of shape (K, 2); got {state.keep_out!r}")
+    return np.ascontiguousarray(keep - state.estimate)
+
+
+def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
+    """Constant-turn plans ``(3^M, H, M)`` (``2^M`` for M > 5): each UAV turns left or right at u_max, or (M <= 5)
+    flies straight, for the whole horizon; a UAV turning at u_max stays within ``2 rho`` of where it starts."""
+    turns = (-u_max, 0.0, u_max) if M <= 5 else (-u_max, u_max)
+    combos = np.array(np.meshgrid(*[turns] * M, indexing="ij")).reshape(M, -1).T  # (C, M)
+    return np.ascontiguousarray(np.broadcast_to(combos[:, None, :], (combos.shape[0], H, M)))
+
+
 class TrajectoryPlanner:
     """Receding-horizon planner of heading sequences towards a UAA on R_l (module docstring).
 
@@ -219,27 +247,36 @@ class TrajectoryPlanner:
         v = state.velocity
         drift = np.zeros(2) if v is None else cfg.T * np.asarray(v, dtype=float)
         angles = 2.0 * np.pi * np.arange(M) / M
+        H = self._horizon(state, R_star)
+        keep = _keep_out(state)
+        if keep.shape[0]:  # only hypotheses a plan (or the wall's escape circles at its end) can come near
+            rel = state.positions - state.estimate
+            gap = np.sqrt(((rel[:, None, :] - keep[None]) ** 2).sum(axis=-1)).min(axis=0)  # (K,)
+            reach = R_lo + H * (cfg.step_length + float(np.hypot(*drift))) + 2.0 * cfg.turn_radius
+            keep = np.ascontiguousarray(keep[gap <= reach])
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
             "pos": np.ascontiguousarray(state.positions, dtype=float),
             "head": np.ascontiguousarray(state.headings, dtype=float),
             "centre": np.ascontiguousarray(state.estimate, dtype=float),
             "drift": drift,
+            "keep": keep,
             "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
             "geometry": np.array([cfg.step_length, cfg.turn_radius, st.fade, st.cap, st.log_weight]),
             "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
             "buffer": b,
-            "H": self._horizon(state, R_star),
+            "H": H,
         }
 
-    def _rollout(self, p: dict, params, prefix, n_prefix):
+    def _rollout(self, p: dict, params, prefix, n_prefix, full=False):
         N, H, M = prefix.shape
-        delta, cost, margin = np.empty((N, H, M)), np.empty(N), np.empty((N, 3))
+        delta, cost, margin, end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
+        violation = np.empty(N)
         rollout_plans(
-            p["pos"], p["head"], p["centre"], p["drift"], params, prefix, n_prefix,
-            p["limits"], p["geometry"], p["noise"], delta, cost, margin,
+            p["pos"], p["head"], p["centre"], p["drift"], p["keep"], params, prefix, n_prefix,
+            p["limits"], p["geometry"], p["noise"], delta, cost, margin, end, violation, full,
         )  # fmt: skip
-        return delta, cost, margin
+        return delta, cost, margin, end, violation
 
     def evaluate(self, state: PlanningState, plans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cost and margins of given plans from ``state``, as the planner scores its candidates.
@@ -263,7 +300,7 @@ class TrajectoryPlanner:
             raise ValueError(f"plans must be finite heading changes of shape (N, H, {M}); got shape {plans.shape}")
         p = self._problem(state)
         N, H = plans.shape[:2]
-        _, cost, margin = self._rollout(p, np.zeros((N, M + 1)), np.ascontiguousarray(plans), np.full(N, H))
+        _, cost, margin, _, _ = self._rollout(p, np.zeros((N, M + 1)), np.ascontiguousarray(plans), np.full(N, H))
         return cost, margin[:, :2]
 
     def plan(self, state: PlanningState) -> PlanResult:
@@ -275,31 +312,30 @@ class TrajectoryPlanner:
         if memory is None or memory[0] != state.k - 1 or memory[1].shape[0] != M + 1:
             memory = None
         p = self._problem(state)
-        var0, r0, dd, _, _ = p["noise"]
-        drift, b = p["drift"], p["buffer"]
         params, prefix, n_prefix = self._candidates(M, state.k, p["H"], memory)
         N = params.shape[0]
-        delta, cost, margin = self._rollout(p, params, prefix, n_prefix)
-        admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0)
-        for n in np.argsort(np.where(admissible, cost, np.inf)):
-            if not admissible[n]:
-                break
-            if self._viable(delta[n], state, drift, b):
-                self._memory = (state.k, params[n].copy(), delta[n].copy())
-                first = delta[n, 0]
-                X1 = state.positions + cfg.step_length * np.stack(
-                    [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
-                )
-                rel = X1 - (state.estimate + drift)
-                f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
-                return PlanResult(
-                    headings=state.headings + first,
-                    status=PlanStatus.OK,
-                    log_objective=float(np.log(f)) if f > 0 else math.inf,
-                    n_evals=N,
-                    solve_time_s=time.perf_counter() - t0,
-                )
+        delta, cost, margin, end, _ = self._rollout(p, params, prefix, n_prefix)
+        n = self._choose(cost, margin, end, state, p)
+        if n is not None:
+            self._memory = (state.k, params[n].copy(), delta[n].copy())
+            return self._result(state, p, delta[n, 0], PlanStatus.OK, N, t0)
         self._memory = None
+        esc = _escapes(M, p["H"], cfg.u_max)
+        n_esc = np.full(len(esc), p["H"])
+        e_delta, e_cost, e_margin, e_end, _ = self._rollout(p, np.zeros((len(esc), M + 1)), esc, n_esc)
+        N += len(esc)
+        n = self._choose(e_cost, e_margin, e_end, state, p)
+        if n is not None:  # an escape keeps every margin along the plan
+            return self._result(state, p, e_delta[n, 0], PlanStatus.OK, N, t0)
+        # recovery: every candidate and escape flown whole; the least range violation keeping the UAV-UAV limits
+        all_params = np.concatenate([params, np.zeros((len(esc), M + 1))])
+        all_prefix, all_n = np.concatenate([prefix, esc]), np.concatenate([n_prefix, n_esc])
+        f_delta, _, f_margin, _, f_viol = self._rollout(p, all_params, all_prefix, all_n, True)
+        N += len(all_prefix)
+        ok = np.flatnonzero(f_margin[:, 1] >= 0.0)
+        if ok.size:
+            n = ok[np.argmin(f_viol[ok])]
+            return self._result(state, p, f_delta[n, 0], PlanStatus.RECOVERING, N, t0)
         res = self._fallback.plan(state)
         return PlanResult(
             headings=res.headings,
@@ -309,13 +345,40 @@ class TrajectoryPlanner:
             solve_time_s=time.perf_counter() - t0,
         )
 
-    def _viable(self, plan: np.ndarray, state: PlanningState, drift: np.ndarray, b: float) -> bool:
-        """The viability wall at the plan's last waypoint: a max-rate escape from it keeps every margin for
-        ever against the estimate (static emitter only: the wall's closed form assumes one; with a moving
-        emitter the plan's own margins over the horizon are the guarantee)."""
+    def _choose(self, cost, margin, end, state: PlanningState, p: dict) -> int | None:
+        """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None)."""
+        admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0)
+        for n in np.argsort(np.where(admissible, cost, np.inf)):
+            if not admissible[n]:
+                break
+            if self._viable(end[n], state, p["keep"], p["drift"], p["buffer"]):
+                return int(n)
+        return None
+
+    def _result(self, state: PlanningState, p: dict, first: np.ndarray, status, n_evals: int, t0: float) -> PlanResult:
+        """The PlanResult of flying heading changes ``first (M,)``, with ln tr CRLB at the next waypoints."""
+        cfg = self.config
+        var0, r0, dd, _, _ = p["noise"]
+        X1 = state.positions + cfg.step_length * np.stack(
+            [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
+        )
+        rel = X1 - (state.estimate + p["drift"])
+        f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
+        return PlanResult(
+            headings=state.headings + first,
+            status=status,
+            log_objective=float(np.log(f)) if f > 0 else math.inf,
+            n_evals=n_evals,
+            solve_time_s=time.perf_counter() - t0,
+        )
+
+    def _viable(self, end: np.ndarray, state: PlanningState, keep: np.ndarray, drift: np.ndarray, b: float) -> bool:
+        """The viability wall at a plan's last waypoint (``end (M, 3)``: position relative to the estimate, heading):
+        a max-rate escape from it keeps every margin for ever against the estimate and the keep-out hypotheses
+        (static emitter only: the wall's closed form assumes one; with a moving emitter the plan's own margins
+        over the horizon are the guarantee)."""
         cfg = self.config
         if not (cfg.viability and cfg.constraints) or drift.any():
             return True
-        h = state.headings + np.cumsum(plan, axis=0)  # (H, M)
-        X = state.positions + cfg.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], axis=-1), axis=0)
-        return bool(viability_margin(X[-1], h[-1], state.estimate, cfg, buffer=b) > 0.0)
+        X = end[:, :2] + state.estimate
+        return bool(viability_margin(X, end[:, 2], state.estimate, cfg, buffer=b, keep_out=keep + state.estimate) > 0.0)
