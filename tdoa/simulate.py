@@ -45,7 +45,6 @@ from .estimators.problem import trusted_problem
 from .estimators.result import EstimateResult, bounds_at, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
-from .keepout import update_keep_out
 from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
@@ -180,14 +179,11 @@ class _Plan:
     log_objective: float
 
 
-def _plan(
-    policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario, keep: np.ndarray
-) -> _Plan:
+def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario) -> _Plan:
     """The policy role (§4 Step 4): headings u(k) from the tracker's estimate and ``P_{k+1|k}``.
 
     With a constant-velocity track (§5.4) the policy also gets the track's velocity estimate, so a
-    planner that looks beyond the next waypoint moves the emitter along it; ``keep (K, 2)`` are the
-    keep-out hypotheses of :mod:`~tdoa.keepout` (None when there are none).
+    planner that looks beyond the next waypoint moves the emitter along it.
     """
     if tracker.estimate is None:  # nothing to plan against yet: hold the headings
         return _Plan(H.copy(), "no_estimate", np.nan)
@@ -195,14 +191,7 @@ def _plan(
     track = tracker.track
     velocity = track.x[1::2] if track is not None and track.x.shape[0] == 4 else None  # [vx, vy] of eq (60)
     state = PlanningState(
-        k=k,
-        positions=X,
-        headings=H,
-        estimate=tracker.estimate,
-        P_pred=P_pred,
-        noise=scenario.noise,
-        velocity=velocity,
-        keep_out=keep if keep.shape[0] else None,
+        k=k, positions=X, headings=H, estimate=tracker.estimate, P_pred=P_pred, noise=scenario.noise, velocity=velocity
     )
     plan = policy.plan(state)
     return _Plan(plan.headings, plan.status.code, plan.log_objective)
@@ -276,7 +265,6 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
     X = scenario.start_positions
     H = np.full(scenario.M, scenario.heading_start)
     tracker = Tracker()
-    keep = np.zeros((0, 2))  # keep-out hypotheses (tdoa.keepout)
     rows = []
     for k in range(1, n + 1):
         x_true = truth[k - 1]
@@ -285,17 +273,13 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         pts = X.tolist()
         fix = _fix(scenario, z, X, tracker, t0)
         step = track_step(tracker, fix, z, X, pts, scenario)
-        keep = update_keep_out(keep, fix, z, X, step.tracker, scenario)
         t1 = time.perf_counter()
-        plan = _plan(policy, k, X, H, step.tracker, scenario, keep)
+        plan = _plan(policy, k, X, H, step.tracker, scenario)
         t2 = time.perf_counter()
         X_next = step_uavs(X, plan.headings, cfg.v0, cfg.T)
         x_true_next = truth[min(k, n - 1)]
         rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, pts, scenario, (t1 - t0, t2 - t1)))
         X, H, tracker = X_next, plan.headings, step.tracker
-        track = tracker.track
-        if keep.shape[0] and track is not None and track.x.shape[0] == 4:  # hypotheses move with the track
-            keep = keep + cfg.T * track.x[1::2]
     return Episode(**{key: np.array([row[key] for row in rows]) for key in Episode.__dataclass_fields__})
 
 
