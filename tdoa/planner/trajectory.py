@@ -24,19 +24,20 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    closed form does not hold, the plan's own margins are the guarantee). Fly its first
    step, keep the plan for the next step's warm start.
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
-   puts a UAV inside ``R_l + b``), the warm start is dropped and the constant-turn escapes
-   (every UAV turns left or right at u_max, or flies straight) are scored the same way: the
-   cheapest one that qualifies is flown. If none does, the planner recovers over the whole
-   horizon: every candidate and escape is flown to its end, and the one that keeps the UAV-UAV
+   puts a UAV inside ``R_l + b``), the warm start is dropped and the one-step barrier planner
+   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings. When it cannot keep
+   every margin either (its status ``recovering``), the planner recovers over the whole
+   horizon instead: every candidate and every constant-turn escape (each UAV turns left or
+   right at u_max, or flies straight) is flown to its end, and the one that keeps the UAV-UAV
    limits at every step with the least summed range violation ``sum_t sum_i max(0, -g_i)`` is
    flown (status ``recovering``): out of ``R_l + b`` as fast as the turn limit allows, without
-   trading the separation for it. Only when no plan keeps the separation does the one-step barrier
-   planner (:class:`~tdoa.planner.barrier.BarrierPlanner`) pick the headings with its recovery search.
+   trading the separation for it (the barrier's own recovery only if no plan keeps the separation).
 
 The range limits hold against the estimate and against every keep-out hypothesis of
 ``state.keep_out`` (other emitter positions the data cannot rule out, e.g. the other root of an
 exactly determined M = 3 fix): each waypoint keeps ``R_l + b`` of each, along the whole plan, in
-the viability wall at its end and in the recovery's violation.
+the viability wall at its end and in the recovery's violation; with hypotheses, which the barrier
+planner does not know, the escapes that keep every margin come before the recovery instead of it.
 
 With a moving emitter the UAVs' speeds relative to it depend on their phase about it, so the
 slot law cannot hold an exact UAA in its frame; the plans then trade phase errors against range.
@@ -44,6 +45,7 @@ slot law cannot hold an exact UAA in its frame; the plans then trade phase error
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -320,13 +322,20 @@ class TrajectoryPlanner:
             self._memory = (state.k, params[n].copy(), delta[n].copy())
             return self._result(state, p, delta[n, 0], PlanStatus.OK, N, t0)
         self._memory = None
+        keep = p["keep"].shape[0] > 0
         esc = _escapes(M, p["H"], cfg.u_max)
         n_esc = np.full(len(esc), p["H"])
-        e_delta, e_cost, e_margin, e_end, _ = self._rollout(p, np.zeros((len(esc), M + 1)), esc, n_esc)
-        N += len(esc)
-        n = self._choose(e_cost, e_margin, e_end, state, p)
-        if n is not None:  # an escape keeps every margin along the plan
-            return self._result(state, p, e_delta[n, 0], PlanStatus.OK, N, t0)
+        if keep:  # the barrier planner knows the estimate only: an escape that keeps every margin first
+            e_delta, e_cost, e_margin, e_end, _ = self._rollout(p, np.zeros((len(esc), M + 1)), esc, n_esc)
+            N += len(esc)
+            n = self._choose(e_cost, e_margin, e_end, state, p)
+            if n is not None:
+                return self._result(state, p, e_delta[n, 0], PlanStatus.OK, N, t0)
+        else:
+            res = self._fallback.plan(state)
+            N += res.n_evals
+            if res.status is not PlanStatus.RECOVERING:
+                return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
         # recovery: every candidate and escape flown whole; the least range violation keeping the UAV-UAV limits
         all_params = np.concatenate([params, np.zeros((len(esc), M + 1))])
         all_prefix, all_n = np.concatenate([prefix, esc]), np.concatenate([n_prefix, n_esc])
@@ -336,14 +345,10 @@ class TrajectoryPlanner:
         if ok.size:
             n = ok[np.argmin(f_viol[ok])]
             return self._result(state, p, f_delta[n, 0], PlanStatus.RECOVERING, N, t0)
-        res = self._fallback.plan(state)
-        return PlanResult(
-            headings=res.headings,
-            status=res.status,
-            log_objective=res.log_objective,
-            n_evals=N + res.n_evals,
-            solve_time_s=time.perf_counter() - t0,
-        )
+        if keep:
+            res = self._fallback.plan(state)
+            N += res.n_evals
+        return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
 
     def _choose(self, cost, margin, end, state: PlanningState, p: dict) -> int | None:
         """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None)."""
