@@ -26,9 +26,11 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
    puts a UAV inside ``R_l + b``), the warm start is dropped and the one-step barrier planner
    (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings. When it cannot keep
-   every margin either (its status ``recovering``), the planner recovers over the whole
-   horizon instead: every candidate and every constant-turn escape (each UAV turns left or
-   right at u_max, or flies straight) is flown to its end, and the one that keeps the UAV-UAV
+   every margin either (its status ``recovering``) and the estimate is precise enough for its
+   margin to mean what it says (the robust buffer ``b`` below its cap ``range_margin_cap``; a
+   first far-field fix among the UAVs is not), the planner recovers over the whole horizon
+   instead: every candidate and every constant-turn escape (each UAV turns left or right at
+   u_max, or flies straight) is flown to its end, and the one that keeps the UAV-UAV
    limits at every step with the least summed range violation ``sum_t sum_i max(0, -g_i)`` is
    flown (status ``recovering``): out of ``R_l + b`` as fast as the turn limit allows, without
    trading the separation for it (the barrier's own recovery only if no plan keeps the separation).
@@ -150,6 +152,19 @@ def _keep_out(state: PlanningState) -> np.ndarray:
     if not np.isfinite(keep).all():
         raise ValueError(f"state.keep_out must be finite positions of shape (K, 2); got {state.keep_out!r}")
     return np.ascontiguousarray(keep - state.estimate)
+
+
+def _localised(state: PlanningState, R_l: float) -> bool:
+    """Whether the predicted covariance puts the emitter within R_l of the estimate (its largest standard
+    deviation below R_l): only then does a margin about the estimate say where the emitter is not."""
+    P = state.P_pred
+    if P is None:
+        return False
+    P = np.asarray(P, dtype=float)
+    if not np.isfinite(P).all():
+        return False
+    lam = 0.5 * (P[0, 0] + P[1, 1]) + math.hypot(0.5 * (P[0, 0] - P[1, 1]), 0.5 * (P[0, 1] + P[1, 0]))
+    return bool(lam < R_l * R_l)
 
 
 def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
@@ -334,7 +349,7 @@ class TrajectoryPlanner:
         else:
             res = self._fallback.plan(state)
             N += res.n_evals
-            if res.status is not PlanStatus.RECOVERING:
+            if res.status is not PlanStatus.RECOVERING or not _localised(state, cfg.R_l):
                 return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
         # recovery: every candidate and escape flown whole; the least range violation keeping the UAV-UAV limits
         all_params = np.concatenate([params, np.zeros((len(esc), M + 1))])
