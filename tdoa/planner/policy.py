@@ -37,6 +37,11 @@ class PlanningState:
     velocity_covariance : ndarray (2, 2) or None
         Covariance of ``velocity`` [m^2/s^2] (the track's); a planner that predicts the emitter
         along its horizon hedges with it. None: unknown.
+    keep_out : ndarray (K, 2) or None
+        Other emitter positions [m] the data cannot rule out (e.g. recent fixes the filter's
+        estimate does not explain): a planner that honours them keeps every UAV at least as far
+        from each as it keeps from the estimate against eq (54) (they move with the estimate's
+        velocity). None (the default): the estimate alone.
     """
 
     k: int
@@ -47,6 +52,7 @@ class PlanningState:
     noise: NoiseModel
     velocity: np.ndarray | None = None
     velocity_covariance: np.ndarray | None = None
+    keep_out: np.ndarray | None = None
 
 
 class PlanStatus(enum.Enum):

@@ -26,9 +26,22 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    closed form does not hold, the plan's own margins are the guarantee). Fly its first
    step, keep the plan for the next step's warm start.
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
-   puts a UAV inside ``R_l + b``), the one-step barrier planner
-   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings, with its recovery
-   search; the warm start is dropped.
+   puts a UAV inside ``R_l + b``), the warm start is dropped and the one-step barrier planner
+   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings. When it cannot keep
+   every margin either (its status ``recovering``) and the estimate is precise enough for its
+   margin to mean what it says (the robust buffer ``b`` below its cap ``range_margin_cap``; a
+   first far-field fix among the UAVs is not), the planner recovers over the whole horizon
+   instead: every candidate and every constant-turn escape (each UAV turns left or right at
+   u_max, or flies straight) is flown to its end, and the one that keeps the UAV-UAV
+   limits at every step with the least summed range violation ``sum_t sum_i max(0, -g_i)`` is
+   flown (status ``recovering``): out of ``R_l + b`` as fast as the turn limit allows, without
+   trading the separation for it (the barrier's own recovery only if no plan keeps the separation).
+
+The range limits hold against the estimate and against every keep-out hypothesis of
+``state.keep_out`` (other emitter positions the data cannot rule out, e.g. the other root of an
+exactly determined M = 3 fix): each waypoint keeps ``R_l + b`` of each, along the whole plan, in
+the viability wall at its end and in the recovery's violation; with hypotheses, which the barrier
+planner does not know, the escapes that keep every margin come before the recovery instead of it.
 
 With a moving emitter the UAVs' speeds relative to it depend on their phase about it, so the
 slot law cannot hold an exact UAA in its frame; the plans then trade phase errors against range.
@@ -36,6 +49,7 @@ slot law cannot hold an exact UAA in its frame; the plans then trade phase error
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -163,6 +177,37 @@ def _noise_constants(noise) -> tuple[float, float, float]:
     raise ValueError(f"state.noise must be a ConstantNoise or DistanceDependentNoise; got {noise!r}")
 
 
+def _keep_out(state: PlanningState) -> np.ndarray:
+    """The state's keep-out hypotheses relative to the estimate, ``(K, 2)`` (K = 0 when there are none)."""
+    if state.keep_out is None:
+        return np.zeros((0, 2))
+    keep = np.asarray(state.keep_out, dtype=float).reshape(-1, 2)
+    if not np.isfinite(keep).all():
+        raise ValueError(f"state.keep_out must be finite positions of shape (K, 2); got {state.keep_out!r}")
+    return np.ascontiguousarray(keep - state.estimate)
+
+
+def _localised(state: PlanningState, R_l: float) -> bool:
+    """Whether the predicted covariance puts the emitter within R_l of the estimate (its largest standard
+    deviation below R_l): only then does a margin about the estimate say where the emitter is not."""
+    P = state.P_pred
+    if P is None:
+        return False
+    P = np.asarray(P, dtype=float)
+    if not np.isfinite(P).all():
+        return False
+    lam = 0.5 * (P[0, 0] + P[1, 1]) + math.hypot(0.5 * (P[0, 0] - P[1, 1]), 0.5 * (P[0, 1] + P[1, 0]))
+    return bool(lam < R_l * R_l)
+
+
+def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
+    """Constant-turn plans ``(3^M, H, M)`` (``2^M`` for M > 5): each UAV turns left or right at u_max, or (M <= 5)
+    flies straight, for the whole horizon; a UAV turning at u_max stays within ``2 rho`` of where it starts."""
+    turns = (-u_max, 0.0, u_max) if M <= 5 else (-u_max, u_max)
+    combos = np.array(np.meshgrid(*[turns] * M, indexing="ij")).reshape(M, -1).T  # (C, M)
+    return np.ascontiguousarray(np.broadcast_to(combos[:, None, :], (combos.shape[0], H, M)))
+
+
 class TrajectoryPlanner:
     """Receding-horizon planner of heading sequences towards a UAA on R_l (module docstring).
 
@@ -254,17 +299,25 @@ class TrajectoryPlanner:
         static = state.velocity is None
         capture, fade = (st.capture, st.fade) if static else (st.capture_moving, st.fade_moving)
         angles = 2.0 * np.pi * np.arange(M) / M
+        H = self._horizon(state, R_star)
+        keep = _keep_out(state)
+        if keep.shape[0]:  # only hypotheses a plan (or the wall's escape circles at its end) can come near
+            rel = state.positions - state.estimate
+            gap = np.sqrt(((rel[:, None, :] - keep[None]) ** 2).sum(axis=-1)).min(axis=0)  # (K,)
+            reach = R_lo + H * (cfg.step_length + float(np.hypot(*drift))) + 2.0 * cfg.turn_radius
+            keep = np.ascontiguousarray(keep[gap <= reach])
         limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
         return {
             "pos": np.ascontiguousarray(state.positions, dtype=float),
             "head": np.ascontiguousarray(state.headings, dtype=float),
             "centre": np.ascontiguousarray(state.estimate, dtype=float),
             "drift": drift,
+            "keep": keep,
             "limits": np.array([R_lo, R_hi, cfg.c_l, cfg.c_h, cfg.u_max, R_star]),
             "geometry": np.array([L, cfg.turn_radius, fade, st.cap, st.log_weight, capture]),
             "noise": np.array([var0, r0, dd, float(cfg.variance_term), limit]),
             "buffer": b,
-            "H": self._horizon(state, R_star),
+            "H": H,
         }
 
     def _drift(self, state: PlanningState) -> np.ndarray:
@@ -282,14 +335,15 @@ class TrajectoryPlanner:
             s = vv / (vv + self.settings.velocity_hedge * tr) if vv + tr > 0.0 else 0.0
         return self.config.T * s * v
 
-    def _rollout(self, p: dict, params, prefix, n_prefix):
+    def _rollout(self, p: dict, params, prefix, n_prefix, full=False):
         N, H, M = prefix.shape
-        delta, cost, margin = np.empty((N, H, M)), np.empty(N), np.empty((N, 3))
+        delta, cost, margin, end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
+        violation = np.empty(N)
         rollout_plans(
-            p["pos"], p["head"], p["centre"], p["drift"], params, prefix, n_prefix,
-            p["limits"], p["geometry"], p["noise"], delta, cost, margin,
+            p["pos"], p["head"], p["centre"], p["drift"], p["keep"], params, prefix, n_prefix,
+            p["limits"], p["geometry"], p["noise"], delta, cost, margin, end, violation, full,
         )  # fmt: skip
-        return delta, cost, margin
+        return delta, cost, margin, end, violation
 
     def evaluate(self, state: PlanningState, plans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cost and margins of given plans from ``state``, as the planner scores its candidates.
@@ -313,7 +367,7 @@ class TrajectoryPlanner:
             raise ValueError(f"plans must be finite heading changes of shape (N, H, {M}); got shape {plans.shape}")
         p = self._problem(state)
         N, H = plans.shape[:2]
-        _, cost, margin = self._rollout(p, np.zeros((N, M + 1)), np.ascontiguousarray(plans), np.full(N, H))
+        _, cost, margin, _, _ = self._rollout(p, np.zeros((N, M + 1)), np.ascontiguousarray(plans), np.full(N, H))
         return cost, margin[:, :2]
 
     def plan(self, state: PlanningState) -> PlanResult:
@@ -325,47 +379,76 @@ class TrajectoryPlanner:
         if memory is None or memory[0] != state.k - 1 or memory[1].shape[0] != M + 1:
             memory = None
         p = self._problem(state)
-        var0, r0, dd, _, _ = p["noise"]
-        drift, b = p["drift"], p["buffer"]
         params, prefix, n_prefix = self._candidates(M, state.k, p["H"], memory)
         N = params.shape[0]
-        delta, cost, margin = self._rollout(p, params, prefix, n_prefix)
+        delta, cost, margin, end, _ = self._rollout(p, params, prefix, n_prefix)
+        n = self._choose(cost, margin, end, state, p)
+        if n is not None:
+            self._memory = (state.k, params[n].copy(), delta[n].copy())
+            return self._result(state, p, delta[n, 0], PlanStatus.OK, N, t0)
+        self._memory = None
+        keep = p["keep"].shape[0] > 0
+        esc = _escapes(M, p["H"], cfg.u_max)
+        n_esc = np.full(len(esc), p["H"])
+        if keep:  # the barrier planner knows the estimate only: an escape that keeps every margin first
+            e_delta, e_cost, e_margin, e_end, _ = self._rollout(p, np.zeros((len(esc), M + 1)), esc, n_esc)
+            N += len(esc)
+            n = self._choose(e_cost, e_margin, e_end, state, p)
+            if n is not None:
+                return self._result(state, p, e_delta[n, 0], PlanStatus.OK, N, t0)
+        else:
+            res = self._fallback.plan(state)
+            N += res.n_evals
+            if res.status is not PlanStatus.RECOVERING or not _localised(state, cfg.R_l):
+                return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
+        # recovery: every candidate and escape flown whole; the least range violation keeping the UAV-UAV limits
+        all_params = np.concatenate([params, np.zeros((len(esc), M + 1))])
+        all_prefix, all_n = np.concatenate([prefix, esc]), np.concatenate([n_prefix, n_esc])
+        f_delta, _, f_margin, _, f_viol = self._rollout(p, all_params, all_prefix, all_n, True)
+        N += len(all_prefix)
+        ok = np.flatnonzero(f_margin[:, 1] >= 0.0)
+        if ok.size:
+            n = ok[np.argmin(f_viol[ok])]
+            return self._result(state, p, f_delta[n, 0], PlanStatus.RECOVERING, N, t0)
+        if keep:
+            res = self._fallback.plan(state)
+            N += res.n_evals
+        return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
+
+    def _choose(self, cost, margin, end, state: PlanningState, p: dict) -> int | None:
+        """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None)."""
         admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0)
         for n in np.argsort(np.where(admissible, cost, np.inf)):
             if not admissible[n]:
                 break
-            if self._viable(delta[n], state, drift, b):
-                self._memory = (state.k, params[n].copy(), delta[n].copy())
-                first = delta[n, 0]
-                X1 = state.positions + cfg.step_length * np.stack(
-                    [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
-                )
-                rel = X1 - (state.estimate + drift)
-                f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
-                return PlanResult(
-                    headings=state.headings + first,
-                    status=PlanStatus.OK,
-                    log_objective=float(np.log(f)) if f > 0 else math.inf,
-                    n_evals=N,
-                    solve_time_s=time.perf_counter() - t0,
-                )
-        self._memory = None
-        res = self._fallback.plan(state)
+            if self._viable(end[n], state, p["keep"], p["drift"], p["buffer"]):
+                return int(n)
+        return None
+
+    def _result(self, state: PlanningState, p: dict, first: np.ndarray, status, n_evals: int, t0: float) -> PlanResult:
+        """The PlanResult of flying heading changes ``first (M,)``, with ln tr CRLB at the next waypoints."""
+        cfg = self.config
+        var0, r0, dd, _, _ = p["noise"]
+        X1 = state.positions + cfg.step_length * np.stack(
+            [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
+        )
+        rel = X1 - (state.estimate + p["drift"])
+        f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
         return PlanResult(
-            headings=res.headings,
-            status=res.status,
-            log_objective=res.log_objective,
-            n_evals=N + res.n_evals,
+            headings=state.headings + first,
+            status=status,
+            log_objective=float(np.log(f)) if f > 0 else math.inf,
+            n_evals=n_evals,
             solve_time_s=time.perf_counter() - t0,
         )
 
-    def _viable(self, plan: np.ndarray, state: PlanningState, drift: np.ndarray, b: float) -> bool:
-        """The viability wall at the plan's last waypoint: a max-rate escape from it keeps every margin for
-        ever against the estimate (static emitter only: the wall's closed form assumes one; with a moving
-        emitter the plan's own margins over the horizon are the guarantee)."""
+    def _viable(self, end: np.ndarray, state: PlanningState, keep: np.ndarray, drift: np.ndarray, b: float) -> bool:
+        """The viability wall at a plan's last waypoint (``end (M, 3)``: position relative to the estimate, heading):
+        a max-rate escape from it keeps every margin for ever against the estimate and the keep-out hypotheses
+        (static emitter only: the wall's closed form assumes one; with a moving emitter the plan's own margins
+        over the horizon are the guarantee)."""
         cfg = self.config
         if not (cfg.viability and cfg.constraints) or drift.any():
             return True
-        h = state.headings + np.cumsum(plan, axis=0)  # (H, M)
-        X = state.positions + cfg.step_length * np.cumsum(np.stack([np.cos(h), np.sin(h)], axis=-1), axis=0)
-        return bool(viability_margin(X[-1], h[-1], state.estimate, cfg, buffer=b) > 0.0)
+        X = end[:, :2] + state.estimate
+        return bool(viability_margin(X, end[:, 2], state.estimate, cfg, buffer=b, keep_out=keep + state.estimate) > 0.0)
