@@ -267,8 +267,9 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         raise ValueError(f"rng must be a numpy.random.Generator; got {rng!r}")
     policy = make_policy(policy, scenario)
     n, cfg = scenario.n_steps, scenario.planner
+    # n + 1 states: the last step's waypoints x(n+1) are checked against the emitter at step n + 1
     truth = emitter_trajectory(
-        np.array(scenario.emitter_start), n, cfg.T, accel_std=scenario.emitter_accel_std, rng=rng
+        np.array(scenario.emitter_start), n + 1, cfg.T, accel_std=scenario.emitter_accel_std, rng=rng
     )
     truth = truth[:, [0, 2]]
     X = scenario.start_positions
@@ -286,7 +287,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         plan = _plan(policy, k, X, H, step.tracker, scenario)
         t2 = time.perf_counter()
         X_next = step_uavs(X, plan.headings, cfg.v0, cfg.T)
-        x_true_next = truth[min(k, n - 1)]
+        x_true_next = truth[k]
         rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, pts, scenario, (t1 - t0, t2 - t1)))
         X, H, tracker = X_next, plan.headings, step.tracker
     return Episode(**{key: np.array([row[key] for row in rows]) for key in Episode.__dataclass_fields__})

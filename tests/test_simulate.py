@@ -40,6 +40,20 @@ def test_waypoints_follow_eq50_and_the_turn_limit():
     np.testing.assert_allclose(ep.turn, np.abs(wrap_angle(ep.headings - prev)).max(axis=1))
 
 
+def test_true_range_margin_is_against_the_emitter_at_the_next_step():
+    """margins_true[:, 1] = min_i |x_i(k+1) - x_t(k+1)| - R_l at every step, the last one included (the
+    emitter's state at step n + 1 follows eq 60 from step n); checked on the moving emitter of §5.4."""
+    scen = dataclasses.replace(paper_scenario(emitter="cv", preset="paper"), n_steps=6)
+    ep = run_episode(scen, "straight", rng=np.random.default_rng(0))
+    cfg = scen.planner
+    nxt = ep.uav[-1] + cfg.v0 * cfg.T * np.stack([np.cos(ep.headings[-1]), np.sin(ep.headings[-1])], -1)
+    uav_next = np.concatenate([ep.uav[1:], nxt[None]])
+    v = np.array([scen.emitter_start[1], scen.emitter_start[3]])
+    truth_next = ep.truth + cfg.T * v  # constant velocity, no process noise
+    expected = np.sqrt(((uav_next - truth_next[:, None, :]) ** 2).sum(-1)).min(axis=1) - cfg.R_l
+    np.testing.assert_allclose(ep.margins_true[:, 1], expected, rtol=0, atol=1e-6)
+
+
 def test_same_seed_same_frame_for_any_executor():
     """The frame depends on the seed only: serial, threads and local processes give identical frames."""
     kw = dict(n_runs=3, seed=11, progress=False)
