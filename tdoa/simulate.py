@@ -45,6 +45,7 @@ from .estimators.problem import trusted_problem
 from .estimators.result import EstimateResult, bounds_at, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
+from .keepout import update_keep_out
 from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
@@ -179,11 +180,14 @@ class _Plan:
     log_objective: float
 
 
-def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario) -> _Plan:
+def _plan(
+    policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker, scenario: Scenario, keep: np.ndarray
+) -> _Plan:
     """The policy role (§4 Step 4): headings u(k) from the tracker's estimate and ``P_{k+1|k}``.
 
     With a constant-velocity track (§5.4) the policy also gets the track's velocity estimate, so a
-    planner that looks beyond the next waypoint moves the emitter along it.
+    planner that looks beyond the next waypoint moves the emitter along it; ``keep (K, 2)`` are the
+    keep-out hypotheses of :mod:`~tdoa.keepout` (None when there are none).
     """
     if tracker.estimate is None:  # nothing to plan against yet: hold the headings
         return _Plan(H.copy(), "no_estimate", np.nan)
@@ -201,6 +205,7 @@ def _plan(policy: Policy, k: int, X: np.ndarray, H: np.ndarray, tracker: Tracker
         noise=scenario.noise,
         velocity=velocity,
         velocity_covariance=velocity_cov,
+        keep_out=keep if keep.shape[0] else None,
     )
     plan = policy.plan(state)
     return _Plan(plan.headings, plan.status.code, plan.log_objective)
@@ -275,6 +280,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
     X = scenario.start_positions
     H = np.full(scenario.M, scenario.heading_start)
     tracker = Tracker()
+    keep = np.zeros((0, 2))  # keep-out hypotheses (tdoa.keepout)
     rows = []
     for k in range(1, n + 1):
         x_true = truth[k - 1]
@@ -283,13 +289,17 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         pts = X.tolist()
         fix = _fix(scenario, z, X, tracker, t0)
         step = track_step(tracker, fix, z, X, pts, scenario)
+        keep = update_keep_out(keep, fix, z, X, step.tracker, scenario)
         t1 = time.perf_counter()
-        plan = _plan(policy, k, X, H, step.tracker, scenario)
+        plan = _plan(policy, k, X, H, step.tracker, scenario, keep)
         t2 = time.perf_counter()
         X_next = step_uavs(X, plan.headings, cfg.v0, cfg.T)
         x_true_next = truth[k]
         rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, pts, scenario, (t1 - t0, t2 - t1)))
         X, H, tracker = X_next, plan.headings, step.tracker
+        track = tracker.track
+        if keep.shape[0] and track is not None and track.x.shape[0] == 4:  # hypotheses move with the track
+            keep = keep + cfg.T * track.x[1::2]
     return Episode(**{key: np.array([row[key] for row in rows]) for key in Episode.__dataclass_fields__})
 
 
