@@ -41,8 +41,7 @@ import pandas as pd
 from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.problem import trusted_problem
-from .estimators.result import EstimateResult, bounds_at, chi2_999
+from .estimators.result import EstimateResult, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .measurement import draw_tdoa
@@ -121,7 +120,7 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
         res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
-        if _fits(res, z, sensors, scenario):
+        if _fits(res, sensors):
             return res
         return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
     hint = tracker.estimate
@@ -133,7 +132,7 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     return res
 
 
-def _fits(res: EstimateResult, z: np.ndarray, sensors: np.ndarray, scenario: Scenario) -> bool:
+def _fits(res: EstimateResult, sensors: np.ndarray) -> bool:
     """A usable fix whose weighted residual ``e^T Sigma^-1 e`` (chi-square, M - 2 dof, at the emitter) is
     below its 99.9% point: else the local optimum is not the one the data point to. M = 3 fits exactly."""
     if res.status.code not in USABLE_FIX or not np.isfinite(res.position).all():
@@ -141,8 +140,7 @@ def _fits(res: EstimateResult, z: np.ndarray, sensors: np.ndarray, scenario: Sce
     M = sensors.shape[0]
     if M < 4:
         return True
-    _, _, chi2, _ = bounds_at(trusted_problem(z, sensors, scenario.noise, scenario.ref), *res.position.tolist())
-    return chi2 <= chi2_999(M - 2)
+    return res.residual <= chi2_999(M - 2)
 
 
 def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):

@@ -40,7 +40,7 @@ def test_likelihood_and_score_match_a_complex_step_oracle(noise, M, spread, offs
     x = rng.uniform(-offset, offset, 2)
     ref = int(rng.integers(M))
     z = tdoa_mean(s, x, ref=ref) + rng.normal(0.0, 20.0, M - 1)
-    f, g = neg_log_likelihood(z.tolist(), s.tolist(), noise, ref, *x.tolist())
+    f, g = neg_log_likelihood(z, s, noise, ref, *x.tolist())
     assert f == pytest.approx(float(np.real(dense_nll(s, x.astype(complex), z, noise, ref))), rel=1e-12)
     h = H * np.abs(s).max()
     numeric = [np.imag(dense_nll(s, x + 1j * h * np.eye(2)[k], z, noise, ref)) / h for k in range(2)]
@@ -55,8 +55,8 @@ def test_noiseless_far_field_ml_is_offset_by_the_log_det_pull():
     z = tdoa_mean(s, e)
     res = localize_ml(z, s, NOISE, x0=e)
     assert res.ok
-    truth = neg_log_likelihood(z.tolist(), s.tolist(), NOISE, 0, *e.tolist())
-    f, g = neg_log_likelihood(z.tolist(), s.tolist(), NOISE, 0, *res.position.tolist())
+    truth = neg_log_likelihood(z, s, NOISE, 0, *e.tolist())
+    f, g = neg_log_likelihood(z, s, NOISE, 0, *res.position.tolist())
     assert truth[1] != (0.0, 0.0) and f < truth[0]
     assert float(np.asarray(g) @ np.linalg.solve(fim(s, res.position, NOISE), g)) <= 1e-18  # stationary
     offset = np.linalg.norm(res.position - e)
@@ -105,7 +105,7 @@ def test_m3_two_roots_are_both_refined():
     res = localize_ml(z, tri, NOISE)
     assert res.status is Status.AMBIGUOUS and res.candidates.shape == (2, 2)
     for c in res.candidates:
-        _, g = neg_log_likelihood(z.tolist(), tri.tolist(), NOISE, 0, *c.tolist())
+        _, g = neg_log_likelihood(z, tri, NOISE, 0, *c.tolist())
         assert float(np.asarray(g) @ np.linalg.solve(fim(tri, c, NOISE), g)) <= 1e-16
 
 

@@ -77,7 +77,7 @@ def test_grid_likelihood_equals_the_scalar_one(seed):
     f = neg_log_likelihood_grid(z, s, NOISE, ref, x, y)
     assert f.shape == (7, 3)
     for fi, xi, yi in zip(f.ravel(), x.ravel(), y.ravel(), strict=True):
-        assert fi == pytest.approx(neg_log_likelihood(z.tolist(), s.tolist(), NOISE, ref, xi, yi)[0], rel=1e-12)
+        assert fi == pytest.approx(neg_log_likelihood(z, s, NOISE, ref, xi, yi)[0], rel=1e-12)
     on = neg_log_likelihood_grid(z, s, NOISE, ref, s[:1, 0], s[:1, 1])
     assert on[0] == math.inf
 
@@ -88,7 +88,7 @@ def test_dense_oracle_likelihood_matches_the_engine():
     z = simulate_tdoa(S1, E1, NOISE, rng=rng)
     for p in rng.uniform(-15000.0, 5000.0, (20, 2)):
         ref_l = float(dense_nll(z, S1, NOISE, 0, p[0], p[1]))
-        assert neg_log_likelihood(z.tolist(), S1.tolist(), NOISE, 0, *p.tolist())[0] == pytest.approx(ref_l, rel=1e-10)
+        assert neg_log_likelihood(z, S1, NOISE, 0, *p.tolist())[0] == pytest.approx(ref_l, rel=1e-10)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -15,79 +15,124 @@ Everything reduces to sums over sensors with ``w_i = 1 / sigma_i^2``, ``W = sum 
 the three terms being ``-dmu_k^T Sigma^-1 e``, ``-1/2 e^T Sigma^-1 dSigma_k Sigma^-1 e`` and
 ``1/2 tr(Sigma^-1 dSigma_k)``.
 
-:func:`neg_log_likelihood` evaluates ``l`` and the score at one point in scalar arithmetic (the
-local refinement's kernel: for a handful of sensors plain floats beat numpy calls);
-:func:`neg_log_likelihood_grid` evaluates ``l`` alone at many points at once (the global
-search's kernel), with the same sums in numpy.
+One compiled kernel (numba) evaluates these sums at a point: :func:`neg_log_likelihood` calls it
+for ``l`` and the score at one point (the local refinement), :func:`neg_log_likelihood_grid` for
+``l`` alone at many points (the global search, the threshold test and the tracker's likelihood
+spread). The noise law enters as the three numbers of :func:`variance_law`.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba as nb
 import numpy as np
 
-from ..noise import NoiseModel
+from ..noise import ConstantNoise, DistanceDependentNoise, NoiseModel
 
-__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information"]
+__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "variance_law"]
 
 
 def neg_log_likelihood(
-    zl: list[float], pts: list[list[float]], noise: NoiseModel, ref: int, x: float, y: float, *, grad: bool = True
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, x: float, y: float, *, grad: bool = True
 ) -> tuple[float, tuple[float, float] | None] | None:
     """``(l, (dl/dx, dl/dy))`` at the emitter position ``(x, y)`` [m] (module docstring); None if on a sensor.
 
     Parameters
     ----------
-    zl : list of float, length M-1
-        Range differences ``r_i - r_ref`` [m] (``z.tolist()``).
-    pts : list of [x, y], length M
-        Sensor positions [m] (``sensors.tolist()``).
+    z : ndarray (M-1,)
+        Range differences ``r_i - r_ref`` [m], float64.
+    sensors : ndarray (M, 2)
+        Sensor positions [m], float64.
     noise : NoiseModel
+        As :func:`variance_law` gives it.
     ref : int
-        Reference sensor of ``zl``.
+        Reference sensor of ``z``.
     x, y : float
         Emitter position [m].
     grad : bool
         Also return the score [1/m]; else the second item is None.
     """
-    r, ux, uy, var, w, c = [], [], [], [], [], []
-    slope = noise.dlog_variance if grad else None
-    for sx, sy in pts:
-        dx, dy = x - sx, y - sy
-        ri = math.sqrt(dx * dx + dy * dy)
+    var0, beta, r0 = variance_law(noise)
+    f, gx, gy = _nll_at(z, sensors, ref, var0, beta, r0, x, y, grad)
+    if f == math.inf:
+        return None
+    return f, ((gx, gy) if grad else None)
+
+
+def variance_law(noise: NoiseModel) -> tuple[float, float, float]:
+    """``(var0 [m^2], beta, r0 [m])`` with ``sigma^2(r) = beta r^2`` for ``r > r0``, else ``var0`` (eq 6).
+
+    :class:`~tdoa.noise.ConstantNoise` is ``(sigma^2, 0, inf)``. The compiled grid kernel needs the
+    law as numbers; other noise models raise ``ValueError``.
+    """
+    if isinstance(noise, DistanceDependentNoise):
+        return noise.a / noise.snr0, noise.beta, noise.r0
+    if isinstance(noise, ConstantNoise):
+        return noise.sigma**2, 0.0, math.inf
+    raise ValueError(f"noise must be a ConstantNoise or DistanceDependentNoise for the likelihood grid; got {noise!r}")
+
+
+#: The product of variances in ``log det Sigma`` is folded into a logarithm once it leaves [1/BIG, BIG].
+_BIG = 1e150
+
+
+@nb.njit(cache=True, nogil=True)
+def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
+    """``(l, dl/dx, dl/dy)`` at ``(px, py)`` (module docstring); ``(+inf, 0, 0)`` on a sensor or where ``l``
+    is not finite; the score only with ``grad`` (else zeros). ``sigma^2(r)`` as :func:`variance_law`."""
+    m = s.shape[0]
+    rref = math.sqrt((px - s[ref, 0]) ** 2 + (py - s[ref, 1]) ** 2)
+    wt = swe = swe2 = logp = 0.0
+    pv = 1.0
+    j = 0
+    for i in range(m):
+        ri = math.sqrt((px - s[i, 0]) ** 2 + (py - s[i, 1]) ** 2)
         if not ri > 0.0:
-            return None
-        vi = noise.variance(ri)
-        r.append(ri)
-        ux.append(dx / ri)
-        uy.append(dy / ri)
-        var.append(vi)
-        w.append(1.0 / vi)
-        if slope is not None:
-            ci = slope(ri)
-            if ci is None:  # constant noise: no variance terms
-                slope = None
-            else:
-                c.append(ci)
-    wt = math.fsum(w)
-    e = [zj - (ri - r[ref]) for zj, ri in zip(zl, r[:ref] + r[ref + 1 :], strict=True)]
-    wo = w[:ref] + w[ref + 1 :]
-    swe = math.fsum(wi * ei for wi, ei in zip(wo, e, strict=True))
-    quad = math.fsum(wi * ei * ei for wi, ei in zip(wo, e, strict=True)) - swe * swe / wt
-    nll = 0.5 * quad + 0.5 * (math.fsum(math.log(v) for v in var) + math.log(wt))
+            return math.inf, 0.0, 0.0
+        vi = beta * ri * ri if ri > r0 else var0
+        wi = 1.0 / vi
+        wt += wi
+        pv *= vi
+        if pv > _BIG or pv < 1.0 / _BIG:
+            logp += math.log(pv)
+            pv = 1.0
+        if i != ref:
+            e = z[j] - (ri - rref)
+            swe += wi * e
+            swe2 += wi * e * e
+            j += 1
+    f = 0.5 * (swe2 - swe * swe / wt) + 0.5 * (logp + math.log(pv * wt))
+    if not math.isfinite(f):
+        return math.inf, 0.0, 0.0
     if not grad:
-        return nll, None
-    lam = [wi * ei - wi * swe / wt for wi, ei in zip(wo, e, strict=True)]
-    lam.insert(ref, -swe * w[ref] / wt)
-    gx = -sum(li * a for li, a in zip(lam, ux, strict=True))
-    gy = -sum(li * a for li, a in zip(lam, uy, strict=True))
-    if slope is not None:
-        for li, vi, wi, ci, ax, ay in zip(lam, var, w, c, ux, uy, strict=True):
-            k = 0.5 * ci * ((1.0 - wi / wt) - vi * li * li)
-            gx += k * ax
-            gy += k * ay
-    return nll, (gx, gy)
+        return f, 0.0, 0.0
+    gx = gy = 0.0
+    mean = swe / wt
+    j = 0
+    for i in range(m):
+        dx, dy = px - s[i, 0], py - s[i, 1]
+        ri = math.sqrt(dx * dx + dy * dy)
+        far = ri > r0
+        vi = beta * ri * ri if far else var0
+        wi = 1.0 / vi
+        e = 0.0
+        if i != ref:
+            e = z[j] - (ri - rref)
+            j += 1
+        lam = wi * (e - mean)
+        ci = 2.0 / ri if far else 0.0  # d ln sigma^2 / dr
+        k = 0.5 * ci * ((1.0 - wi / wt) - vi * lam * lam) - lam
+        gx += k * dx / ri
+        gy += k * dy / ri
+    return f, gx, gy
+
+
+@nb.njit(cache=True, nogil=True)
+def _nll_points(z, s, ref, var0, beta, r0, x, y, out):
+    """``out[k] = l(x[k], y[k])`` (:func:`_nll_at`)."""
+    for k in range(x.shape[0]):
+        out[k] = _nll_at(z, s, ref, var0, beta, r0, x[k], y[k], False)[0]
 
 
 def neg_log_likelihood_grid(
@@ -96,27 +141,18 @@ def neg_log_likelihood_grid(
     """``l`` at the points ``(x, y)`` [m] (arrays of one shape): that shape; ``+inf`` at a point on a sensor.
 
     ``z (M-1,)`` and ``sensors (M, 2)`` as for :func:`neg_log_likelihood`, as arrays. The same
-    sums, with a leading sensor axis: ``e_i = z_i - (r_i - r_ref)`` with ``e_ref = 0``.
+    sums in one compiled pass over the points (``e_i = z_i - (r_i - r_ref)``); the noise model as
+    :func:`variance_law` gives it.
     """
-    lead = (slice(None),) + (None,) * np.ndim(x)
-    dx = x - sensors[:, 0][lead]  # (M, *shape)
-    dy = y - sensors[:, 1][lead]
-    r = np.sqrt(dx * dx + dy * dy)
-    var = noise.variance(r)
-    if var.shape != r.shape:
-        var = np.broadcast_to(var, r.shape)
-    w = 1.0 / var
-    zf = np.concatenate((z[:ref], [0.0], z[ref:]))
-    e = (zf[lead] + r[ref]) - r
-    we = w * e
-    wt = w.sum(axis=0)
-    swe = we.sum(axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        nll = 0.5 * ((we * e).sum(axis=0) - swe * swe / wt) + 0.5 * (np.log(var).sum(axis=0) + np.log(wt))
-    return np.where((r > 0.0).all(axis=0) & np.isfinite(nll), nll, math.inf)
+    var0, beta, r0 = variance_law(noise)
+    xb, yb = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    out = np.empty(xb.shape)
+    _nll_points(np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
+                xb.ravel(), yb.ravel(), out.reshape(-1))  # fmt: skip
+    return out
 
 
-def observed_information(zl, pts, noise, ref, x, y, step, score):
+def observed_information(z, sensors, noise, ref, x, y, step, score):
     """Hessian ``(h11, h12, h22)`` of ``l`` at ``(x, y)`` by forward differences (``step`` [m]) of the
     analytic score, given ``score`` there; None where it is not positive definite or a stencil point
     is on a sensor. (Forward, not central: it only steers Newton steps; convergence is judged on the
@@ -124,7 +160,7 @@ def observed_information(zl, pts, noise, ref, x, y, step, score):
     cols = []
     gx, gy = score
     for hx, hy in ((step, 0.0), (0.0, step)):
-        plus = neg_log_likelihood(zl, pts, noise, ref, x + hx, y + hy)
+        plus = neg_log_likelihood(z, sensors, noise, ref, x + hx, y + hy)
         if plus is None:
             return None
         cols.append(((plus[1][0] - gx) / step, (plus[1][1] - gy) / step))

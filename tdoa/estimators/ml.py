@@ -56,7 +56,7 @@ __all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
 MAX_RANGE = 30000.0
 
 
-def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newton_first=False):
+def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True, newton_first=False):
     """Damped Fisher scoring from ``(x, y)``, turning to Newton: (x, y, l, iterations, converged).
 
     Curvature: the Fisher information ``J = J1 + J2``; with ``newton``, once a step is longer than
@@ -65,7 +65,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newto
     Levenberg-Marquardt damping ``(1 + mu) diag`` when a
     step does not lower ``l``. Converged when a step is shorter than ``xtol`` [m].
     """
-    out = neg_log_likelihood(zl, pts, noise, ref, x, y)
+    out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
         return x, y, math.nan, 0, False
     f, (gx, gy) = out
@@ -73,7 +73,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newto
     for k in range(max_iter):
         curv = None
         if newton and (rejected or last > 0.3 * prev or newton_first):  # scoring slow (or overshooting)
-            curv = observed_information(zl, pts, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6, (gx, gy))
+            curv = observed_information(z, s, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6, (gx, gy))
         j11, j12, j22 = curv if curv is not None else fim_one(s, np.array([x, y]), noise, True)
         while True:
             a11, a22 = j11 * (1.0 + mu), j22 * (1.0 + mu)
@@ -81,7 +81,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newto
             if not det > 0.0:
                 return x, y, f, k, False
             dx, dy = -(a22 * gx - j12 * gy) / det, -(a11 * gy - j12 * gx) / det
-            new = neg_log_likelihood(zl, pts, noise, ref, x + dx, y + dy)
+            new = neg_log_likelihood(z, s, noise, ref, x + dx, y + dy)
             if new is not None and new[0] <= f + 1e-12 * abs(f):
                 break
             mu, rejected = max(10.0 * mu, 1e-3), True
@@ -95,7 +95,7 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newto
     return x, y, f, max_iter, False
 
 
-def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
+def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
     """The same problem through ``scipy.optimize.minimize(method="trust-exact")``."""
     c = s.mean(axis=0)
     j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
@@ -103,7 +103,7 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
     gtol = xtol * lmin  # a Newton step J^-1 g is then shorter than xtol
 
     def fun(v):
-        out = neg_log_likelihood(zl, pts, noise, ref, v[0] + c[0], v[1] + c[1])
+        out = neg_log_likelihood(z, s, noise, ref, v[0] + c[0], v[1] + c[1])
         return (math.inf, np.zeros(2)) if out is None else (out[0], np.array(out[1]))
 
     def hess(v):
@@ -130,10 +130,10 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
 KINK_DECREMENT = 1e-8
 
 
-def _kink_polish(zl, s, pts, noise, ref, x, y, f, xtol):
+def _kink_polish(z, s, noise, ref, x, y, f, xtol):
     """Nelder-Mead on ``l`` from ``(x, y)`` when the score there is not ~0 (a minimum on a kink of sigma(r),
     where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
-    out = neg_log_likelihood(zl, pts, noise, ref, x, y)
+    out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
         return x, y, f, False
     gx, gy = out[1]
@@ -145,7 +145,7 @@ def _kink_polish(zl, s, pts, noise, ref, x, y, f, xtol):
     simplex = np.array([[x, y], [x + step, y], [x, y + step]])
 
     def fun(v):
-        o = neg_log_likelihood(zl, pts, noise, ref, float(v[0]), float(v[1]), grad=False)
+        o = neg_log_likelihood(z, s, noise, ref, float(v[0]), float(v[1]), grad=False)
         return math.inf if o is None else o[0]
 
     opts = {"initial_simplex": simplex, "xatol": xtol, "fatol": 1e-13, "maxfev": 400}
@@ -272,8 +272,8 @@ def solve_ml(
     def refine(x, y, newton_first=False):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
         if method == "trust-exact":
-            return _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, tol)
-        return _scoring(zl, s, pts, noise, ref, x, y, max_iter, tol, newton=method == "scoring",
+            return _trust_exact(z, s, noise, ref, x, y, max_iter, tol)
+        return _scoring(z, s, noise, ref, x, y, max_iter, tol, newton=method == "scoring",
                         newton_first=newton_first)  # fmt: skip
 
     if p.kind == "collinear":  # the mirror image fits equally: refine one side, report both
@@ -304,7 +304,7 @@ def solve_ml(
         modes = likelihood_grid(z, s, noise, ref, max_range)
         starts = list(modes.minima)
         for q in roots + ([] if x0 is None else [x0]):
-            out = neg_log_likelihood(zl, pts, noise, ref, *q.tolist(), grad=False)
+            out = neg_log_likelihood(z, s, noise, ref, *q.tolist(), grad=False)
             if out is not None:
                 starts.append((out[0], *q.tolist()))
         starts.sort()
@@ -322,7 +322,7 @@ def solve_ml(
     cands, detail = None, ""
     if converged and math.isfinite(f):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
-        x, y, f, kinked = _kink_polish(zl, s, pts, noise, ref, x, y, f, tol)
+        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol)
         detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
     status = Status.OK if converged else Status.NOT_CONVERGED
     if len(roots) == 2 and converged:  # M = 3: the best fit and the best other minimum

@@ -49,7 +49,7 @@ from .likelihood import neg_log_likelihood
 from .problem import Problem
 from .search import Grid, likelihood_grid
 
-__all__ = ["EstimateResult", "EstimationError", "Solution", "Status", "build_result"]
+__all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Status", "build_result", "range_test"]
 
 #: chi-square 99.9% point with 2 degrees of freedom: the threshold test and the NEES calibration.
 CHI2_2_999 = float(scipy.stats.chi2.ppf(0.999, 2))
@@ -260,11 +260,12 @@ RANGE_RTOL = 0.1
 J1_SHARE = 0.5
 
 
-def range_test(p: Problem, x: float, y: float, cov: np.ndarray) -> str | None:
-    """Why the fix's range is nearly unobservable (:data:`RANGE_RTOL`), or None."""
-    cx, cy = p.sensors.mean(axis=0).tolist()
+def range_test(sensors: np.ndarray, x: float, y: float, cov: np.ndarray) -> str | None:
+    """Why the fix at ``(x, y)`` [m] with covariance ``cov`` (2, 2) [m^2] has a nearly unobservable range
+    (:data:`RANGE_RTOL`; ``sensors (M, 2)`` [m]), or None."""
+    cx, cy = sensors.mean(axis=0).tolist()
     rho = math.hypot(x - cx, y - cy)
-    aperture = float(np.ptp(p.sensors, axis=0).max())
+    aperture = float(np.ptp(sensors, axis=0).max())
     if rho > 0.0:
         ux, uy = (x - cx) / rho, (y - cy) / rho
         var = float(cov[0, 0]) * ux * ux + 2.0 * float(cov[0, 1]) * ux * uy + float(cov[1, 1]) * uy * uy
@@ -281,7 +282,7 @@ def threshold_test(p: Problem, x: float, y: float, cov: np.ndarray, grid: Grid |
 
     ``grid``: :func:`~tdoa.estimators.search.likelihood_grid`, or None to compute it.
     """
-    out = neg_log_likelihood(p.zl, p.pts, p.noise, p.ref, x, y, grad=False)
+    out = neg_log_likelihood(p.z, p.sensors, p.noise, p.ref, x, y, grad=False)
     if out is None:
         return None
     l_fix = out[0]
@@ -350,7 +351,7 @@ def build_result(
         elif p.M >= 4 and not res <= chi2_999(p.M - 3):
             status, why = Status.POOR_FIT, f"residual {res:.4g} > chi2({p.M - 3}) 99.9% point {chi2_999(p.M - 3):.4g}"
         else:
-            why = range_test(p, px, py, cov) or threshold_test(p, px, py, cov, sol.grid)
+            why = range_test(p.sensors, px, py, cov) or threshold_test(p, px, py, cov, sol.grid)
             if why is not None:
                 status = Status.THRESHOLD
             elif bound == "J1+J2" and share < J1_SHARE:
