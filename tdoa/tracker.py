@@ -17,7 +17,8 @@ One call of :func:`track_step` per step takes the step's fix (an
 
 The NIS of a fix is ``nu^T S^-1 nu`` with the innovation ``nu = fix - H x_{k|k-1}`` and
 ``S = H P_{k|k-1} H^T + R``, ``R = J^-1`` as the fix update uses it (``EKFConfig.fix_r_at``,
-``EKFConfig.variance_term``); for a consistent filter it is chi-square with 2 dof.
+``EKFConfig.variance_term``), or with ``scenario.fix_r == "likelihood"`` a threshold-region fix's
+likelihood spread (:func:`fix_r`); for a consistent filter it is chi-square with 2 dof.
 """
 
 from __future__ import annotations
@@ -29,11 +30,11 @@ import numpy as np
 
 from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
 from .estimators.likelihood import neg_log_likelihood_grid
-from .estimators.result import EstimateResult, Status
+from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
 
-__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "fix_nis", "likelihood_spread", "track_step"]
+__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", "likelihood_spread", "track_step"]
 
 #: Polar grid of :func:`likelihood_spread`: bearings and log-spaced ranges about the sensors' centroid.
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
@@ -87,25 +88,59 @@ class TrackStep:
     nis: float
 
 
-def fix_nis(pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario) -> float | None:
-    """NIS of a fix against the prediction (module docstring); None when R is infinite (no information).
+def bound_r(
+    pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario
+) -> np.ndarray | None:
+    """Eq (40)'s ``R = J^-1`` (2, 2) [m^2] at the prediction or the fix (``EKFConfig.fix_r_at``, with J2 as
+    ``EKFConfig.variance_term``); None where it is infinite (a sensor on the point or a singular J: no information).
 
-    ``pts`` is ``sensors.tolist()``; the fix update skips such a fix (a singular J), so the gate passes it.
+    ``pts`` is ``sensors.tolist()``.
     """
-    px, py = pred.position.tolist()
-    fx, fy = fix_position.tolist()
-    ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
+    ax, ay = pred.position.tolist() if scenario.ekf.fix_r_at == "prediction" else fix_position.tolist()
     try:
         r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
-    except ValueError:  # a sensor on the point: no information there, R infinite
+    except ValueError:  # a sensor on the point
         return None
     if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
         return None
+    return np.array([[r11, r12], [r12, r22]])
+
+
+def fix_nis(pred: TrackState, fix_position: np.ndarray, R: np.ndarray) -> float:
+    """NIS of a fix with covariance ``R`` (2, 2) [m^2] against the prediction (module docstring)."""
+    px, py = pred.position.tolist()
+    fx, fy = fix_position.tolist()
+    (r11, r12), (_, r22) = R.tolist()
     (p11, p12), (_, p22) = pred.position_covariance.tolist()
     s11, s12, s22 = p11 + r11, p12 + r12, p22 + r22
     n1, n2 = fx - px, fy - py
     det = s11 * s22 - s12 * s12
     return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det
+
+
+def fix_r(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> np.ndarray | None:
+    """The fix's covariance for the filter: None for eq (40)'s ``R = J^-1``, else its likelihood spread.
+
+    With ``scenario.fix_r == "likelihood"``, a fix in the threshold region is weighted by
+    :func:`likelihood_spread` (what its error spreads over) instead of the local bound. The region
+    is the estimators' range test (:func:`~tdoa.estimators.result.range_test`) on the fix's own
+    bound ``fix.covariance``: a range standard deviation above ``RANGE_RTOL`` of the distance
+    (plus aperture). Why that test: the bound along the range scales as ``r^2`` where the noise
+    level carries the range (``sigma(r) = sqrt(beta) r``), so across one standard deviation it
+    changes by the factor ``(1 +- sigma_r / r)^2``; once that is more than a few tens of percent
+    the likelihood is a skewed valley whose moment the local bound misstates, and averaging such
+    fixes with ``J^-1`` weights makes the filter's covariance shrink faster than its error.
+    Below the threshold the likelihood is near-Gaussian and its moment is ``J^-1``, so the
+    cheap bound is kept. ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
+    """
+    if scenario.fix_r != "likelihood":
+        return None
+    fx, fy = fix.position.tolist()
+    if range_test(X, fx, fy, fix.covariance) is None:
+        return None
+    C = likelihood_spread(z, X, fix, scenario)
+    (c11, c12), (_, c22) = C.tolist()
+    return C if c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0 else None
 
 
 def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scenario) -> bool:
@@ -164,12 +199,15 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     return np.array([[sxx, sxy], [sxy, syy]])
 
 
-def _start(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> TrackState:
-    """A new track at the fix with the covariance ``scenario.init_covariance`` names."""
+def _start(
+    fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario, spread: np.ndarray | None = None
+) -> TrackState:
+    """A new track at the fix with the covariance ``scenario.init_covariance`` names (``spread``: the
+    fix's :func:`likelihood_spread` if already computed)."""
     if scenario.init_covariance == "fixed":
         C = scenario.init_std**2 * np.eye(2)
     elif scenario.init_covariance == "likelihood":
-        C = likelihood_spread(z, X, fix, scenario)
+        C = likelihood_spread(z, X, fix, scenario) if spread is None else spread
     else:
         C = fix.covariance
     return ekf_init(fix.position, C, scenario.ekf)
@@ -200,21 +238,23 @@ def track_step(
     else:
         pred = tracker.prediction
         use = fix_ok
+        R = spread = None
         if fix_ok and ekf.update == "fix":
-            q = fix_nis(pred, fix.position, pts, scenario)
-            if q is not None:
-                nis = q
-                use = q <= scenario.gate
+            spread = fix_r(fix, z, X, scenario)
+            R = bound_r(pred, fix.position, pts, scenario) if spread is None else spread
+            if R is not None:  # None: no information, the update skips the fix, so the gate passes it
+                nis = fix_nis(pred, fix.position, R)
+                use = nis <= scenario.gate
         if fix_ok and not use:
             rejected += 1
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
-            track, status, rejected = _start(fix, z, X, scenario), "reinitialised", 0
+            track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
             if meas is None:
                 step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
             else:
-                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts)
+                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts, R=R)
             track = step.state
             status = "gated" if (fix_ok and not use) else step.status.name.lower()
             if step.applied:

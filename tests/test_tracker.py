@@ -56,3 +56,45 @@ def test_likelihood_spread_is_an_honest_start():
             over_spread += nees(e, likelihood_spread(z, SENSORS, fix, SC)) > 7.38
             over_local += nees(e, fix.covariance) > 7.38
         assert over_spread <= 12 and over_local >= 50, (seed, over_spread, over_local)
+
+
+def test_fix_r_uses_the_spread_only_in_the_threshold_region():
+    """fix_r: None (eq 40's J^-1) with fix_r="bound" and for a near-field fix; the likelihood spread for a global
+    ML fix at the Table 1 start, where the range test on the fix's own bound fails (sigma_r > 10% of the range)."""
+    import dataclasses
+
+    from tdoa.geometry import uaa
+    from tdoa.tracker import fix_r
+
+    sc = dataclasses.replace(SC, fix_r="likelihood")
+    z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))
+    fix = ml_fix(z, SENSORS, SC.noise, SC.ref)
+    assert fix_r(fix, z, SENSORS, SC) is None
+    np.testing.assert_array_equal(fix_r(fix, z, SENSORS, sc), likelihood_spread(z, SENSORS, fix, sc))
+    near = uaa(4, 3000.0)
+    z = simulate_tdoa(near, np.array([200.0, -100.0]), SC.noise, rng=np.random.default_rng(1))
+    assert fix_r(ml_fix(z, near, SC.noise, SC.ref), z, near, sc) is None
+
+
+def test_track_step_updates_with_the_spread_as_r():
+    """With fix_r="likelihood" a threshold-region fix updates the static filter as a textbook Kalman step with
+    R = its likelihood spread (H = I: P+ = (P^-1 + R^-1)^-1, x+ = P+ (P^-1 x + R^-1 fix)), and its NIS uses it."""
+    import dataclasses
+
+    from tdoa.estimators.ekf import ekf_init, predict_state
+    from tdoa.tracker import Tracker, track_step
+
+    sc = dataclasses.replace(SC, fix_r="likelihood")
+    z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(2))
+    fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)  # as the loop calls it (it gates fixes itself)
+    R = likelihood_spread(z, SENSORS, fix, sc)
+    start = ekf_init(np.array([500.0, -300.0]), 4.0e6 * np.eye(2), sc.ekf)
+    pred = predict_state(start, sc.ekf)
+    out = track_step(Tracker(start, pred, start.position, 0), fix, z, SENSORS, SENSORS.tolist(), sc)
+    assert out.status == "applied"
+    Pi, Ri = np.linalg.inv(pred.P), np.linalg.inv(R)
+    P = np.linalg.inv(Pi + Ri)
+    np.testing.assert_allclose(out.tracker.track.P, P, rtol=1e-9)
+    np.testing.assert_allclose(out.tracker.track.x, P @ (Pi @ pred.x + Ri @ fix.position), rtol=1e-9)
+    nu = fix.position - pred.x
+    assert out.nis == pytest.approx(nu @ np.linalg.solve(pred.P + R, nu), rel=1e-12)
