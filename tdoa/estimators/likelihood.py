@@ -67,9 +67,9 @@ def variance_law(noise: NoiseModel) -> tuple[float, float, float]:
     law as numbers; other noise models raise ``ValueError``.
     """
     if isinstance(noise, DistanceDependentNoise):
-        return noise.a / noise.snr0, noise.beta, noise.r0
+        return noise.variance(0.0), noise.beta, noise.r0
     if isinstance(noise, ConstantNoise):
-        return noise.sigma**2, 0.0, math.inf
+        return noise.variance(0.0), 0.0, math.inf
     raise ValueError(f"noise must be a ConstantNoise or DistanceDependentNoise for the likelihood grid; got {noise!r}")
 
 

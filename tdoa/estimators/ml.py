@@ -15,12 +15,12 @@ Two ways to start (``start``):
   and the result is the local refinement of before.
 * ``"local"``: refine from ``x0`` alone (default: the SDP fix, else the closed-form fix).
 
-Refinement (``method="scoring"``, the default): Fisher scoring with the exact ``J = J1 + J2`` of
-:mod:`tdoa.fim`, Levenberg-Marquardt damped when a step does not lower ``l``; once scoring
-converges slowly (a step longer than 0.3 times the previous one) or a step is rejected, the
-observed information (:func:`~tdoa.estimators.likelihood.observed_information`) replaces ``J``
-where it is positive definite. The global search's starts sit next to a minimum, so there the
-observed information is used from the first step. In the far field and at optima close to the
+Refinement (``method="scoring"``, the default): Newton steps on the observed information
+(:func:`~tdoa.estimators.likelihood.observed_information`, forward differences of the analytic
+score) where it is positive definite, else Fisher scoring with the exact ``J = J1 + J2`` of
+:mod:`tdoa.fim`; Levenberg-Marquardt damped when a step does not lower ``l``. Every start (the
+global search's sharpened grid minima, the filter's prediction, an SDP fix) sits next to a
+minimum, where Newton converges quadratically. In the far field and at optima close to the
 sensors ``J`` misses the Hessian by up to 2x in one direction and pure scoring
 (``method="fisher"``) crawls. ``method="trust-exact"`` runs ``scipy.optimize.minimize`` with
 ``jac=score, hess=J`` instead, as a cross-check.
@@ -56,23 +56,22 @@ __all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
 MAX_RANGE = 30000.0
 
 
-def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True, newton_first=False):
-    """Damped Fisher scoring from ``(x, y)``, turning to Newton: (x, y, l, iterations, converged).
+def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
+    """Damped Newton / Fisher scoring from ``(x, y)``: (x, y, l, iterations, converged).
 
-    Curvature: the Fisher information ``J = J1 + J2``; with ``newton``, once a step is longer than
-    0.3 times the one before (scoring converging slowly) or a step was rejected, the observed
-    information where it is positive definite (with ``newton_first``, from the first step).
-    Levenberg-Marquardt damping ``(1 + mu) diag`` when a
-    step does not lower ``l``. Converged when a step is shorter than ``xtol`` [m].
+    Curvature: with ``newton`` the observed information where it is positive definite, else (and
+    always without ``newton``) the Fisher information ``J = J1 + J2``. Levenberg-Marquardt damping
+    ``(1 + mu) diag`` when a step does not lower ``l``. Converged when a step is shorter than
+    ``xtol`` [m].
     """
     out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
         return x, y, math.nan, 0, False
     f, (gx, gy) = out
-    mu, last, prev, rejected = 0.0, math.inf, math.inf, False
+    mu, last = 0.0, math.inf
     for k in range(max_iter):
         curv = None
-        if newton and (rejected or last > 0.3 * prev or newton_first):  # scoring slow (or overshooting)
+        if newton:  # step of the difference stencil: a ten-thousandth of the last step (<= 0.1 m)
             curv = observed_information(z, s, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6, (gx, gy))
         j11, j12, j22 = curv if curv is not None else fim_one(s, np.array([x, y]), noise, True)
         while True:
@@ -84,12 +83,12 @@ def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True, newton_firs
             new = neg_log_likelihood(z, s, noise, ref, x + dx, y + dy)
             if new is not None and new[0] <= f + 1e-12 * abs(f):
                 break
-            mu, rejected = max(10.0 * mu, 1e-3), True
+            mu = max(10.0 * mu, 1e-3)
             if mu > 1e12:
                 return x, y, f, k, math.hypot(dx, dy) <= xtol
         x, y, mu = x + dx, y + dy, 0.1 * mu if mu > 1e-6 else 0.0
         f, (gx, gy) = new
-        prev, last = last, math.hypot(dx, dy)
+        last = math.hypot(dx, dy)
         if last <= xtol:
             return x, y, f, k + 1, True
     return x, y, f, max_iter, False
@@ -194,7 +193,8 @@ def localize_ml(
     xtol : float
         Stop when a step is shorter than ``xtol`` times (range of the start + sensor aperture).
     method : {"scoring", "fisher", "trust-exact"}
-        Damped Fisher scoring that turns to Newton steps when slow (default, module docstring);
+        Damped Newton steps on the observed information, Fisher scoring where it is not positive
+        definite (default, module docstring);
         pure Fisher scoring; or ``scipy.optimize.minimize(method="trust-exact")`` with ``hess=J``.
     min_aperture : float
         Sensors all within this distance [m] of each other are ILL_CONDITIONED.
@@ -269,12 +269,11 @@ def solve_ml(
     centroid = s.mean(axis=0)
     aperture = float(np.ptp(s, axis=0).max())
 
-    def refine(x, y, newton_first=False):
+    def refine(x, y):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
         if method == "trust-exact":
             return _trust_exact(z, s, noise, ref, x, y, max_iter, tol)
-        return _scoring(z, s, noise, ref, x, y, max_iter, tol, newton=method == "scoring",
-                        newton_first=newton_first)  # fmt: skip
+        return _scoring(z, s, noise, ref, x, y, max_iter, tol, newton=method == "scoring")
 
     if p.kind == "collinear":  # the mirror image fits equally: refine one side, report both
         pos, status, cands, detail = line_solution(z, s, noise, ref, x0)
@@ -313,7 +312,7 @@ def solve_ml(
     for f0, x, y in starts:
         if found and f0 > min(r[2] for r in found) + margin:
             continue
-        res = refine(x, y, newton_first=start == "global")
+        res = refine(x, y)
         iters += res[3]
         found.append(res)
     if not found:
