@@ -108,3 +108,20 @@ def test_sdp_resolve(benchmark, backend):
         meets_target=benchmark.stats.stats.median <= 1.5e-3,
     )
     assert status.code == "ok"
+
+
+@pytest.mark.parametrize("n_points", [64 * 24, 66 * 81])
+def test_likelihood_grid(benchmark, n_points):
+    """The compiled full negative log-likelihood over a batch of points (the global search's 64 x 24 polar grid;
+    the tracker's 66 x 81 spread pass), Table 1 start; records the time per point and the value range."""
+    from tdoa.estimators.likelihood import neg_log_likelihood_grid
+
+    s, e = GEOMETRIES["table1_start"]
+    z = simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    x, y = rng.uniform(-30000.0, 30000.0, (2, n_points))
+    neg_log_likelihood_grid(z, s, NOISE, 0, x, y)  # warm-up (loads the compiled kernel)
+    f = benchmark(neg_log_likelihood_grid, z, s, NOISE, 0, x, y)
+    median = benchmark.stats.stats.median
+    benchmark.extra_info.update(median_s=median, s_per_point=median / n_points, l_min=float(f.min()))
+    assert np.isfinite(f).all()
