@@ -19,8 +19,6 @@ ESTIMATORS = ("ml", "sdp+ml", "sdp", "closed_form")
 ACQUIRE = ("global_ml", "estimator")
 PRESETS = ("suite", "paper")
 INIT_COVARIANCES = ("likelihood", "fix", "fixed")
-#: The covariance the filter gives a fix (``Scenario.fix_r``).
-FIX_R = ("bound", "likelihood")
 
 
 def initial_positions(M: int) -> np.ndarray:
@@ -93,11 +91,6 @@ class Scenario:
     init_std : float
         Standard deviation [m] per axis of the initial position covariance with
         ``init_covariance="fixed"``.
-    fix_r : {"bound", "likelihood"}
-        The covariance ``R`` the filter gives a fix (fix update mode): ``"bound"``, ``J^-1`` as
-        ``ekf`` says (eq 40); ``"likelihood"``, the same except for a fix in the threshold region
-        (its range nearly unobservable), which gets the likelihood's spread about it
-        (:func:`tdoa.tracker.fix_r`), for the innovation gate, the update and a restart.
 
     gate : float
         Chi-square threshold (2 dof; 13.82 = 99.9%) of the fix innovation; a fix beyond it is
@@ -143,7 +136,6 @@ class Scenario:
     ref: int = 0
     init_covariance: str = "likelihood"
     init_std: float = 10_000.0
-    fix_r: str = "bound"
     gate: float = 13.82
     max_fix_range: float = 30_000.0
     reinit_after: int = 3
@@ -174,8 +166,6 @@ class Scenario:
             raise ValueError(f"init_std must be a finite number > 0 [m]; got {self.init_std!r}")
         if self.init_covariance not in INIT_COVARIANCES:
             raise ValueError(f"init_covariance must be one of {INIT_COVARIANCES}; got {self.init_covariance!r}")
-        if self.fix_r not in FIX_R:
-            raise ValueError(f"fix_r must be one of {FIX_R}; got {self.fix_r!r}")
         if not (np.isfinite(self.gate) and self.gate > 0):
             raise ValueError(f"gate must be a finite chi-square threshold > 0; got {self.gate!r}")
         if not (np.isfinite(self.max_fix_range) and self.max_fix_range > 0):

@@ -17,8 +17,9 @@ One call of :func:`track_step` per step takes the step's fix (an
 
 The NIS of a fix is ``nu^T S^-1 nu`` with the innovation ``nu = fix - H x_{k|k-1}`` and
 ``S = H P_{k|k-1} H^T + R``, ``R = J^-1`` as the fix update uses it (``EKFConfig.fix_r_at``,
-``EKFConfig.variance_term``), or with ``scenario.fix_r == "likelihood"`` a threshold-region fix's
-likelihood spread (:func:`fix_r`); for a consistent filter it is chi-square with 2 dof.
+``EKFConfig.variance_term``), or a threshold-region fix's
+likelihood spread (:func:`fix_r`, ``EKFConfig.fix_r_at == "likelihood"``); for a consistent filter it is
+chi-square with 2 dof.
 """
 
 from __future__ import annotations
@@ -91,12 +92,12 @@ class TrackStep:
 def bound_r(
     pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario
 ) -> np.ndarray | None:
-    """Eq (40)'s ``R = J^-1`` (2, 2) [m^2] at the prediction or the fix (``EKFConfig.fix_r_at``, with J2 as
+    """Eq (40)'s ``R = J^-1`` (2, 2) [m^2] at the fix if ``EKFConfig.fix_r_at == "fix"``, else at the prediction (J2 as
     ``EKFConfig.variance_term``); None where it is infinite (a sensor on the point or a singular J: no information).
 
     ``pts`` is ``sensors.tolist()``.
     """
-    ax, ay = pred.position.tolist() if scenario.ekf.fix_r_at == "prediction" else fix_position.tolist()
+    ax, ay = fix_position.tolist() if scenario.ekf.fix_r_at == "fix" else pred.position.tolist()
     try:
         r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
     except ValueError:  # a sensor on the point
@@ -121,7 +122,7 @@ def fix_nis(pred: TrackState, fix_position: np.ndarray, R: np.ndarray) -> float:
 def fix_r(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> np.ndarray | None:
     """The fix's covariance for the filter: None for eq (40)'s ``R = J^-1``, else its likelihood spread.
 
-    With ``scenario.fix_r == "likelihood"``, a fix in the threshold region is weighted by
+    With ``scenario.ekf.fix_r_at == "likelihood"``, a fix in the threshold region is weighted by
     :func:`likelihood_spread` (what its error spreads over) instead of the local bound. The region
     is the estimators' range test (:func:`~tdoa.estimators.result.range_test`) on the fix's own
     bound ``fix.covariance``: a range standard deviation above ``RANGE_RTOL`` of the distance
@@ -133,7 +134,7 @@ def fix_r(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario)
     Below the threshold the likelihood is near-Gaussian and its moment is ``J^-1``, so the
     cheap bound is kept. ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
     """
-    if scenario.fix_r != "likelihood":
+    if scenario.ekf.fix_r_at != "likelihood":
         return None
     fx, fy = fix.position.tolist()
     if range_test(X, fx, fy, fix.covariance) is None:

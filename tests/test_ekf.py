@@ -531,6 +531,9 @@ def test_fix_update_with_r_at_the_fix(variance_term):
     np.testing.assert_allclose(out.state.P, expected, rtol=1e-12)
     at_pred = ekf_update(state, dataclasses.replace(cfg, fix_r_at="prediction"), sensors=sensors, noise=noise, fix=fix)
     assert not np.allclose(at_pred.state.P, out.state.P, rtol=1e-3)
+    # "likelihood": the EKF alone has no snapshot for a spread, so it evaluates J at the prediction
+    at_lik = ekf_update(state, dataclasses.replace(cfg, fix_r_at="likelihood"), sensors=sensors, noise=noise, fix=fix)
+    np.testing.assert_array_equal(at_lik.state.P, at_pred.state.P)
     with pytest.raises(ValueError, match="fix_r_at must be"):
         EKFConfig(fix_r_at="truth")
 

@@ -68,7 +68,6 @@ def test_scenario_round_trips_through_json(sc):
         (dict(ref=7), r"ref must be an integer in \[0, 4\)"),
         (dict(init_std=-1.0), "init_std must be a finite number > 0"),
         (dict(init_covariance="crlb"), "init_covariance must be one of"),
-        (dict(fix_r="spread"), "fix_r must be one of"),
         (dict(gate=0.0), "gate must be a finite chi-square threshold > 0"),
         (dict(noise="loud"), "noise must be a noise model"),
     ],

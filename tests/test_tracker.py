@@ -59,14 +59,15 @@ def test_likelihood_spread_is_an_honest_start():
 
 
 def test_fix_r_uses_the_spread_only_in_the_threshold_region():
-    """fix_r: None (eq 40's J^-1) with fix_r="bound" and for a near-field fix; the likelihood spread for a global
-    ML fix at the Table 1 start, where the range test on the fix's own bound fails (sigma_r > 10% of the range)."""
+    """fix_r: None (eq 40's J^-1) with the default fix_r_at, and with fix_r_at="likelihood" for a near-field fix;
+    the likelihood spread for a global ML fix at the Table 1 start, where the range test on the fix's own bound
+    fails (sigma_r > 10% of the range)."""
     import dataclasses
 
     from tdoa.geometry import uaa
     from tdoa.tracker import fix_r
 
-    sc = dataclasses.replace(SC, fix_r="likelihood")
+    sc = dataclasses.replace(SC, ekf=dataclasses.replace(SC.ekf, fix_r_at="likelihood"))
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))
     fix = ml_fix(z, SENSORS, SC.noise, SC.ref)
     assert fix_r(fix, z, SENSORS, SC) is None
@@ -77,14 +78,14 @@ def test_fix_r_uses_the_spread_only_in_the_threshold_region():
 
 
 def test_track_step_updates_with_the_spread_as_r():
-    """With fix_r="likelihood" a threshold-region fix updates the static filter as a textbook Kalman step with
+    """With fix_r_at="likelihood" a threshold-region fix updates the static filter as a textbook Kalman step with
     R = its likelihood spread (H = I: P+ = (P^-1 + R^-1)^-1, x+ = P+ (P^-1 x + R^-1 fix)), and its NIS uses it."""
     import dataclasses
 
     from tdoa.estimators.ekf import ekf_init, predict_state
     from tdoa.tracker import Tracker, track_step
 
-    sc = dataclasses.replace(SC, fix_r="likelihood")
+    sc = dataclasses.replace(SC, ekf=dataclasses.replace(SC.ekf, fix_r_at="likelihood"))
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(2))
     fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)  # as the loop calls it (it gates fixes itself)
     R = likelihood_spread(z, SENSORS, fix, sc)

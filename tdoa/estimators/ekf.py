@@ -102,6 +102,11 @@ class EKFConfig:
         Fix mode: ``R = (J1 + J2)^-1`` (True, the paper's J) or ``J1^-1``. J2 is the information
         the noise level carries about the range (sigma grows with it): a filter that uses it
         assumes the noise level a/SNR0 is known exactly, and credits it to every fix.
+    fix_r_at : {"prediction", "fix", "likelihood"}
+        Fix mode: where eq (40)'s ``R = J^-1`` is evaluated, at the prediction (default) or at the
+        fix. ``"likelihood"``: at the prediction, except that the closed loop's tracker gives a fix
+        in the threshold region its likelihood spread instead (:func:`tdoa.tracker.fix_r`; it
+        needs the snapshot, so the tracker passes it to :func:`update_state` as ``R``).
     """
 
     motion: Literal["static", "cv"] = "static"
@@ -112,7 +117,7 @@ class EKFConfig:
     init_velocity_std: float = 100.0
     init_inflation: float = 1.0
     variance_term: bool = True
-    fix_r_at: Literal["prediction", "fix"] = "prediction"
+    fix_r_at: Literal["prediction", "fix", "likelihood"] = "prediction"
 
     def __post_init__(self) -> None:
         if self.motion not in ("static", "cv"):
@@ -132,8 +137,8 @@ class EKFConfig:
         if not isinstance(self.variance_term, (bool, np.bool_)):
             raise ValueError(f"variance_term must be True or False; got {self.variance_term!r}")
         object.__setattr__(self, "variance_term", bool(self.variance_term))
-        if self.fix_r_at not in ("prediction", "fix"):
-            raise ValueError(f"fix_r_at must be 'prediction' or 'fix'; got {self.fix_r_at!r}")
+        if self.fix_r_at not in ("prediction", "fix", "likelihood"):
+            raise ValueError(f"fix_r_at must be 'prediction', 'fix' or 'likelihood'; got {self.fix_r_at!r}")
 
     @property
     def dim(self) -> int:
@@ -379,7 +384,7 @@ def update_state(
         if R is not None:
             x, P = _kf_update(state.x, state.P, meas, R, config.H_position)
             return EKFStep(_new_state(x, P, state.k), UpdateStatus.APPLIED)
-        if config.fix_r_at == "prediction":
+        if config.fix_r_at != "fix":
             ax, ay = px, py
         else:
             ax, ay = meas.tolist()
