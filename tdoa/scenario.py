@@ -110,15 +110,15 @@ class Scenario:
         ``"drop"`` discards many fixes.
 
     Information model: the filter weights each fix by ``R = (J1 + J2)^-1`` at the prediction
-    (``EKFConfig()``), the same model the planner scores geometries with
-    (``PlannerConfig.variance_term``). J2 is the range information the noise level carries
-    (sigma grows with range); the full-likelihood ML fix draws on it, so it is the bound that fix
-    is judged by, and with it in both roles the planner steers for the information the filter
-    will use. Two costs: the filter assumes the noise level a/SNR0 is known exactly, and in the
-    far field, evaluated at a prediction that is kilometres off, it is over-confident during
-    acquisition (``EKFConfig(variance_term=False)``, ``R = J1^-1``, is the more consistent there,
-    and the paper preset keeps it). The closed-loop comparison of both choices is in the project
-    docs.
+    (eq 40), the same model the planner scores geometries with (``PlannerConfig.variance_term``).
+    J2 is the range information the noise level carries (sigma grows with range); the
+    full-likelihood ML fix draws on it, so it is the bound that fix is judged by, and with it in
+    both roles the planner steers for the information the filter will use. Two costs: the filter
+    assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
+    of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
+    spread. There this suite's default (``EKFConfig(fix_r_at="likelihood")``) weights each fix by
+    its likelihood spread instead (:func:`tdoa.tracker.fix_r`); the paper preset keeps
+    ``R = J1^-1`` at the prediction throughout. The closed-loop comparison is in the project docs.
     """
 
     name: str = "table1"
@@ -128,7 +128,7 @@ class Scenario:
     emitter_accel_std: float = 0.0
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    ekf: EKFConfig = field(default_factory=EKFConfig)
+    ekf: EKFConfig = field(default_factory=lambda: EKFConfig(fix_r_at="likelihood"))
     estimator: str = "ml"
     acquire: str = "global_ml"
     sdp_reweight: int = 0
@@ -228,7 +228,11 @@ def paper_scenario(
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
-        ekf=EKFConfig(motion="cv" if emitter == "cv" else "static", variance_term=preset != "paper"),
+        ekf=EKFConfig(
+            motion="cv" if emitter == "cv" else "static",
+            variance_term=preset != "paper",
+            fix_r_at="prediction" if preset == "paper" else "likelihood",
+        ),
         **method,
     )
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.likelihood import neg_log_likelihood_grid
+from .estimators.likelihood import polar_moments
 from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
@@ -41,6 +41,8 @@ __all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", 
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
 #: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
 SPREAD_SIGMAS = 5.0
+#: The first pass (the bearing spread only) takes every SPREAD_COARSE-th range.
+SPREAD_COARSE = 3
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
 USABLE_FIX = ("ok", "inaccurate")
@@ -119,25 +121,31 @@ def fix_nis(pred: TrackState, fix_position: np.ndarray, R: np.ndarray) -> float:
     return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det
 
 
-def fix_r(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> np.ndarray | None:
-    """The fix's covariance for the filter: None for eq (40)'s ``R = J^-1``, else its likelihood spread.
+def fix_r(
+    pred: TrackState, R: np.ndarray, fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario
+) -> np.ndarray | None:
+    """The likelihood spread that replaces eq (40)'s ``R`` for a fix while the filter is in the threshold region.
 
-    With ``scenario.ekf.fix_r_at == "likelihood"``, a fix in the threshold region is weighted by
-    :func:`likelihood_spread` (what its error spreads over) instead of the local bound. The region
-    is the estimators' range test (:func:`~tdoa.estimators.result.range_test`) on the fix's own
-    bound ``fix.covariance``: a range standard deviation above ``RANGE_RTOL`` of the distance
-    (plus aperture). Why that test: the bound along the range scales as ``r^2`` where the noise
-    level carries the range (``sigma(r) = sqrt(beta) r``), so across one standard deviation it
-    changes by the factor ``(1 +- sigma_r / r)^2``; once that is more than a few tens of percent
-    the likelihood is a skewed valley whose moment the local bound misstates, and averaging such
-    fixes with ``J^-1`` weights makes the filter's covariance shrink faster than its error.
-    Below the threshold the likelihood is near-Gaussian and its moment is ``J^-1``, so the
-    cheap bound is kept. ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
+    With ``scenario.ekf.fix_r_at == "likelihood"``: :func:`likelihood_spread` of the fix if the
+    bound ``R`` (2, 2) at the prediction fails the estimators' range test
+    (:func:`~tdoa.estimators.result.range_test`: a range standard deviation above ``RANGE_RTOL``
+    of the prediction's distance from the sensors plus the aperture), else None (keep ``R``).
+    ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
+
+    Why: eq (40)'s ``R`` is the error a fix would have if the emitter were at the prediction, the
+    hypothesis the innovation gate tests. Where the noise level carries the range
+    (``sigma(r) = sqrt(beta) r``) the bound along the range scales as ``r^2``, so across one
+    standard deviation it changes by ``(1 +- sigma_r / r)^2``; beyond ``RANGE_RTOL`` the fixes of an
+    emitter there spread along a skewed likelihood valley that ``J^-1`` misstates, and averaging
+    them with ``J^-1`` weights makes the filter's covariance shrink faster than its error. Below it
+    the likelihood is near-Gaussian and its moment is ``J^-1``. The regime is judged at the
+    prediction, not at the fix: a confidently wrong fix (a spurious minimum inside the swarm, with
+    a small bound of its own) must not switch the filter to trusting it.
     """
     if scenario.ekf.fix_r_at != "likelihood":
         return None
-    fx, fy = fix.position.tolist()
-    if range_test(X, fx, fy, fix.covariance) is None:
+    px, py = pred.position.tolist()
+    if range_test(X, px, py, R) is None:
         return None
     C = likelihood_spread(z, X, fix, scenario)
     (c11, c12), (_, c22) = C.tolist()
@@ -162,14 +170,6 @@ def _can_start(fix: EstimateResult, scenario: Scenario) -> bool:
     return finite and c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0
 
 
-def _polar_moments(z, sensors, scenario, c, th, rad):
-    """Weights ``exp(-l) r^2`` (normalised) of the polar grid ``th (na,) x rad (nr, 1)`` and its points."""
-    x, y = c[0] + rad * np.cos(th), c[1] + rad * np.sin(th)
-    nll = neg_log_likelihood_grid(z, sensors, scenario.noise, scenario.ref, x, y)
-    w = np.exp(-(nll - nll.min())) * rad**2
-    return w / w.sum(), x, y
-
-
 def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, scenario: Scenario) -> np.ndarray:
     """Second moment ``E[(x - x_fix)(x - x_fix)^T]`` [m^2] (2, 2) of the normalised likelihood ``exp(-l(x))``.
 
@@ -180,23 +180,21 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     which the bound changes along the valley; the moment is what the fix's error spreads over.
     Computed on polar grids about the centroid with ``SPREAD_RANGES`` ranges log-spaced from a
     quarter of the aperture to ``max_fix_range`` (area element ``r^2 d(log r) d theta``): first
-    over the full circle, then over ``SPREAD_SIGMAS`` bearing standard deviations of that first
-    pass about the fix's bearing, ``SPREAD_ANGLES`` bearings.
+    over the full circle (every ``SPREAD_COARSE``-th range: it only sizes the bearing span), then
+    over ``SPREAD_SIGMAS`` bearing standard deviations of that first pass about the fix's
+    bearing, ``SPREAD_ANGLES`` bearings (:func:`~tdoa.estimators.likelihood.polar_moments`).
     """
-    c = sensors.mean(axis=0)
+    cx, cy = sensors.mean(axis=0).tolist()
     aperture = float(np.ptp(sensors, axis=0).max())
     R = scenario.max_fix_range
-    rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)[:, None]
-    d = fix.position - c
-    th_hat = math.atan2(d[1], d[0])
+    rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)
+    fx, fy = fix.position.tolist()
+    th_hat = math.atan2(fy - cy, fx - cx)
+    args = (z, sensors, scenario.noise, scenario.ref, (cx, cy))
     th = th_hat + np.linspace(-math.pi, math.pi, 2 * SPREAD_ANGLES, endpoint=False)
-    w, _, _ = _polar_moments(z, sensors, scenario, c, th, rad)
-    dth = th - th_hat
-    s_th = math.sqrt(float((w * dth * dth).sum()))
+    s_th = math.sqrt(polar_moments(*args, th, th_hat, rad[::SPREAD_COARSE], (fx, fy))[0])
     half = min(math.pi, SPREAD_SIGMAS * s_th + 2.0 * math.pi / SPREAD_ANGLES)
-    w, x, y = _polar_moments(z, sensors, scenario, c, th_hat + np.linspace(-half, half, SPREAD_ANGLES), rad)
-    ex, ey = x - fix.position[0], y - fix.position[1]
-    sxx, sxy, syy = float((w * ex * ex).sum()), float((w * ex * ey).sum()), float((w * ey * ey).sum())
+    _, sxx, sxy, syy = polar_moments(*args, th_hat + np.linspace(-half, half, SPREAD_ANGLES), th_hat, rad, (fx, fy))
     return np.array([[sxx, sxy], [sxy, syy]])
 
 
@@ -241,8 +239,9 @@ def track_step(
         use = fix_ok
         R = spread = None
         if fix_ok and ekf.update == "fix":
-            spread = fix_r(fix, z, X, scenario)
-            R = bound_r(pred, fix.position, pts, scenario) if spread is None else spread
+            R = bound_r(pred, fix.position, pts, scenario)
+            spread = None if R is None else fix_r(pred, R, fix, z, X, scenario)
+            R = R if spread is None else spread
             if R is not None:  # None: no information, the update skips the fix, so the gate passes it
                 nis = fix_nis(pred, fix.position, R)
                 use = nis <= scenario.gate

@@ -59,33 +59,39 @@ def test_likelihood_spread_is_an_honest_start():
 
 
 def test_fix_r_uses_the_spread_only_in_the_threshold_region():
-    """fix_r: None (eq 40's J^-1) with the default fix_r_at, and with fix_r_at="likelihood" for a near-field fix;
-    the likelihood spread for a global ML fix at the Table 1 start, where the range test on the fix's own bound
-    fails (sigma_r > 10% of the range)."""
+    """fix_r: None with fix_r_at="prediction" (the paper preset), and with "likelihood" for a prediction in the near
+    field; the fix's likelihood spread for a prediction at the Table 1 emitter 11 km from the swarm, where the bound
+    there has a range sd above 10% of the range."""
     import dataclasses
 
+    from tdoa.estimators.ekf import ekf_init
     from tdoa.geometry import uaa
-    from tdoa.tracker import fix_r
+    from tdoa.tracker import bound_r, fix_r
 
-    sc = dataclasses.replace(SC, ekf=dataclasses.replace(SC.ekf, fix_r_at="likelihood"))
+    sc = paper_scenario()
+    assert sc.ekf.fix_r_at == "likelihood" and paper_scenario(preset="paper").ekf.fix_r_at == "prediction"
+    bound = dataclasses.replace(sc, ekf=dataclasses.replace(sc.ekf, fix_r_at="prediction"))
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))
-    fix = ml_fix(z, SENSORS, SC.noise, SC.ref)
-    assert fix_r(fix, z, SENSORS, SC) is None
-    np.testing.assert_array_equal(fix_r(fix, z, SENSORS, sc), likelihood_spread(z, SENSORS, fix, sc))
+    fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)
+    pred = ekf_init(np.array([300.0, -200.0]), 1e6 * np.eye(2), sc.ekf)
+    R = bound_r(pred, fix.position, SENSORS.tolist(), sc)
+    assert fix_r(pred, R, fix, z, SENSORS, bound) is None
+    np.testing.assert_array_equal(fix_r(pred, R, fix, z, SENSORS, sc), likelihood_spread(z, SENSORS, fix, sc))
     near = uaa(4, 3000.0)
     z = simulate_tdoa(near, np.array([200.0, -100.0]), SC.noise, rng=np.random.default_rng(1))
-    assert fix_r(ml_fix(z, near, SC.noise, SC.ref), z, near, sc) is None
+    fix = ml_fix(z, near, SC.noise, SC.ref, checks=False)
+    pred = ekf_init(np.array([210.0, -95.0]), 100.0 * np.eye(2), sc.ekf)
+    assert fix_r(pred, bound_r(pred, fix.position, near.tolist(), sc), fix, z, near, sc) is None
 
 
 def test_track_step_updates_with_the_spread_as_r():
-    """With fix_r_at="likelihood" a threshold-region fix updates the static filter as a textbook Kalman step with
-    R = its likelihood spread (H = I: P+ = (P^-1 + R^-1)^-1, x+ = P+ (P^-1 x + R^-1 fix)), and its NIS uses it."""
-    import dataclasses
-
+    """With fix_r_at="likelihood" (the default method) and the prediction in the threshold region, a fix updates
+    the static filter as a textbook Kalman step with R = its likelihood spread (H = I: P+ = (P^-1 + R^-1)^-1,
+    x+ = P+ (P^-1 x + R^-1 fix)), and its NIS uses it."""
     from tdoa.estimators.ekf import ekf_init, predict_state
     from tdoa.tracker import Tracker, track_step
 
-    sc = dataclasses.replace(SC, ekf=dataclasses.replace(SC.ekf, fix_r_at="likelihood"))
+    sc = SC  # the default method: fix_r_at="likelihood"
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(2))
     fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)  # as the loop calls it (it gates fixes itself)
     R = likelihood_spread(z, SENSORS, fix, sc)

@@ -17,8 +17,9 @@ the three terms being ``-dmu_k^T Sigma^-1 e``, ``-1/2 e^T Sigma^-1 dSigma_k Sigm
 
 One compiled kernel (numba) evaluates these sums at a point: :func:`neg_log_likelihood` calls it
 for ``l`` and the score at one point (the local refinement), :func:`neg_log_likelihood_grid` for
-``l`` alone at many points (the global search, the threshold test and the tracker's likelihood
-spread). The noise law enters as the three numbers of :func:`variance_law`.
+``l`` alone at many points (the global search and the threshold test), and :func:`polar_moments`
+for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread).
+The noise law enters as the three numbers of :func:`variance_law`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from ..noise import ConstantNoise, DistanceDependentNoise, NoiseModel
 
-__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "variance_law"]
+__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "polar_moments", "variance_law"]
 
 
 def neg_log_likelihood(
@@ -149,6 +150,62 @@ def neg_log_likelihood_grid(
     out = np.empty(xb.shape)
     _nll_points(np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
                 xb.ravel(), yb.ravel(), out.reshape(-1))  # fmt: skip
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay):
+    """Normalised moments of ``w = exp(-(l - l_min)) r^2`` on the polar grid (:func:`polar_moments`)."""
+    na, nr = th.shape[0], rad.shape[0]
+    ct, st = np.cos(th), np.sin(th)
+    f = np.empty((nr, na))
+    lmin = math.inf
+    for i in range(nr):
+        for j in range(na):
+            v = _nll_at(z, s, ref, var0, beta, r0, cx + rad[i] * ct[j], cy + rad[i] * st[j], False)[0]
+            f[i, j] = v
+            lmin = min(lmin, v)
+    sw = stt = sxx = sxy = syy = 0.0
+    for i in range(nr):
+        area = rad[i] * rad[i]
+        for j in range(na):
+            if f[i, j] == math.inf:
+                continue
+            w = math.exp(-(f[i, j] - lmin)) * area
+            dt = th[j] - th0
+            ex, ey = cx + rad[i] * ct[j] - ax, cy + rad[i] * st[j] - ay
+            sw += w
+            stt += w * dt * dt
+            sxx += w * ex * ex
+            sxy += w * ex * ey
+            syy += w * ey * ey
+    return stt / sw, sxx / sw, sxy / sw, syy / sw
+
+
+def polar_moments(
+    z: np.ndarray,
+    sensors: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    centre: tuple[float, float],
+    th: np.ndarray,
+    th0: float,
+    rad: np.ndarray,
+    about: tuple[float, float],
+) -> tuple[float, float, float, float]:
+    """Moments of the normalised likelihood ``exp(-l)`` under a flat prior in area, on a polar grid.
+
+    The grid is the bearings ``th (na,)`` [rad] times the log-spaced ranges ``rad (nr,)`` [m] about
+    ``centre``; a point's weight is ``exp(-(l - l_min)) r^2`` (the area element ``r^2 d(log r)
+    d theta``). Returns ``(E[(theta - th0)^2], E[ex^2], E[ex ey], E[ey^2])``, ``ex, ey`` the offsets
+    [m] of the point from ``about``. One compiled pass (the kernel of :func:`neg_log_likelihood_grid`).
+    """
+    var0, beta, r0 = variance_law(noise)
+    out = _polar_moments(
+        np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
+        float(centre[0]), float(centre[1]), np.asarray(th, dtype=np.float64), float(th0),
+        np.asarray(rad, dtype=np.float64).ravel(), float(about[0]), float(about[1]),
+    )  # fmt: skip
     return out
 
 
