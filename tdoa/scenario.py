@@ -116,9 +116,11 @@ class Scenario:
     both roles the planner steers for the information the filter will use. Two costs: the filter
     assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
     of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
-    spread. There this suite's default (``EKFConfig(fix_r_at="likelihood")``) weights each fix by
-    its likelihood spread instead (:func:`tdoa.tracker.fix_r`); the paper preset keeps
-    ``R = J1^-1`` at the prediction throughout. The closed-loop comparison is in the project docs.
+    spread, so the filter is over-confident while it acquires. ``EKFConfig(fix_r_at="likelihood")``
+    weights such fixes by their likelihood spread instead (:func:`tdoa.tracker.fix_r`): consistent,
+    but the straight-line baseline's track then converges far worse, so it is an option, not the
+    default. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is
+    in the project docs.
     """
 
     name: str = "table1"
@@ -128,7 +130,7 @@ class Scenario:
     emitter_accel_std: float = 0.0
     noise: NoiseModel = field(default_factory=paper_noise)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
-    ekf: EKFConfig = field(default_factory=lambda: EKFConfig(fix_r_at="likelihood"))
+    ekf: EKFConfig = field(default_factory=EKFConfig)
     estimator: str = "ml"
     acquire: str = "global_ml"
     sdp_reweight: int = 0
@@ -228,11 +230,7 @@ def paper_scenario(
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
-        ekf=EKFConfig(
-            motion="cv" if emitter == "cv" else "static",
-            variance_term=preset != "paper",
-            fix_r_at="prediction" if preset == "paper" else "likelihood",
-        ),
+        ekf=EKFConfig(motion="cv" if emitter == "cv" else "static", variance_term=preset != "paper"),
         **method,
     )
 
