@@ -110,15 +110,17 @@ class Scenario:
         ``"drop"`` discards many fixes.
 
     Information model: the filter weights each fix by ``R = (J1 + J2)^-1`` at the prediction
-    (``EKFConfig()``), the same model the planner scores geometries with
-    (``PlannerConfig.variance_term``). J2 is the range information the noise level carries
-    (sigma grows with range); the full-likelihood ML fix draws on it, so it is the bound that fix
-    is judged by, and with it in both roles the planner steers for the information the filter
-    will use. Two costs: the filter assumes the noise level a/SNR0 is known exactly, and in the
-    far field, evaluated at a prediction that is kilometres off, it is over-confident during
-    acquisition (``EKFConfig(variance_term=False)``, ``R = J1^-1``, is the more consistent there,
-    and the paper preset keeps it). The closed-loop comparison of both choices is in the project
-    docs.
+    (eq 40), the same model the planner scores geometries with (``PlannerConfig.variance_term``).
+    J2 is the range information the noise level carries (sigma grows with range); the
+    full-likelihood ML fix draws on it, so it is the bound that fix is judged by, and with it in
+    both roles the planner steers for the information the filter will use. Two costs: the filter
+    assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
+    of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
+    spread, so the filter is over-confident while it acquires. ``EKFConfig(fix_r_at="likelihood")``
+    weights such fixes by their likelihood spread instead (:func:`tdoa.tracker.fix_r`): consistent,
+    but the straight-line baseline's track then converges far worse, so it is an option, not the
+    default. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is
+    in the project docs.
     """
 
     name: str = "table1"

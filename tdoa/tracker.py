@@ -17,7 +17,9 @@ One call of :func:`track_step` per step takes the step's fix (an
 
 The NIS of a fix is ``nu^T S^-1 nu`` with the innovation ``nu = fix - H x_{k|k-1}`` and
 ``S = H P_{k|k-1} H^T + R``, ``R = J^-1`` as the fix update uses it (``EKFConfig.fix_r_at``,
-``EKFConfig.variance_term``); for a consistent filter it is chi-square with 2 dof.
+``EKFConfig.variance_term``), or a threshold-region fix's
+likelihood spread (:func:`fix_r`, ``EKFConfig.fix_r_at == "likelihood"``); for a consistent filter it is
+chi-square with 2 dof.
 """
 
 from __future__ import annotations
@@ -28,17 +30,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.likelihood import neg_log_likelihood_grid
-from .estimators.result import EstimateResult, Status
+from .estimators.likelihood import polar_moments
+from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
 
-__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "fix_nis", "likelihood_spread", "track_step"]
+__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", "likelihood_spread", "track_step"]
 
 #: Polar grid of :func:`likelihood_spread`: bearings and log-spaced ranges about the sensors' centroid.
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
 #: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
 SPREAD_SIGMAS = 5.0
+#: The first pass (the bearing spread only) takes every SPREAD_COARSE-th range.
+SPREAD_COARSE = 3
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
 USABLE_FIX = ("ok", "inaccurate")
@@ -87,25 +91,65 @@ class TrackStep:
     nis: float
 
 
-def fix_nis(pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario) -> float | None:
-    """NIS of a fix against the prediction (module docstring); None when R is infinite (no information).
+def bound_r(
+    pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario
+) -> np.ndarray | None:
+    """Eq (40)'s ``R = J^-1`` (2, 2) [m^2] at the fix if ``EKFConfig.fix_r_at == "fix"``, else at the prediction (J2 as
+    ``EKFConfig.variance_term``); None where it is infinite (a sensor on the point or a singular J: no information).
 
-    ``pts`` is ``sensors.tolist()``; the fix update skips such a fix (a singular J), so the gate passes it.
+    ``pts`` is ``sensors.tolist()``.
     """
-    px, py = pred.position.tolist()
-    fx, fy = fix_position.tolist()
-    ax, ay = (px, py) if scenario.ekf.fix_r_at == "prediction" else (fx, fy)
+    ax, ay = fix_position.tolist() if scenario.ekf.fix_r_at == "fix" else pred.position.tolist()
     try:
         r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
-    except ValueError:  # a sensor on the point: no information there, R infinite
+    except ValueError:  # a sensor on the point
         return None
     if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
         return None
+    return np.array([[r11, r12], [r12, r22]])
+
+
+def fix_nis(pred: TrackState, fix_position: np.ndarray, R: np.ndarray) -> float:
+    """NIS of a fix with covariance ``R`` (2, 2) [m^2] against the prediction (module docstring)."""
+    px, py = pred.position.tolist()
+    fx, fy = fix_position.tolist()
+    (r11, r12), (_, r22) = R.tolist()
     (p11, p12), (_, p22) = pred.position_covariance.tolist()
     s11, s12, s22 = p11 + r11, p12 + r12, p22 + r22
     n1, n2 = fx - px, fy - py
     det = s11 * s22 - s12 * s12
     return (s22 * n1 * n1 - 2.0 * s12 * n1 * n2 + s11 * n2 * n2) / det
+
+
+def fix_r(
+    pred: TrackState, R: np.ndarray, fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario
+) -> np.ndarray | None:
+    """The likelihood spread that replaces eq (40)'s ``R`` for a fix while the filter is in the threshold region.
+
+    With ``scenario.ekf.fix_r_at == "likelihood"``: :func:`likelihood_spread` of the fix if the
+    bound ``R`` (2, 2) at the prediction fails the estimators' range test
+    (:func:`~tdoa.estimators.result.range_test`: a range standard deviation above ``RANGE_RTOL``
+    of the prediction's distance from the sensors plus the aperture), else None (keep ``R``).
+    ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
+
+    Why: eq (40)'s ``R`` is the error a fix would have if the emitter were at the prediction, the
+    hypothesis the innovation gate tests. Where the noise level carries the range
+    (``sigma(r) = sqrt(beta) r``) the bound along the range scales as ``r^2``, so across one
+    standard deviation it changes by ``(1 +- sigma_r / r)^2``; beyond ``RANGE_RTOL`` the fixes of an
+    emitter there spread along a skewed likelihood valley that ``J^-1`` misstates, and averaging
+    them with ``J^-1`` weights makes the filter's covariance shrink faster than its error. Below it
+    the likelihood is near-Gaussian and its moment is ``J^-1``. The regime is judged at the
+    prediction, not at the fix: a confidently wrong fix (a spurious minimum inside the swarm, with
+    a small bound of its own) must not switch the filter to trusting it.
+    """
+    if scenario.ekf.fix_r_at != "likelihood":
+        return None
+    px, py = pred.position.tolist()
+    if range_test(X, px, py, R) is None:
+        return None
+    C = likelihood_spread(z, X, fix, scenario)
+    (c11, c12), (_, c22) = C.tolist()
+    return C if c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0 else None
 
 
 def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scenario) -> bool:
@@ -126,14 +170,6 @@ def _can_start(fix: EstimateResult, scenario: Scenario) -> bool:
     return finite and c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0
 
 
-def _polar_moments(z, sensors, scenario, c, th, rad):
-    """Weights ``exp(-l) r^2`` (normalised) of the polar grid ``th (na,) x rad (nr, 1)`` and its points."""
-    x, y = c[0] + rad * np.cos(th), c[1] + rad * np.sin(th)
-    nll = neg_log_likelihood_grid(z, sensors, scenario.noise, scenario.ref, x, y)
-    w = np.exp(-(nll - nll.min())) * rad**2
-    return w / w.sum(), x, y
-
-
 def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, scenario: Scenario) -> np.ndarray:
     """Second moment ``E[(x - x_fix)(x - x_fix)^T]`` [m^2] (2, 2) of the normalised likelihood ``exp(-l(x))``.
 
@@ -144,32 +180,33 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     which the bound changes along the valley; the moment is what the fix's error spreads over.
     Computed on polar grids about the centroid with ``SPREAD_RANGES`` ranges log-spaced from a
     quarter of the aperture to ``max_fix_range`` (area element ``r^2 d(log r) d theta``): first
-    over the full circle, then over ``SPREAD_SIGMAS`` bearing standard deviations of that first
-    pass about the fix's bearing, ``SPREAD_ANGLES`` bearings.
+    over the full circle (every ``SPREAD_COARSE``-th range: it only sizes the bearing span), then
+    over ``SPREAD_SIGMAS`` bearing standard deviations of that first pass about the fix's
+    bearing, ``SPREAD_ANGLES`` bearings (:func:`~tdoa.estimators.likelihood.polar_moments`).
     """
-    c = sensors.mean(axis=0)
+    cx, cy = sensors.mean(axis=0).tolist()
     aperture = float(np.ptp(sensors, axis=0).max())
     R = scenario.max_fix_range
-    rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)[:, None]
-    d = fix.position - c
-    th_hat = math.atan2(d[1], d[0])
+    rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)
+    fx, fy = fix.position.tolist()
+    th_hat = math.atan2(fy - cy, fx - cx)
+    args = (z, sensors, scenario.noise, scenario.ref, (cx, cy))
     th = th_hat + np.linspace(-math.pi, math.pi, 2 * SPREAD_ANGLES, endpoint=False)
-    w, _, _ = _polar_moments(z, sensors, scenario, c, th, rad)
-    dth = th - th_hat
-    s_th = math.sqrt(float((w * dth * dth).sum()))
+    s_th = math.sqrt(polar_moments(*args, th, th_hat, rad[::SPREAD_COARSE], (fx, fy))[0])
     half = min(math.pi, SPREAD_SIGMAS * s_th + 2.0 * math.pi / SPREAD_ANGLES)
-    w, x, y = _polar_moments(z, sensors, scenario, c, th_hat + np.linspace(-half, half, SPREAD_ANGLES), rad)
-    ex, ey = x - fix.position[0], y - fix.position[1]
-    sxx, sxy, syy = float((w * ex * ex).sum()), float((w * ex * ey).sum()), float((w * ey * ey).sum())
+    _, sxx, sxy, syy = polar_moments(*args, th_hat + np.linspace(-half, half, SPREAD_ANGLES), th_hat, rad, (fx, fy))
     return np.array([[sxx, sxy], [sxy, syy]])
 
 
-def _start(fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario) -> TrackState:
-    """A new track at the fix with the covariance ``scenario.init_covariance`` names."""
+def _start(
+    fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario, spread: np.ndarray | None = None
+) -> TrackState:
+    """A new track at the fix with the covariance ``scenario.init_covariance`` names (``spread``: the
+    fix's :func:`likelihood_spread` if already computed)."""
     if scenario.init_covariance == "fixed":
         C = scenario.init_std**2 * np.eye(2)
     elif scenario.init_covariance == "likelihood":
-        C = likelihood_spread(z, X, fix, scenario)
+        C = likelihood_spread(z, X, fix, scenario) if spread is None else spread
     else:
         C = fix.covariance
     return ekf_init(fix.position, C, scenario.ekf)
@@ -200,21 +237,24 @@ def track_step(
     else:
         pred = tracker.prediction
         use = fix_ok
+        R = spread = None
         if fix_ok and ekf.update == "fix":
-            q = fix_nis(pred, fix.position, pts, scenario)
-            if q is not None:
-                nis = q
-                use = q <= scenario.gate
+            R = bound_r(pred, fix.position, pts, scenario)
+            spread = None if R is None else fix_r(pred, R, fix, z, X, scenario)
+            R = R if spread is None else spread
+            if R is not None:  # None: no information, the update skips the fix, so the gate passes it
+                nis = fix_nis(pred, fix.position, R)
+                use = nis <= scenario.gate
         if fix_ok and not use:
             rejected += 1
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
-            track, status, rejected = _start(fix, z, X, scenario), "reinitialised", 0
+            track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
             if meas is None:
                 step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
             else:
-                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts)
+                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts, R=R)
             track = step.state
             status = "gated" if (fix_ok and not use) else step.status.name.lower()
             if step.applied:

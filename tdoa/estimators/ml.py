@@ -15,12 +15,12 @@ Two ways to start (``start``):
   and the result is the local refinement of before.
 * ``"local"``: refine from ``x0`` alone (default: the SDP fix, else the closed-form fix).
 
-Refinement (``method="scoring"``, the default): Fisher scoring with the exact ``J = J1 + J2`` of
-:mod:`tdoa.fim`, Levenberg-Marquardt damped when a step does not lower ``l``; once scoring
-converges slowly (a step longer than 0.3 times the previous one) or a step is rejected, the
-observed information (:func:`~tdoa.estimators.likelihood.observed_information`) replaces ``J``
-where it is positive definite. The global search's starts sit next to a minimum, so there the
-observed information is used from the first step. In the far field and at optima close to the
+Refinement (``method="scoring"``, the default): Newton steps on the observed information
+(:func:`~tdoa.estimators.likelihood.observed_information`, forward differences of the analytic
+score) where it is positive definite, else Fisher scoring with the exact ``J = J1 + J2`` of
+:mod:`tdoa.fim`; Levenberg-Marquardt damped when a step does not lower ``l``. Every start (the
+global search's sharpened grid minima, the filter's prediction, an SDP fix) sits next to a
+minimum, where Newton converges quadratically. In the far field and at optima close to the
 sensors ``J`` misses the Hessian by up to 2x in one direction and pure scoring
 (``method="fisher"``) crawls. ``method="trust-exact"`` runs ``scipy.optimize.minimize`` with
 ``jac=score, hess=J`` instead, as a cross-check.
@@ -56,24 +56,23 @@ __all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
 MAX_RANGE = 30000.0
 
 
-def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newton_first=False):
-    """Damped Fisher scoring from ``(x, y)``, turning to Newton: (x, y, l, iterations, converged).
+def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
+    """Damped Newton / Fisher scoring from ``(x, y)``: (x, y, l, iterations, converged).
 
-    Curvature: the Fisher information ``J = J1 + J2``; with ``newton``, once a step is longer than
-    0.3 times the one before (scoring converging slowly) or a step was rejected, the observed
-    information where it is positive definite (with ``newton_first``, from the first step).
-    Levenberg-Marquardt damping ``(1 + mu) diag`` when a
-    step does not lower ``l``. Converged when a step is shorter than ``xtol`` [m].
+    Curvature: with ``newton`` the observed information where it is positive definite, else (and
+    always without ``newton``) the Fisher information ``J = J1 + J2``. Levenberg-Marquardt damping
+    ``(1 + mu) diag`` when a step does not lower ``l``. Converged when a step is shorter than
+    ``xtol`` [m].
     """
-    out = neg_log_likelihood(zl, pts, noise, ref, x, y)
+    out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
         return x, y, math.nan, 0, False
     f, (gx, gy) = out
-    mu, last, prev, rejected = 0.0, math.inf, math.inf, False
+    mu, last = 0.0, math.inf
     for k in range(max_iter):
         curv = None
-        if newton and (rejected or last > 0.3 * prev or newton_first):  # scoring slow (or overshooting)
-            curv = observed_information(zl, pts, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6, (gx, gy))
+        if newton:  # step of the difference stencil: a ten-thousandth of the last step (<= 0.1 m)
+            curv = observed_information(z, s, noise, ref, x, y, 1e-4 * min(last, 1e3) + 1e-6, (gx, gy))
         j11, j12, j22 = curv if curv is not None else fim_one(s, np.array([x, y]), noise, True)
         while True:
             a11, a22 = j11 * (1.0 + mu), j22 * (1.0 + mu)
@@ -81,21 +80,21 @@ def _scoring(zl, s, pts, noise, ref, x, y, max_iter, xtol, *, newton=True, newto
             if not det > 0.0:
                 return x, y, f, k, False
             dx, dy = -(a22 * gx - j12 * gy) / det, -(a11 * gy - j12 * gx) / det
-            new = neg_log_likelihood(zl, pts, noise, ref, x + dx, y + dy)
+            new = neg_log_likelihood(z, s, noise, ref, x + dx, y + dy)
             if new is not None and new[0] <= f + 1e-12 * abs(f):
                 break
-            mu, rejected = max(10.0 * mu, 1e-3), True
+            mu = max(10.0 * mu, 1e-3)
             if mu > 1e12:
                 return x, y, f, k, math.hypot(dx, dy) <= xtol
         x, y, mu = x + dx, y + dy, 0.1 * mu if mu > 1e-6 else 0.0
         f, (gx, gy) = new
-        prev, last = last, math.hypot(dx, dy)
+        last = math.hypot(dx, dy)
         if last <= xtol:
             return x, y, f, k + 1, True
     return x, y, f, max_iter, False
 
 
-def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
+def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
     """The same problem through ``scipy.optimize.minimize(method="trust-exact")``."""
     c = s.mean(axis=0)
     j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
@@ -103,7 +102,7 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
     gtol = xtol * lmin  # a Newton step J^-1 g is then shorter than xtol
 
     def fun(v):
-        out = neg_log_likelihood(zl, pts, noise, ref, v[0] + c[0], v[1] + c[1])
+        out = neg_log_likelihood(z, s, noise, ref, v[0] + c[0], v[1] + c[1])
         return (math.inf, np.zeros(2)) if out is None else (out[0], np.array(out[1]))
 
     def hess(v):
@@ -130,10 +129,10 @@ def _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, xtol):
 KINK_DECREMENT = 1e-8
 
 
-def _kink_polish(zl, s, pts, noise, ref, x, y, f, xtol):
+def _kink_polish(z, s, noise, ref, x, y, f, xtol):
     """Nelder-Mead on ``l`` from ``(x, y)`` when the score there is not ~0 (a minimum on a kink of sigma(r),
     where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
-    out = neg_log_likelihood(zl, pts, noise, ref, x, y)
+    out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
         return x, y, f, False
     gx, gy = out[1]
@@ -145,7 +144,7 @@ def _kink_polish(zl, s, pts, noise, ref, x, y, f, xtol):
     simplex = np.array([[x, y], [x + step, y], [x, y + step]])
 
     def fun(v):
-        o = neg_log_likelihood(zl, pts, noise, ref, float(v[0]), float(v[1]), grad=False)
+        o = neg_log_likelihood(z, s, noise, ref, float(v[0]), float(v[1]), grad=False)
         return math.inf if o is None else o[0]
 
     opts = {"initial_simplex": simplex, "xatol": xtol, "fatol": 1e-13, "maxfev": 400}
@@ -194,7 +193,8 @@ def localize_ml(
     xtol : float
         Stop when a step is shorter than ``xtol`` times (range of the start + sensor aperture).
     method : {"scoring", "fisher", "trust-exact"}
-        Damped Fisher scoring that turns to Newton steps when slow (default, module docstring);
+        Damped Newton steps on the observed information, Fisher scoring where it is not positive
+        definite (default, module docstring);
         pure Fisher scoring; or ``scipy.optimize.minimize(method="trust-exact")`` with ``hess=J``.
     min_aperture : float
         Sensors all within this distance [m] of each other are ILL_CONDITIONED.
@@ -269,12 +269,11 @@ def solve_ml(
     centroid = s.mean(axis=0)
     aperture = float(np.ptp(s, axis=0).max())
 
-    def refine(x, y, newton_first=False):
+    def refine(x, y):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
         if method == "trust-exact":
-            return _trust_exact(zl, s, pts, noise, ref, x, y, max_iter, tol)
-        return _scoring(zl, s, pts, noise, ref, x, y, max_iter, tol, newton=method == "scoring",
-                        newton_first=newton_first)  # fmt: skip
+            return _trust_exact(z, s, noise, ref, x, y, max_iter, tol)
+        return _scoring(z, s, noise, ref, x, y, max_iter, tol, newton=method == "scoring")
 
     if p.kind == "collinear":  # the mirror image fits equally: refine one side, report both
         pos, status, cands, detail = line_solution(z, s, noise, ref, x0)
@@ -304,7 +303,7 @@ def solve_ml(
         modes = likelihood_grid(z, s, noise, ref, max_range)
         starts = list(modes.minima)
         for q in roots + ([] if x0 is None else [x0]):
-            out = neg_log_likelihood(zl, pts, noise, ref, *q.tolist(), grad=False)
+            out = neg_log_likelihood(z, s, noise, ref, *q.tolist(), grad=False)
             if out is not None:
                 starts.append((out[0], *q.tolist()))
         starts.sort()
@@ -313,7 +312,7 @@ def solve_ml(
     for f0, x, y in starts:
         if found and f0 > min(r[2] for r in found) + margin:
             continue
-        res = refine(x, y, newton_first=start == "global")
+        res = refine(x, y)
         iters += res[3]
         found.append(res)
     if not found:
@@ -322,7 +321,7 @@ def solve_ml(
     cands, detail = None, ""
     if converged and math.isfinite(f):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
-        x, y, f, kinked = _kink_polish(zl, s, pts, noise, ref, x, y, f, tol)
+        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol)
         detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
     status = Status.OK if converged else Status.NOT_CONVERGED
     if len(roots) == 2 and converged:  # M = 3: the best fit and the best other minimum
