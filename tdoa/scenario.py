@@ -116,11 +116,13 @@ class Scenario:
     both roles the planner steers for the information the filter will use. Two costs: the filter
     assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
     of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
-    spread, so the filter is over-confident while it acquires. ``EKFConfig(fix_r_at="likelihood")``
-    weights such fixes by their likelihood spread instead (:func:`tdoa.tracker.fix_r`): consistent,
-    but the straight-line baseline's track then converges far worse, so it is an option, not the
-    default. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is
-    in the project docs.
+    spread. :func:`paper_scenario`'s default method therefore weights such fixes by their
+    likelihood spread (``EKFConfig(fix_r_at="likelihood")``, :func:`tdoa.tracker.fix_r`), which
+    keeps the acquiring filter consistent. Its price: a swarm that never leaves the far field
+    (the straight-line baseline) keeps weighting its fixes by the spread, whose flat prior out to
+    ``max_fix_range`` makes it conservative, and its track converges far more slowly than with
+    ``J^-1``. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison
+    is in the project docs.
     """
 
     name: str = "table1"
@@ -230,7 +232,11 @@ def paper_scenario(
         uav_start=tuple(map(tuple, initial_positions(M))),
         emitter_start=(0.0, v, 0.0, v) if emitter == "cv" else (0.0, 0.0, 0.0, 0.0),
         noise=paper_noise() if noise is None else noise,
-        ekf=EKFConfig(motion="cv" if emitter == "cv" else "static", variance_term=preset != "paper"),
+        ekf=EKFConfig(
+            motion="cv" if emitter == "cv" else "static",
+            variance_term=preset != "paper",
+            fix_r_at="prediction" if preset == "paper" else "likelihood",
+        ),
         **method,
     )
 

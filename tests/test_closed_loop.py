@@ -1,8 +1,9 @@
 """Closed-loop checks on the Table 1 scenario (§5.2, M = 4), pooled over three seeds: 16 runs x 150 steps each.
 
-The suite's default method (``paper_scenario()``: horizon planner, global-ML acquisition, ML fixes refined
-from the filter's prediction, a track started from the likelihood's spread, R = (J1 + J2)^-1) against the straight-line
-baseline, on common random numbers. Thresholds are stated with their margin against the values measured
+The suite's default method (``paper_scenario()``: trajectory planner, global-ML acquisition, ML fixes refined
+from the filter's prediction, a track started from the likelihood's spread, R = (J1 + J2)^-1 at the prediction or
+the fix's likelihood spread while the prediction is in the far field) against the straight-line baseline as the
+studies run it (the paper preset's estimation: SDP fixes, R = J1^-1), on common random numbers. Thresholds are stated with their margin against the values measured
 at 50 runs x 3 seeds (the project docs give them with their intervals).
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from tdoa import crlb_trace, paper_noise, uaa
 from tdoa.scenario import paper_scenario
@@ -26,8 +28,9 @@ UAA_BOUND = float(crlb_trace(uaa(4, paper_scenario().planner.R_l), np.zeros(2), 
 def table1():
     """16 runs x 150 steps of the planned and straight-line policies at each of seeds 0, 1, 2 (local processes)."""
     frames = [
-        run_monte_carlo(paper_scenario(), ("planned", "straight"), n_runs=N_RUNS, seed=s, progress=False).assign(seed=s)
+        run_monte_carlo(scen, (policy,), n_runs=N_RUNS, seed=s, progress=False).assign(seed=s)
         for s in SEEDS
+        for scen, policy in ((paper_scenario(), "planned"), (paper_scenario(preset="paper"), "straight"))
     ]
     return pd.concat(frames, ignore_index=True)
 
@@ -92,13 +95,13 @@ def test_no_track_is_lost_at_the_end(table1):
 
 
 def test_early_filter_starts_honestly(table1):
-    """Planned: the pooled median NEES over steps 2-30 stays below 30. The default filter (R = (J1 + J2)^-1) is
-    over-confident while it acquires: measured 22.4 over 150 runs (95% interval 17.5-30.7; the chi-square(2)
-    median is 1.39, its 97.5% point 7.38); the former start (fixed 10 km, SDP + ML fixes, R = J1^-1) gave 35. The
-    limit guards against a return to an over-confident start, it is not the target (a 48-run median spreads
-    by ~30%). EKFConfig(fix_r_at="likelihood") gives 0.99 (0.89-1.13) but is not the default."""
+    """Planned: the pooled median NEES over steps 2-30 lies inside the chi-square(2) 95% band [0.05, 7.38] (issue 13's
+    target). Measured 0.99 (95% interval 0.89-1.13) over 150 runs with the default's likelihood-spread R in the far
+    field; R = (J1 + J2)^-1 throughout gave 22.4, so the band separates the two by far more than the ~30% spread
+    of a 48-run median."""
     early = table1[(table1.policy == "planned") & (table1.step >= 2) & (table1.step <= 30)]
-    assert np.nanmedian(early.nees) <= 30.0
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 2)
+    assert lo <= np.nanmedian(early.nees) <= hi
 
 
 def test_filter_converges(table1):

@@ -129,7 +129,7 @@ class TrajectorySettings:
     log_weight: float = 0.2
     capture: float = 0.75
     capture_moving: float = 1.5
-    velocity_hedge: float = 4.0
+    velocity_hedge: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
