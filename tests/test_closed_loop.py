@@ -3,8 +3,9 @@
 The suite's default method (``paper_scenario()``: trajectory planner, global-ML acquisition, ML fixes refined
 from the filter's prediction, a track started from the likelihood's spread, R = (J1 + J2)^-1 at the prediction or
 the fix's likelihood spread while the prediction is in the far field) against the straight-line baseline as the
-studies run it (the paper preset's estimation: SDP fixes, R = J1^-1), on common random numbers. Thresholds are stated with their margin against the values measured
-at 50 runs x 3 seeds (the project docs give them with their intervals).
+studies run it (the paper preset's estimation: SDP fixes, R = J1^-1), on common random numbers. Thresholds are
+stated with their margin against the values measured at 50 runs x 3 seeds (the project docs give them with their
+intervals).
 """
 
 from __future__ import annotations
