@@ -142,11 +142,12 @@ def test_nees_and_nis_columns_recompute_from_the_recorded_track():
     """nees = e^T P^-1 e of the recorded estimate and covariance against the truth; nis = nu^T S^-1 nu of the fix
     against the previous step's track (static model, Q = 0: the prediction is the previous posterior) with
     S = P + J^-1 at the prediction (the filter's information model), for every step whose fix was gated or
-    applied (rel 1e-9)."""
+    applied (rel 1e-9). R = J^-1 throughout (fix_r_at="prediction"; tests/test_tracker.py checks the spread R)."""
     from tdoa import fim
 
+    scen = dataclasses.replace(SHORT, ekf=dataclasses.replace(SHORT.ekf, fix_r_at="prediction"))
     for seed in (0, 1):
-        ep = run_episode(SHORT, "planned", rng=np.random.default_rng(seed))
+        ep = run_episode(scen, "planned", rng=np.random.default_rng(seed))
         e = ep.ekf_mean - ep.truth
         has = np.isfinite(ep.ekf_mean).all(axis=1)
         nees = np.einsum("ki,kij,kj->k", e[has], np.linalg.inv(ep.ekf_cov[has]), e[has])
