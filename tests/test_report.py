@@ -627,6 +627,7 @@ def test_moving_limit_and_suite_tracking_claims_of_the_dynamic_emitter(results):
     studies_["dynamic_emitter"] = dyn
     claim = _claim(studies_, "S54_SUITE")
     assert claim.verdict == "holds" and "ratio suite/planned" in claim.measured, claim.measured
+    assert "median over runs (suite) / median over runs (planned)" in claim.rule
     df = dyn.df.copy()
     df["policy"] = df["policy"].map({"suite": "planned", "planned": "suite"}).fillna(df["policy"])
     studies_["dynamic_emitter"] = dataclasses.replace(dyn, df=df)
@@ -640,7 +641,7 @@ def test_safety_claim_counts_every_violation_of_the_default_method(results):
     studies_ = load_studies(results)
     claim = _claim(studies_, "SAFETY")
     assert claim.verdict == "holds", claim.measured
-    assert claim.measured.startswith("suite: 0 steps inside R_l")
+    assert claim.measured.startswith("suite: 0 steps inside R_l") and claim.runs == 6
     u_max = paper_scenario().planner.u_max
     sw = studies_["swarm_size"]
     for column, value, text in (

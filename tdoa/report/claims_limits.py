@@ -107,7 +107,7 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
     )
     rule = RULES["safety"]
     counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
-    seen, seeds = [], set()
+    seen, seeds, runs = [], set(), []
     for name in SAFETY_STUDIES:
         sd0 = studies.get(name)
         if sd0 is None:
@@ -127,6 +127,7 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
                 c[3] += int((g["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
                 if policy == "suite":
                     seen.append(f"{name} seed {sd.seed}")
+                    runs.append(g["run"].nunique())
                     seeds.add(sd.seed)
     if not seen:
         return Claim(key, where, statement, "no closed-loop study with a suite policy.", "not run", (), None, rule)
@@ -137,7 +138,7 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
         f"c_l, {s[3]} turns above u_max. The paper's planner (reported only): {p[0]} steps inside R_l (in {p[1]} "
         f"runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
     )
-    return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), None, rule,
+    return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), min(runs), rule,
                  tuple(sorted(s for s in seeds if isinstance(s, int))))  # fmt: skip
 
 

@@ -65,7 +65,8 @@ def _context(sd: StudyData, a: str, b: str) -> str:
 
 @guarded_claim
 def _beats(sd: StudyData, key, where, statement, links, a="planned", b="straight", *, stability=False) -> Claim:
-    rule = RULES["track" if stability else "beats"]
+    rule = RULES["track" if stability else "beats"].replace("(planned) / median over runs (straight)",
+                                                            f"({a}) / median over runs ({b})")  # fmt: skip
     if not sd.ok:
         return not_run_claim(key, where, statement, sd, links, rule)
     runs = common_runs(sd.df, a, b)
