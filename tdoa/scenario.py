@@ -67,7 +67,7 @@ class Scenario:
         falls back to the global search), the SDP refined by the ML, the paper's SDP alone
         (``paper_scenario(preset="paper")``), or Chan-Ho. Why the prediction: the planner steers by
         the estimate, and a start at the prediction skips the SDP solve, the costliest part of a
-        step, without losing accuracy once a track holds (the comparison is in the project docs).
+        step, without losing accuracy once a track holds (the comparison is in docs/filter.md).
     acquire : {"global_ml", "estimator"}
         The fix while the tracker is acquiring (before the first track, and after a fix the filter
         did not take, so that a restart starts from it): the global ML search of the full
@@ -122,7 +122,7 @@ class Scenario:
     (the straight-line baseline) keeps weighting its fixes by the spread, whose flat prior out to
     ``max_fix_range`` makes it conservative, and its track converges far more slowly than with
     ``J^-1``. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison
-    is in the project docs.
+    is in docs/filter.md.
     """
 
     name: str = "table1"
