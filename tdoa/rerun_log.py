@@ -83,8 +83,12 @@ __all__ = [
     "uaa_limit",
 ]
 
-#: One colour per policy (RGB), in the order the policies appear in the frame.
-POLICY_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189))
+#: One colour per policy (RGB), in the order the policies appear in the frame (ten: a swarm_size recording
+#: has one series per policy and M).
+POLICY_COLORS = (
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+)  # fmt: skip
 #: One colour per UAV (RGB).
 UAV_COLORS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240))
 EMITTER_COLOR = (0, 0, 0)

@@ -256,3 +256,10 @@ def test_no_uaa_limit_for_a_moving_emitter(smoke_runs, tmp_path):
     assert uaa_limit(_limit_config(config, emitter_start=(0.0, 5.0, 0.0, 0.0)), "planned", 4) is None
     assert uaa_limit(_limit_config(config, emitter_accel_std=0.1), "planned", 4) is None
     assert uaa_limit(config, "planned", 4) is None  # angle_rule: no R_l
+
+
+def test_every_series_of_the_largest_study_has_its_own_colour():
+    """swarm_size records one series per (policy, M): 2 policies x 3 swarm sizes, so at least six distinct colours."""
+    from tdoa.rerun_log import POLICY_COLORS
+
+    assert len(set(POLICY_COLORS)) == len(POLICY_COLORS) >= 6
