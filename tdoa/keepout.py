@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from .estimators.likelihood import neg_log_likelihood_grid
-from .estimators.result import EstimateResult, chi2_999
+from .estimators.result import EstimateResult, Status, chi2_999
 from .scenario import Scenario
 from .tracker import Tracker
 
@@ -77,10 +77,11 @@ def update_keep_out(
     scenario : Scenario
         Noise model and reference sensor of the snapshot.
     """
-    roots = np.asarray(fix.candidates, dtype=float).reshape(-1, 2)  # both roots of an AMBIGUOUS fix, else the fix
-    if roots.shape[0] < 2:
-        roots = roots[:0]
-    pts = np.concatenate([previous, _unexplained(roots, fix, tracker)])
+    if fix.status is Status.AMBIGUOUS:
+        roots = np.asarray(fix.candidates, dtype=float).reshape(-1, 2)
+        pts = np.concatenate([previous, _unexplained(roots, fix, tracker)])
+    else:
+        pts = previous
     if pts.shape[0] == 0:
         return pts
     ref_pts = [pts]

@@ -11,6 +11,7 @@ the measurement model can be differentiated by complex step.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from ._validate import as_positive
 
-__all__ = ["ConstantNoise", "DistanceDependentNoise", "NoiseModel", "paper_noise"]
+__all__ = ["ConstantNoise", "DistanceDependentNoise", "NoiseModel", "paper_noise", "variance_law"]
 
 
 @runtime_checkable
@@ -146,3 +147,17 @@ def paper_noise() -> DistanceDependentNoise:
     The paper never gives ``a`` or ``r0``; docs/math.md (section 8) says why these values.
     """
     return DistanceDependentNoise(a=1.0e5, snr0_db=30.0, r0=1000.0)
+
+
+def variance_law(noise: NoiseModel, name: str = "noise") -> tuple[float, float, float]:
+    """``(var0 [m^2], beta, r0 [m])`` with ``sigma^2(r) = beta r^2`` for ``r > r0``, else ``var0`` (eq 6).
+
+    :class:`ConstantNoise` is ``(sigma^2, 0, inf)``. The compiled kernels (the likelihood of
+    :mod:`tdoa.estimators.likelihood`, the trajectory planner's rollout) take the law as these
+    numbers; other noise models raise ``ValueError`` naming the caller's parameter ``name``.
+    """
+    if isinstance(noise, DistanceDependentNoise):
+        return noise.variance(0.0), noise.beta, noise.r0
+    if isinstance(noise, ConstantNoise):
+        return noise.variance(0.0), 0.0, math.inf
+    raise ValueError(f"{name} must be a ConstantNoise or DistanceDependentNoise (the compiled kernels); got {noise!r}")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from tdoa.estimators.likelihood import neg_log_likelihood_grid, variance_law
-from tdoa.noise import ConstantNoise, DistanceDependentNoise, paper_noise
+from tdoa.estimators.likelihood import neg_log_likelihood_grid
+from tdoa.noise import ConstantNoise, DistanceDependentNoise, paper_noise, variance_law
 
 NOISES = [paper_noise(), DistanceDependentNoise.from_sigma0(3.0, 1500.0, 20.0), ConstantNoise(7.0)]
 

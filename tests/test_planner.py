@@ -516,3 +516,16 @@ def test_planner_without_constraints_is_the_grid_optimum(horizon):
     G, log_f, violation = barrier_objective(np.zeros((2, 4)), st, cfg)
     np.testing.assert_array_equal(G, log_f)  # no barrier term
     np.testing.assert_array_equal(violation, 0.0)
+
+
+def test_largest_variance_is_the_largest_eigenvalue():
+    """constraints.largest_variance of random SPD 2x2 covariances equals numpy's largest eigenvalue (rel 1e-12);
+    a non-finite covariance gives a non-finite value (the callers treat it as unknown)."""
+    from tdoa.planner.constraints import largest_variance
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        A = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-2, 4)
+        P = A @ A.T
+        assert largest_variance(P) == pytest.approx(np.linalg.eigvalsh(P)[-1], rel=1e-12)
+    assert not np.isfinite(largest_variance(np.array([[np.inf, 0.0], [0.0, 1.0]])))

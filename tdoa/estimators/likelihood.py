@@ -19,7 +19,7 @@ One compiled kernel (numba) evaluates these sums at a point: :func:`neg_log_like
 for ``l`` and the score at one point (the local refinement), :func:`neg_log_likelihood_grid` for
 ``l`` alone at many points (the global search and the threshold test), and :func:`polar_moments`
 for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread).
-The noise law enters as the three numbers of :func:`variance_law`.
+The noise law enters as the three numbers of :func:`~tdoa.noise.variance_law`.
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ import math
 import numba as nb
 import numpy as np
 
-from ..noise import ConstantNoise, DistanceDependentNoise, NoiseModel
+from ..noise import NoiseModel, variance_law
 
-__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "polar_moments", "variance_law"]
+__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "polar_moments"]
 
 
 def neg_log_likelihood(
@@ -46,7 +46,7 @@ def neg_log_likelihood(
     sensors : ndarray (M, 2)
         Sensor positions [m], float64.
     noise : NoiseModel
-        As :func:`variance_law` gives it.
+        As :func:`~tdoa.noise.variance_law` gives it.
     ref : int
         Reference sensor of ``z``.
     x, y : float
@@ -61,19 +61,6 @@ def neg_log_likelihood(
     return f, ((gx, gy) if grad else None)
 
 
-def variance_law(noise: NoiseModel) -> tuple[float, float, float]:
-    """``(var0 [m^2], beta, r0 [m])`` with ``sigma^2(r) = beta r^2`` for ``r > r0``, else ``var0`` (eq 6).
-
-    :class:`~tdoa.noise.ConstantNoise` is ``(sigma^2, 0, inf)``. The compiled grid kernel needs the
-    law as numbers; other noise models raise ``ValueError``.
-    """
-    if isinstance(noise, DistanceDependentNoise):
-        return noise.variance(0.0), noise.beta, noise.r0
-    if isinstance(noise, ConstantNoise):
-        return noise.variance(0.0), 0.0, math.inf
-    raise ValueError(f"noise must be a ConstantNoise or DistanceDependentNoise for the likelihood grid; got {noise!r}")
-
-
 #: The product of variances in ``log det Sigma`` is folded into a logarithm once it leaves [1/BIG, BIG].
 _BIG = 1e150
 
@@ -81,7 +68,7 @@ _BIG = 1e150
 @nb.njit(cache=True, nogil=True)
 def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
     """``(l, dl/dx, dl/dy)`` at ``(px, py)`` (module docstring); ``(+inf, 0, 0)`` on a sensor or where ``l``
-    is not finite; the score only with ``grad`` (else zeros). ``sigma^2(r)`` as :func:`variance_law`."""
+    is not finite; the score only with ``grad`` (else zeros). ``sigma^2(r)`` as :func:`~tdoa.noise.variance_law`."""
     m = s.shape[0]
     rref = math.sqrt((px - s[ref, 0]) ** 2 + (py - s[ref, 1]) ** 2)
     wt = swe = swe2 = logp = 0.0
@@ -143,7 +130,7 @@ def neg_log_likelihood_grid(
 
     ``z (M-1,)`` and ``sensors (M, 2)`` as for :func:`neg_log_likelihood`, as arrays. The same
     sums in one compiled pass over the points (``e_i = z_i - (r_i - r_ref)``); the noise model as
-    :func:`variance_law` gives it.
+    :func:`~tdoa.noise.variance_law` gives it.
     """
     var0, beta, r0 = variance_law(noise)
     xb, yb = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))

@@ -32,6 +32,7 @@ __all__ = [
     "margin_status",
     "barrier_term",
     "range_buffer",
+    "largest_variance",
     "corotation_rule",
     "corotation_mask",
     "corotation_ok",
@@ -162,8 +163,14 @@ def range_buffer(state: PlanningState, config: PlannerConfig) -> tuple[np.ndarra
         e0, e1 = dx / r, dy / r
         var = p00 * (e0 * e0) + 2.0 * p01 * e0 * e1 + p11 * (e1 * e1)
         b.append(min(sigma * math.sqrt(max(var, 0.0)), cap))
-    lam = 0.5 * (p00 + p11) + float(np.hypot(0.5 * (p00 - p11), p01))
-    return np.array(b), float(min(sigma * math.sqrt(max(lam, 0.0)), cap))
+    return np.array(b), float(min(sigma * math.sqrt(max(largest_variance(P), 0.0)), cap))
+
+
+def largest_variance(P) -> float:
+    """Largest eigenvalue [m^2] of a symmetric 2x2 covariance ``P`` (the variance along its worst direction);
+    NaN if P is not finite."""
+    (p00, p01), (_, p11) = np.asarray(P, dtype=float).tolist()
+    return 0.5 * (p00 + p11) + float(np.hypot(0.5 * (p00 - p11), p01))
 
 
 def corotation_rule(state: PlanningState, config: PlannerConfig) -> tuple[np.ndarray, np.ndarray] | None:

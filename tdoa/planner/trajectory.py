@@ -56,10 +56,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..noise import ConstantNoise, DistanceDependentNoise
+from ..noise import variance_law
 from .barrier import BarrierPlanner
 from .config import PlannerConfig
-from .constraints import range_buffer, viability_margin
+from .constraints import largest_variance, range_buffer, viability_margin
 from .policy import PlanningState, PlanResult, PlanStatus
 from .rollout import rollout_plans, step_fim_trace
 
@@ -168,15 +168,6 @@ class TrajectorySettings:
             )
 
 
-def _noise_constants(noise) -> tuple[float, float, float]:
-    """(var0 [m^2], r0 [m], distance-dependent flag) of the kernel's noise model."""
-    if isinstance(noise, DistanceDependentNoise):
-        return noise.a / noise.snr0, noise.r0, 1.0
-    if isinstance(noise, ConstantNoise):
-        return noise.sigma**2, math.inf, 0.0
-    raise ValueError(f"state.noise must be a ConstantNoise or DistanceDependentNoise; got {noise!r}")
-
-
 def _keep_out(state: PlanningState) -> np.ndarray:
     """The state's keep-out hypotheses relative to the estimate, ``(K, 2)`` (K = 0 when there are none)."""
     if state.keep_out is None:
@@ -193,11 +184,8 @@ def _localised(state: PlanningState, R_l: float) -> bool:
     P = state.P_pred
     if P is None:
         return False
-    P = np.asarray(P, dtype=float)
-    if not np.isfinite(P).all():
-        return False
-    lam = 0.5 * (P[0, 0] + P[1, 1]) + math.hypot(0.5 * (P[0, 0] - P[1, 1]), 0.5 * (P[0, 1] + P[1, 0]))
-    return bool(lam < R_l * R_l)
+    lam = largest_variance(P)
+    return bool(math.isfinite(lam) and lam < R_l * R_l)
 
 
 def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
@@ -290,7 +278,8 @@ class TrajectoryPlanner:
         cost's UAA limit on R_star) and the plan length."""
         cfg, st = self.config, self.settings
         M = state.positions.shape[0]
-        var0, r0, dd = _noise_constants(state.noise)
+        var0, beta, r0 = variance_law(state.noise, "state.noise")
+        dd = 1.0 if beta > 0.0 else 0.0
         _, b = range_buffer(state, cfg)
         R_lo, R_hi = cfg.R_l + b, cfg.R_h - b
         R_star = R_lo + st.orbit_margin
