@@ -305,6 +305,10 @@ def test_bad_settings_and_noise_raise_value_errors():
     state = PlanningState(1, uaa(4, 3000.0), np.zeros(4), np.zeros(2), None, OtherNoise())
     with pytest.raises(ValueError, match=r"state\.noise"):
         TrajectoryPlanner(CFG).plan(state)
+    moving = PlanningState(1, uaa(4, 3000.0), np.zeros(4), np.zeros(2), None, paper_noise(), velocity=np.ones(2))
+    for bad in (np.full((2, 2), np.nan), np.eye(3), -np.eye(2)):
+        with pytest.raises(ValueError, match=r"state\.velocity_covariance"):
+            TrajectoryPlanner(CFG).plan(dataclasses.replace(moving, velocity_covariance=bad))
 
 
 def test_moving_emitter_plans_follow_the_velocity():

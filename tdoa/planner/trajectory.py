@@ -319,8 +319,12 @@ class TrajectoryPlanner:
         s = 1.0
         Pv = state.velocity_covariance
         if Pv is not None and self.settings.velocity_hedge > 0.0:
+            Pv = np.asarray(Pv, dtype=float)
+            if Pv.shape != (2, 2) or not np.isfinite(Pv).all() or np.trace(Pv) < 0.0:
+                got = state.velocity_covariance
+                raise ValueError(f"state.velocity_covariance must be a finite (2, 2) covariance [m^2/s^2]; got {got!r}")
             vv = float(v @ v)
-            tr = float(np.trace(np.asarray(Pv, dtype=float)))
+            tr = float(np.trace(Pv))
             s = vv / (vv + self.settings.velocity_hedge * tr) if vv + tr > 0.0 else 0.0
         return self.config.T * s * v
 
