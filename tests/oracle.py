@@ -67,3 +67,29 @@ def rel_err(a, b):
     a = np.asarray(a)
     b = np.asarray(b)
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def goodness_of_fit_reach(z, sensors, noise, fix, cov, max_range, *, ref=0, level=0.999):
+    """Farthest point (Mahalanobis^2 under ``cov`` from ``fix``) whose TDOA residual ``e^T Sigma(x)^-1 e`` is
+    within the chi2_{M-1} ``level`` point, on a dense polar grid (720 bearings x 400 log-spaced ranges from
+    10 m to ``max_range`` about the sensors' centroid) with the public model and dense solves.
+
+    Returns ``(d2, point)``; ``(0.0, None)`` when no grid point fits.
+    """
+    import scipy.stats
+
+    sensors = np.asarray(sensors, dtype=float)
+    c = sensors.mean(axis=0)
+    th = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+    rad = np.geomspace(10.0, max_range, 400)
+    pts = (c + rad[:, None, None] * np.stack([np.cos(th), np.sin(th)], -1)).reshape(-1, 2)
+    e = np.asarray(z, dtype=float) - tdoa_mean(sensors, pts[:, None, :], ref=ref)[:, 0]
+    sig = tdoa_covariance(sensors, pts[:, None, :], noise, ref=ref)[:, 0]
+    q = np.einsum("ki,ki->k", e, np.linalg.solve(sig, e[..., None])[..., 0])
+    inside = q <= scipy.stats.chi2.ppf(level, sensors.shape[0] - 1)
+    if not inside.any():
+        return 0.0, None
+    d = pts[inside] - np.asarray(fix, dtype=float)
+    d2 = np.einsum("ki,ki->k", d, np.linalg.solve(np.asarray(cov, dtype=float), d.T).T)
+    k = int(np.argmax(d2))
+    return float(d2[k]), pts[inside][k]

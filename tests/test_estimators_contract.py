@@ -8,8 +8,10 @@ import pytest
 from tdoa import ConstantNoise, DistanceDependentNoise, crlb_trace, fim, simulate_tdoa, tdoa_mean
 from tdoa.estimators.closed_form import localize_closed_form
 from tdoa.estimators.ml import localize_ml
-from tdoa.estimators.result import EstimateResult, EstimationError, Status
+from tdoa.estimators.result import FAR_D2, EstimateResult, EstimationError, Status
 from tdoa.estimators.sdp import localize_sdp
+
+from .oracle import goodness_of_fit_reach
 
 NOISE = DistanceDependentNoise.from_sigma0(10.0, 1000.0)
 ESTIMATORS = {"closed_form": localize_closed_form, "sdp": localize_sdp, "ml": localize_ml}
@@ -68,6 +70,9 @@ def test_bad_input_is_a_value_error_naming_the_parameter(name, change, param):
         ("closed_form", {"hint": [1.0, 2.0, 3.0]}, "hint"),
         ("closed_form", {"min_aperture": -1.0}, "min_aperture"),
         ("ml", {"min_aperture": float("nan")}, "min_aperture"),
+        ("closed_form", {"max_range": 0.0}, "max_range"),
+        ("sdp", {"max_range": float("inf")}, "max_range"),
+        ("sdp", {"max_range": True}, "max_range"),
         ("sdp", {"hint": [np.nan, 0.0]}, "hint"),
         ("sdp", {"reweight": -1}, "reweight"),
         ("sdp", {"backend": "mosek"}, "backend"),
@@ -167,6 +172,20 @@ def test_m4_with_three_sensors_on_the_emitters_line_is_flagged():
 # --------------------------------------------------------------------------- noiseless exactness
 
 
+def assert_ok_unless_a_far_point_fits(res, z, s, noise, ref, max_range):
+    """OK, or THRESHOLD by the goodness-of-fit set with the dense oracle agreeing that a point more than
+    10 sigma (of the reported covariance) away fits the TDOAs at the 99.9% level (no false flag).
+
+    The converse is not asserted: the engine reads the set off its search grid (64 x 24), which can miss
+    the tip of a curved valley that the oracle's 720 x 400 grid sees (2 of the 75 M >= 4 layouts here, 15 and
+    18 sigma; the exact fix is right either way)."""
+    if res.status is Status.THRESHOLD and "goodness-of-fit" in res.detail:
+        d2, _ = goodness_of_fit_reach(z, s, noise, res.position, res.covariance, max_range, ref=ref)
+        assert d2 > FAR_D2, (d2, res.detail)
+    else:
+        assert res.status is Status.OK, res.detail
+
+
 @pytest.mark.parametrize("M", range(3, 9))
 @pytest.mark.parametrize("seed", range(5))
 def test_closed_form_and_sdp_are_exact_on_noiseless_data(M, seed):
@@ -179,10 +198,16 @@ def test_closed_form_and_sdp_are_exact_on_noiseless_data(M, seed):
     s, e = random_geometry(rng, M)
     ref = int(rng.integers(M))
     z = tdoa_mean(s, e, ref=ref)
-    # M = 3 has no residual degree of freedom: the threshold checks may say the range is weakly determined
+    # M = 3 has no residual degree of freedom: the threshold checks may say the range is weakly determined.
+    # max_range: the emitter is known to lie within the layout's square (|coordinates| <= 3 km); beyond a
+    # few km the noise level (1% of the range) lets a far emitter explain these TDOAs too
+    # (test_estimators_status::test_a_far_emitter_that_fits_the_data_makes_a_near_fix_threshold).
     for fn, tol in ((localize_closed_form, 1e-6), (localize_sdp, 1e-3)):
-        res = fn(z, s, NOISE, ref=ref, hint=e)
-        assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}), res.detail
+        res = fn(z, s, NOISE, ref=ref, hint=e, max_range=2.0 * 3000.0)
+        if M > 3:
+            assert_ok_unless_a_far_point_fits(res, z, s, NOISE, ref, 2.0 * 3000.0)
+        else:
+            assert res.status in {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}, res.detail
         assert np.linalg.norm(res.position - e) <= tol
         assert np.linalg.norm(res.candidates - e, axis=1).min() <= tol
 
@@ -196,10 +221,15 @@ def test_ml_is_exact_on_noiseless_data_where_the_variance_is_flat(M, seed, regim
     # term pulls it away (test_estimators_ml::test_noiseless_far_field_ml_is_offset_by_the_log_det_pull).
     rng = np.random.default_rng(1000 * M + seed)
     if regime == "constant noise":
-        noise, (s, e) = ConstantNoise(10.0), random_geometry(rng, M)
+        noise, (s, e), known = ConstantNoise(10.0), random_geometry(rng, M), 2.0 * 3000.0
     else:
-        noise, (s, e) = NOISE, random_geometry(rng, M, near=990.0)
+        noise, (s, e), known = NOISE, random_geometry(rng, M, near=990.0), 2.0 * 990.0
     ref = int(rng.integers(M))
-    res = localize_ml(tdoa_mean(s, e, ref=ref), s, noise, ref=ref)
-    assert res.status in ({Status.OK} if M > 3 else {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}), res.detail
+    # max_range: where the emitter is known to be (test_closed_form_and_sdp_are_exact_on_noiseless_data)
+    z = tdoa_mean(s, e, ref=ref)
+    res = localize_ml(z, s, noise, ref=ref, max_range=known)
+    if M > 3:
+        assert_ok_unless_a_far_point_fits(res, z, s, noise, ref, known)
+    else:
+        assert res.status in {Status.OK, Status.AMBIGUOUS, Status.THRESHOLD}, res.detail
     assert np.linalg.norm(res.candidates - e, axis=1).min() <= 1e-6

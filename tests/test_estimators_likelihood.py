@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from tdoa.estimators.likelihood import neg_log_likelihood_grid
+from tdoa.estimators.likelihood import likelihood_terms_grid, neg_log_likelihood_grid
 from tdoa.noise import ConstantNoise, DistanceDependentNoise, paper_noise, variance_law
 
 NOISES = [paper_noise(), DistanceDependentNoise.from_sigma0(3.0, 1500.0, 20.0), ConstantNoise(7.0)]
 
 
-def _reference(z, sensors, noise, ref, x, y):
-    """-log N(z; T r, T diag(sigma^2(r)) T^T) - (M-1)/2 log 2 pi, built densely (no shared code with the engine)."""
+def _dense(sensors, noise, ref, x, y):
+    """``(T r, T diag(sigma^2(r)) T^T)`` at the emitter ``(x, y)``, built densely (no shared code with the engine)."""
     M = sensors.shape[0]
     T = np.delete(np.eye(M), ref, axis=0)
     T[:, ref] = -1.0
@@ -24,9 +24,21 @@ def _reference(z, sensors, noise, ref, x, y):
         var = np.full(M, noise.sigma**2)
     else:
         var = noise.a / 10.0 ** (noise.snr0_db / 10.0) * np.maximum(1.0, r / noise.r0) ** 2
-    cov = T @ np.diag(var) @ T.T
-    logpdf = scipy.stats.multivariate_normal(mean=T @ r, cov=cov).logpdf(z)
-    return -logpdf - 0.5 * (M - 1) * math.log(2.0 * math.pi)
+    return T @ r, T @ np.diag(var) @ T.T
+
+
+def _reference(z, sensors, noise, ref, x, y):
+    """-log N(z; T r, T diag(sigma^2(r)) T^T) - (M-1)/2 log 2 pi."""
+    mean, cov = _dense(sensors, noise, ref, x, y)
+    logpdf = scipy.stats.multivariate_normal(mean=mean, cov=cov).logpdf(z)
+    return -logpdf - 0.5 * len(z) * math.log(2.0 * math.pi)
+
+
+def _reference_residual(z, sensors, noise, ref, x, y):
+    """e^T Sigma^-1 e with the dense Sigma (a linear solve, not the engine's matrix-determinant-lemma sums)."""
+    mean, cov = _dense(sensors, noise, ref, x, y)
+    e = z - mean
+    return float(e @ np.linalg.solve(cov, e))
 
 
 @pytest.mark.parametrize("noise", NOISES, ids=["paper", "dd_1500", "constant"])
@@ -47,6 +59,26 @@ def test_grid_equals_the_gaussian_log_density(noise, seed):
     assert got.shape == x.shape
     want = np.vectorize(lambda a, b: _reference(z, sensors, noise, ref, a, b))(x, y)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=0.0)
+    f, q = likelihood_terms_grid(z, sensors, noise, ref, x, y)
+    np.testing.assert_array_equal(f, got)
+    want_q = np.vectorize(lambda a, b: _reference_residual(z, sensors, noise, ref, a, b))(x, y)
+    np.testing.assert_allclose(q, want_q, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_residual_at_the_truth_is_chi_square_with_m_minus_1_dof(seed):
+    """The goodness-of-fit statistic behind the threshold test: at the true emitter (Table 1 start, 11 km, and a
+    near emitter) e^T Sigma^-1 e exceeds the chi2_{M-1} 95% point in 5% of 4000 snapshots, within 4 binomial
+    standard deviations (4 x 0.0034)."""
+    from tdoa import simulate_tdoa
+    from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
+
+    sensors = np.array(TABLE1_UAV_START)
+    for emitter in (np.array(TABLE1_EMITTER), sensors.mean(axis=0) + [700.0, -300.0]):
+        Z = simulate_tdoa(sensors, emitter, paper_noise(), rng=np.random.default_rng(seed), size=4000)
+        q = np.array([likelihood_terms_grid(z, sensors, paper_noise(), 0, *emitter)[1] for z in Z])
+        rate = float(np.mean(q > scipy.stats.chi2.ppf(0.95, len(sensors) - 1)))
+        assert abs(rate - 0.05) <= 4.0 * math.sqrt(0.05 * 0.95 / len(Z))
 
 
 def test_grid_on_a_sensor_is_infinite_and_shapes_broadcast():

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from tdoa import DistanceDependentNoise, paper_noise, simulate_tdoa, uaa
+from tdoa import DistanceDependentNoise, paper_noise, simulate_tdoa, tdoa_mean, uaa
 from tdoa.estimators.closed_form import localize_closed_form
 from tdoa.estimators.ml import localize_ml
-from tdoa.estimators.result import CHI2_2_999, Status
+from tdoa.estimators.result import CHI2_2_999, FAR_D2, Status
 from tdoa.estimators.sdp import localize_sdp
 from tdoa.paper import TABLE1_EMITTER, TABLE1_UAV_START
 
@@ -32,19 +32,20 @@ def nees(res, truth):
 @pytest.mark.parametrize("name", ["closed_form", "sdp"])
 @pytest.mark.parametrize("seed", range(3))
 def test_ok_mean_only_fixes_ten_sigma_off_are_rare_at_the_table1_start(name, seed):
-    """Table 1 start, 100 snapshots per seed: at most 3 OK closed-form/SDP fixes with an error above
+    """Table 1 start, 100 snapshots per seed: at most 1 OK closed-form/SDP fix with an error above
     10 sqrt(tr covariance) (before the checks: ~85 of 100).
 
-    Measured (calibration below, 1200 snapshots): about 1%. They are snapshots whose TDOAs a point
-    inside the swarm fits exactly (residual < 1) and which the full likelihood prefers too (the
-    global ML returns the same point): no single-snapshot test separates them from an emitter
-    inside the swarm. 3 of 100 is the measured rate plus about 2 binomial standard deviations.
+    The goodness-of-fit confidence set of the threshold test holds the true emitter in 99.9% of
+    snapshots, so a fix 10 sigma from the truth is OK in at most 0.1% of them: 2 or more of 100 has
+    probability below 0.5% (binomial). Measured: 0 of 1200 (calibration below); without that set,
+    21 / 24 of 1200 (snapshots a point inside the swarm fits exactly, which the likelihood ratio
+    alone lets through).
     """
     bad = 0
     for z in simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(200 + seed), size=100):
         res = ESTIMATORS[name](z, S1, NOISE)
         bad += res.ok and np.linalg.norm(res.position - E1) > 10.0 * math.sqrt(np.trace(res.covariance))
-    assert bad <= 3
+    assert bad <= 1
 
 
 @pytest.mark.parametrize("name", list(ESTIMATORS))
@@ -59,6 +60,27 @@ def test_near_field_fixes_are_ok_and_calibrated(name):
     ok = [r for r in results if r.ok]
     assert len(ok) >= 297
     assert sum(nees(r, np.zeros(2)) > CHI2_2_999 for r in ok) <= 3
+
+
+def test_a_far_emitter_that_fits_the_data_makes_a_near_fix_threshold():
+    """Noiseless TDOAs of an emitter 300-990 m from each of 4 sensors (paper noise, 1% of the range beyond
+    1 km): with the default max_range (30 km) every estimator says THRESHOLD, and the dense oracle finds
+    a point more than 10 km away whose residual is within the chi2_3 99.9% point; told the emitter is
+    within 2 km of the sensors, the same fix is OK."""
+    from .oracle import goodness_of_fit_reach
+    from .test_estimators_contract import random_geometry
+
+    rng = np.random.default_rng(4000)
+    s, e = random_geometry(rng, 4, near=990.0)
+    z = tdoa_mean(s, e)
+    d2, far = None, None
+    for name, fn in ESTIMATORS.items():
+        res = fn(z, s, NOISE)
+        assert res.status is Status.THRESHOLD and "goodness-of-fit" in res.detail, (name, res.detail)
+        np.testing.assert_allclose(res.position, e, atol=1e-3)
+        d2, far = goodness_of_fit_reach(z, s, NOISE, res.position, res.covariance, 30000.0)
+        assert d2 > FAR_D2 and np.linalg.norm(far - e) > 10000.0
+        assert fn(z, s, NOISE, max_range=2000.0).ok, name
 
 
 def test_chan_ho_says_when_the_reference_matters():

@@ -47,7 +47,7 @@ import numpy as np
 from ..fim import fim_terms
 from ..noise import NoiseModel
 from .collinear import line_solution
-from .problem import COINCIDENT, SINGULAR_PIVOT, Problem, as_hint, make_problem, pick, trusted_problem
+from .problem import COINCIDENT, MAX_RANGE, SINGULAR_PIVOT, Problem, as_hint, make_problem, pick, trusted_problem
 from .result import CHI2_2_999, EstimateResult, Solution, Status, build_result
 
 __all__ = ["closed_form_fix", "closed_form_solution", "localize_closed_form", "solve_closed_form"]
@@ -61,6 +61,7 @@ def localize_closed_form(
     ref: int = 0,
     hint: object = None,
     min_aperture: float = 1.0,
+    max_range: float = MAX_RANGE,
     throw: bool = False,
 ) -> EstimateResult:
     """Closed-form emitter fix from one TDOA snapshot (Chan-Ho WLS; exact M = 3 solution).
@@ -80,6 +81,9 @@ def localize_closed_form(
         (smaller ``det Sigma``) for M = 3, the one left of the sensors' line when collinear.
     min_aperture : float
         Sensors all within this distance [m] of each other are ILL_CONDITIONED.
+    max_range : float
+        Largest emitter range [m] from the sensors' centroid the threshold test considers (default R_h =
+        30 km): a known smaller range lets a fix that only a farther emitter could rival be OK.
     throw : bool
         Raise :class:`EstimationError` instead of returning a non-OK status.
 
@@ -91,7 +95,7 @@ def localize_closed_form(
         moves with the reference sensor (:func:`solve_closed_form`).
     """
     t0 = time.perf_counter()
-    p = make_problem(z, sensors, noise, ref, min_aperture)
+    p = make_problem(z, sensors, noise, ref, min_aperture, max_range)
     return build_result("closed_form", p, solve_closed_form(p, as_hint(hint)), t0, throw=throw)
 
 

@@ -31,7 +31,13 @@ import numpy as np
 
 from ..noise import NoiseModel, variance_law
 
-__all__ = ["neg_log_likelihood", "neg_log_likelihood_grid", "observed_information", "polar_moments"]
+__all__ = [
+    "likelihood_terms_grid",
+    "neg_log_likelihood",
+    "neg_log_likelihood_grid",
+    "observed_information",
+    "polar_moments",
+]
 
 
 def neg_log_likelihood(
@@ -66,9 +72,9 @@ _BIG = 1e150
 
 
 @nb.njit(cache=True, nogil=True)
-def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
-    """``(l, dl/dx, dl/dy)`` at ``(px, py)`` (module docstring); ``(+inf, 0, 0)`` on a sensor or where ``l``
-    is not finite; the score only with ``grad`` (else zeros). ``sigma^2(r)`` as :func:`~tdoa.noise.variance_law`."""
+def _terms_at(z, s, ref, var0, beta, r0, px, py):
+    """``(e^T Sigma^-1 e, log det Sigma, sum w e, W)`` at ``(px, py)`` (module docstring); the first two
+    ``+inf`` on a sensor. ``sigma^2(r)`` as :func:`~tdoa.noise.variance_law`."""
     m = s.shape[0]
     rref = math.sqrt((px - s[ref, 0]) ** 2 + (py - s[ref, 1]) ** 2)
     wt = swe = swe2 = logp = 0.0
@@ -77,7 +83,7 @@ def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
     for i in range(m):
         ri = math.sqrt((px - s[i, 0]) ** 2 + (py - s[i, 1]) ** 2)
         if not ri > 0.0:
-            return math.inf, 0.0, 0.0
+            return math.inf, math.inf, 0.0, 1.0
         vi = beta * ri * ri if ri > r0 else var0
         wi = 1.0 / vi
         wt += wi
@@ -90,13 +96,23 @@ def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
             swe += wi * e
             swe2 += wi * e * e
             j += 1
-    f = 0.5 * (swe2 - swe * swe / wt) + 0.5 * (logp + math.log(pv * wt))
+    return swe2 - swe * swe / wt, logp + math.log(pv * wt), swe, wt
+
+
+@nb.njit(cache=True, nogil=True)
+def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
+    """``(l, dl/dx, dl/dy)`` at ``(px, py)`` (module docstring); ``(+inf, 0, 0)`` on a sensor or where ``l``
+    is not finite; the score only with ``grad`` (else zeros)."""
+    m = s.shape[0]
+    quad, logdet, swe, wt = _terms_at(z, s, ref, var0, beta, r0, px, py)
+    f = 0.5 * (quad + logdet)
     if not math.isfinite(f):
         return math.inf, 0.0, 0.0
     if not grad:
         return f, 0.0, 0.0
     gx = gy = 0.0
     mean = swe / wt
+    rref = math.sqrt((px - s[ref, 0]) ** 2 + (py - s[ref, 1]) ** 2)
     j = 0
     for i in range(m):
         dx, dy = px - s[i, 0], py - s[i, 1]
@@ -117,10 +133,14 @@ def _nll_at(z, s, ref, var0, beta, r0, px, py, grad):
 
 
 @nb.njit(cache=True, nogil=True)
-def _nll_points(z, s, ref, var0, beta, r0, x, y, out):
-    """``out[k] = l(x[k], y[k])`` (:func:`_nll_at`)."""
+def _nll_points(z, s, ref, var0, beta, r0, x, y, out, quad):
+    """``out[k] = l(x[k], y[k])`` and ``quad[k] = e^T Sigma^-1 e`` there (:func:`_terms_at`)."""
     for k in range(x.shape[0]):
-        out[k] = _nll_at(z, s, ref, var0, beta, r0, x[k], y[k], False)[0]
+        q, logdet, _, _ = _terms_at(z, s, ref, var0, beta, r0, x[k], y[k])
+        f = 0.5 * (q + logdet)
+        finite = math.isfinite(f)
+        out[k] = f if finite else math.inf
+        quad[k] = q if finite else math.inf
 
 
 def neg_log_likelihood_grid(
@@ -132,12 +152,24 @@ def neg_log_likelihood_grid(
     sums in one compiled pass over the points (``e_i = z_i - (r_i - r_ref)``); the noise model as
     :func:`~tdoa.noise.variance_law` gives it.
     """
+    return likelihood_terms_grid(z, sensors, noise, ref, x, y)[0]
+
+
+def likelihood_terms_grid(
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(l, e^T Sigma^-1 e)`` at the points ``(x, y)`` [m], as :func:`neg_log_likelihood_grid`.
+
+    The second array is the residual of the fit at each point (the quadratic half of ``2 l``), the
+    goodness-of-fit statistic: chi-square with ``M - 1`` degrees of freedom at the true emitter, its
+    own ``Sigma(x)`` included, whatever the geometry. ``+inf`` where ``l`` is.
+    """
     var0, beta, r0 = variance_law(noise)
     xb, yb = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
-    out = np.empty(xb.shape)
+    out, quad = np.empty(xb.shape), np.empty(xb.shape)
     _nll_points(np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
-                xb.ravel(), yb.ravel(), out.reshape(-1))  # fmt: skip
-    return out
+                xb.ravel(), yb.ravel(), out.reshape(-1), quad.reshape(-1))  # fmt: skip
+    return out, quad
 
 
 @nb.njit(cache=True, nogil=True)

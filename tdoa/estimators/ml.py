@@ -45,15 +45,12 @@ from ..noise import NoiseModel
 from .closed_form import closed_form_solution
 from .collinear import line_solution
 from .likelihood import neg_log_likelihood, observed_information
-from .problem import COINCIDENT, Problem, as_hint, make_problem, mirror, trusted_problem
+from .problem import COINCIDENT, MAX_RANGE, Problem, as_hint, make_problem, mirror, trusted_problem
 from .result import EstimateResult, Solution, Status, build_result
 from .sdp import solve_sdp
 from .search import SKIP_MARGIN, likelihood_grid
 
 __all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
-
-#: Default outer range of the global search [m]: R_h, the largest range of the paper's scenarios.
-MAX_RANGE = 30000.0
 
 
 def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
@@ -187,7 +184,8 @@ def localize_ml(
     start : {"global", "local"}
         Global search of the likelihood (default) or local refinement from ``x0`` (module docstring).
     max_range : float
-        Outer range [m] of the global search's grid from the sensors' centroid (default R_h = 30 km).
+        Largest emitter range [m] from the sensors' centroid: the outer range of the global search's grid
+        and of the threshold test (default R_h = 30 km).
     max_iter : int
         Refinement steps per start before NOT_CONVERGED.
     xtol : float
@@ -211,20 +209,17 @@ def localize_ml(
         :func:`~tdoa.estimators.result.build_result`).
     """
     t0 = time.perf_counter()
-    p = make_problem(z, sensors, noise, ref, min_aperture)
+    p = make_problem(z, sensors, noise, ref, min_aperture, max_range)
     x0 = as_hint(x0, "x0")
     if start not in ("global", "local"):
         raise ValueError(f"start must be 'global' or 'local'; got {start!r}")
-    if not (isinstance(max_range, (int, float)) and 0.0 < max_range < math.inf):
-        raise ValueError(f"max_range must be a finite number > 0 [m]; got {max_range!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
         raise ValueError(f"max_iter must be an integer >= 1; got {max_iter!r}")
     if not (isinstance(xtol, (int, float)) and xtol > 0.0 and math.isfinite(xtol)):
         raise ValueError(f"xtol must be a finite number > 0 (relative step size); got {xtol!r}")
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")
-    sol = solve_ml(p, x0, start=start, max_range=float(max_range), max_iter=int(max_iter), xtol=float(xtol),
-                   method=method)  # fmt: skip
+    sol = solve_ml(p, x0, start=start, max_iter=int(max_iter), xtol=float(xtol), method=method)
     return build_result("ml", p, sol, t0, throw=throw)
 
 
@@ -257,7 +252,6 @@ def solve_ml(
     x0: np.ndarray | None,
     *,
     start: str = "global",
-    max_range: float = MAX_RANGE,
     max_iter: int = 50,
     xtol: float = 1e-10,
     method: str = "scoring",
@@ -300,7 +294,7 @@ def solve_ml(
             starts.append((1.0, *far.tolist()))
         margin, modes = math.inf, None
     else:
-        modes = likelihood_grid(z, s, noise, ref, max_range)
+        modes = likelihood_grid(z, s, noise, ref, p.max_range)
         starts = list(modes.minima)
         for q in roots + ([] if x0 is None else [x0]):
             out = neg_log_likelihood(z, s, noise, ref, *q.tolist(), grad=False)

@@ -18,6 +18,7 @@ from ..noise import NoiseModel
 
 __all__ = [
     "COINCIDENT",
+    "MAX_RANGE",
     "SINGULAR_PIVOT",
     "Problem",
     "as_hint",
@@ -29,6 +30,11 @@ __all__ = [
     "trusted_problem",
     "weights_at",
 ]
+
+
+#: Default largest emitter range [m] from the sensors' centroid that the estimators consider (the ML's global
+#: search, the threshold test's grid): R_h = 30 km, the largest range of the paper's scenarios.
+MAX_RANGE = 30000.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,6 +54,9 @@ class Problem:
         :func:`screen_geometry` of the sensors.
     zl, pts : list
         ``z.tolist()`` and ``sensors.tolist()`` for the scalar kernels.
+    max_range : float
+        Largest emitter range [m] from the sensors' centroid the estimate may have: the extent of the
+        ML's global search and of the threshold test (:data:`MAX_RANGE` by default).
     """
 
     z: np.ndarray
@@ -57,6 +66,7 @@ class Problem:
     kind: str | None
     zl: list[float]
     pts: list[list[float]]
+    max_range: float = MAX_RANGE
 
     @property
     def M(self) -> int:
@@ -65,14 +75,19 @@ class Problem:
 
 
 def trusted_problem(
-    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, min_aperture: float = 1.0
-) -> Problem:
+    z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, min_aperture: float = 1.0,
+    max_range: float = MAX_RANGE,
+) -> Problem:  # fmt: skip
     """:class:`Problem` from inputs known to be valid (finite float64 ``z (M-1,)``, ``sensors (M, 2)``, ``ref``)."""
-    return Problem(z, sensors, noise, ref, screen_geometry(sensors, min_aperture), z.tolist(), sensors.tolist())
+    kind = screen_geometry(sensors, min_aperture)
+    return Problem(z, sensors, noise, ref, kind, z.tolist(), sensors.tolist(), max_range)
 
 
-def make_problem(z: object, sensors: object, noise: object, ref: object, min_aperture: object = 1.0) -> Problem:
-    """Validate ``z (M-1,)``, ``sensors (M, 2)`` (M >= 3), ``noise``, ``ref``, ``min_aperture`` and screen the layout.
+def make_problem(
+    z: object, sensors: object, noise: object, ref: object, min_aperture: object = 1.0, max_range: object = MAX_RANGE
+) -> Problem:
+    """Validate ``z (M-1,)``, ``sensors (M, 2)`` (M >= 3), ``noise``, ``ref``, ``min_aperture``, ``max_range`` and
+    screen the layout.
 
     Raises ``ValueError`` naming the parameter, the value and the expected form.
     """
@@ -91,7 +106,9 @@ def make_problem(z: object, sensors: object, noise: object, ref: object, min_ape
         raise ValueError(f"z must have shape (M-1,) = ({M - 1},) for M = {M} sensors; got shape {zz.shape}")
     if not math.isfinite(sum(zz.tolist())) and not np.isfinite(zz).all():
         raise ValueError(f"z must be finite; got {zz!r}")
-    return trusted_problem(zz, s, noise, ref, min_aperture)  # type: ignore[arg-type]
+    if isinstance(max_range, bool) or not (isinstance(max_range, (int, float)) and 0.0 < max_range < math.inf):
+        raise ValueError(f"max_range must be a finite number > 0 [m]; got {max_range!r}")
+    return trusted_problem(zz, s, noise, ref, min_aperture, float(max_range))  # type: ignore[arg-type]
 
 
 def as_hint(hint: object, name: str = "hint") -> np.ndarray | None:

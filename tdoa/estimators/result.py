@@ -16,9 +16,15 @@ An estimator validates its inputs once (:mod:`tdoa.estimators.problem`), solves,
   chi-square with 2 dof; above its 99.9% point (13.82) the full model puts the emitter elsewhere.
   And the likelihood's 99.9% confidence region ``{x: 2 (l(x) - l_min) <= 13.82}``, read off the
   grid, must stay within 10 sigma (:data:`FAR_D2`) of the reported covariance: when it reaches
-  farther, the data do not fix the position as tightly as the covariance says. Both are the far
-  field's threshold region, where a mean-only fix collapses onto the sensors (small ``J1^-1``
-  there, an error a thousand times the reported sigma). THRESHOLD;
+  farther, the data do not fix the position as tightly as the covariance says. So must the
+  goodness-of-fit 99.9% confidence set ``{x: e^T Sigma(x)^-1 e <= chi2_{M-1} 99.9%}``: the
+  residual at the true emitter is chi-square with ``M - 1`` dof whatever the geometry, so this set
+  holds the truth in 99.9% of snapshots, and a fix that is more than 10 sigma from the truth is
+  OK in at most 0.1% of them. It catches the snapshots that a point inside the swarm fits exactly
+  and that the likelihood ratio alone lets through (``log det Sigma`` favours the near point,
+  whose noise is small). These are the far field's threshold region, where a mean-only fix
+  collapses onto the sensors (small ``J1^-1`` there, an error a thousand times the reported
+  sigma). THRESHOLD;
 * the range test: the reported sigma along the range direction (from the sensors' centroid) must
   be below :data:`RANGE_RTOL` of the distance plus the aperture, else the range is nearly
   unobservable and its error skewed. THRESHOLD;
@@ -53,8 +59,6 @@ __all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Statu
 
 #: chi-square 99.9% point with 2 degrees of freedom: the threshold test and the NEES calibration.
 CHI2_2_999 = float(scipy.stats.chi2.ppf(0.999, 2))
-#: Outer range [m] of the threshold test's grid (as the ML's default search).
-THRESHOLD_RANGE = 30000.0
 
 
 class Status(enum.Enum):
@@ -286,7 +290,7 @@ def threshold_test(p: Problem, x: float, y: float, cov: np.ndarray, grid: Grid |
     if out is None:
         return None
     l_fix = out[0]
-    grid = likelihood_grid(p.z, p.sensors, p.noise, p.ref, THRESHOLD_RANGE) if grid is None else grid
+    grid = likelihood_grid(p.z, p.sensors, p.noise, p.ref, p.max_range) if grid is None else grid
     if not grid.minima:
         return None
     gap = 2.0 * (l_fix - grid.minima[0][0])
@@ -298,13 +302,22 @@ def threshold_test(p: Problem, x: float, y: float, cov: np.ndarray, grid: Grid |
         return None
     dx, dy = grid.x - x, grid.y - y
     d2 = (c22 * dx * dx - 2.0 * c12 * dx * dy + c11 * dy * dy) / det
-    inside = 2.0 * (grid.f - min(l_fix, grid.minima[0][0])) <= CHI2_2_999
-    reach = d2[inside].max(initial=0.0)
-    if reach > FAR_D2:
-        far = float(np.sqrt(dx * dx + dy * dy)[inside & (d2 > FAR_D2)].max())
-        return (f"the likelihood's 99.9% confidence region reaches {far:.4g} m from the fix, {math.sqrt(reach):.3g} "
-                "sigma of the reported covariance")  # fmt: skip
+    q_max = chi2_999(p.M - 1)
+    regions = (
+        ("likelihood-ratio", 2.0 * (grid.f - min(l_fix, grid.minima[0][0])) <= CHI2_2_999),
+        ("goodness-of-fit", grid.q <= q_max),
+    )
+    for name, inside in regions:
+        reach = d2[inside].max(initial=0.0)
+        if reach > FAR_D2:
+            far = float(np.sqrt(dx * dx + dy * dy)[inside & (d2 > FAR_D2)].max())
+            return _far_region(name, far, reach)
     return None
+
+
+def _far_region(name: str, far: float, reach: float) -> str:
+    return (f"the {name} 99.9% confidence region reaches {far:.4g} m from the fix, {math.sqrt(reach):.3g} "
+            "sigma of the reported covariance")  # fmt: skip
 
 
 def j1_share(j1: tuple[float, float, float], j: tuple[float, float, float]) -> float:

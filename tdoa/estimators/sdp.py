@@ -74,7 +74,7 @@ import numpy as np
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution
 from .collinear import line_solution
-from .problem import COINCIDENT, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
+from .problem import COINCIDENT, MAX_RANGE, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
 from .result import EstimateResult, Solution, Status, build_result
 from .rounding import polish
 from .sdp_model import SOLVER_DEFAULTS, SdpModel, sdp_model  # noqa: F401 (re-exported: the relaxation's model)
@@ -96,6 +96,7 @@ def localize_sdp(
     backend: str = "clarabel",
     solver_options: Mapping[str, object] | None = None,
     min_aperture: float = 1.0,
+    max_range: float = MAX_RANGE,
     throw: bool = False,
 ) -> EstimateResult:
     """Emitter fix from one TDOA snapshot by the SDP relaxation of weighted-LS ML (eq 3; §3.2).
@@ -130,6 +131,9 @@ def localize_sdp(
         Clarabel settings over :data:`SOLVER_DEFAULTS`, e.g. ``{"tol_gap_rel": 1e-10}``.
     min_aperture : float
         Sensors all within this distance [m] of each other are ILL_CONDITIONED.
+    max_range : float
+        Largest emitter range [m] from the sensors' centroid the threshold test considers (default R_h =
+        30 km): a known smaller range lets a fix that only a farther emitter could rival be OK.
     throw : bool
         Raise :class:`EstimationError` instead of returning a non-OK status.
 
@@ -141,7 +145,7 @@ def localize_sdp(
         solve the position is the closed-form fix if it has one (``detail`` says so), else NaN.
     """
     t0 = time.perf_counter()
-    p = make_problem(z, sensors, noise, ref, min_aperture)
+    p = make_problem(z, sensors, noise, ref, min_aperture, max_range)
     h = as_hint(hint)
     if isinstance(reweight, bool) or not isinstance(reweight, (int, np.integer)) or reweight < 0:
         raise ValueError(f"reweight must be an integer >= 0 (extra rounds); got {reweight!r}")

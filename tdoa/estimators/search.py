@@ -23,9 +23,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..noise import NoiseModel
-from .likelihood import neg_log_likelihood_grid
+from .likelihood import likelihood_terms_grid
 
-__all__ = ["N_ANGLES", "N_GRID_STARTS", "N_RANGES", "SKIP_MARGIN", "Grid", "grid_starts", "likelihood_grid"]
+__all__ = [
+    "N_ANGLES",
+    "N_GRID_STARTS",
+    "N_RANGES",
+    "SKIP_MARGIN",
+    "Grid",
+    "grid_starts",
+    "likelihood_grid",
+]
 
 #: Bearings of the polar grid (spacing 5.6 degrees).
 N_ANGLES = 64
@@ -42,12 +50,13 @@ _COS, _SIN = np.cos(_THETA), np.sin(_THETA)
 
 @dataclass(frozen=True, eq=False)
 class Grid:
-    """``l`` on the polar grid: points ``x, y`` [m] and values ``f``, each ``(N_RANGES, N_ANGLES)``;
-    ``minima`` the local minima ``(l, x, y)``, lowest first."""
+    """``l`` on the polar grid: points ``x, y`` [m], values ``f`` and residuals ``q = e^T Sigma^-1 e``,
+    each ``(N_RANGES, N_ANGLES)``; ``minima`` the local minima ``(l, x, y)``, lowest first."""
 
     x: np.ndarray
     y: np.ndarray
     f: np.ndarray
+    q: np.ndarray
     minima: list[tuple[float, float, float]]
 
 
@@ -71,21 +80,27 @@ def likelihood_grid(z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: 
     lo = min(0.25 * aperture, 0.1 * max_range)
     rad = np.geomspace(lo, max_range, N_RANGES)[:, None]
     x, y = cx + rad * _COS, cy + rad * _SIN  # (N_RANGES, N_ANGLES)
-    f = neg_log_likelihood_grid(z, sensors, noise, ref, x, y)
-    pad = np.full((N_RANGES + 2, N_ANGLES + 2), math.inf)
-    pad[1:-1, 1:-1] = f
-    pad[1:-1, 0], pad[1:-1, -1] = f[:, -1], f[:, 0]  # periodic in bearing
-    is_min = np.isfinite(f)
+    f, q = likelihood_terms_grid(z, sensors, noise, ref, x, y)
+    idx = _local_minima(f)[:N_GRID_STARTS]
+    fl, xl, yl = f.ravel(), x.ravel(), y.ravel()
+    minima = [(float(fl[i]), float(xl[i]), float(yl[i])) for i in idx.tolist()]
+    return Grid(x, y, f, q, minima)
+
+
+def _local_minima(values: np.ndarray) -> np.ndarray:
+    """Flat indices of the finite local minima (8-neighbourhood, periodic in bearing) of ``values``
+    ``(N_RANGES, N_ANGLES)`` on the polar grid, lowest first."""
+    nr, na = values.shape
+    pad = np.full((nr + 2, na + 2), math.inf)
+    pad[1:-1, 1:-1] = values
+    pad[1:-1, 0], pad[1:-1, -1] = values[:, -1], values[:, 0]  # periodic in bearing
+    is_min = np.isfinite(values)
     for di in (0, 1, 2):
         for dj in (0, 1, 2):
             if di != 1 or dj != 1:
-                is_min &= f <= pad[di : di + N_RANGES, dj : dj + N_ANGLES]
+                is_min &= values <= pad[di : di + nr, dj : dj + na]
     idx = np.flatnonzero(is_min)
-    fl = f.ravel()
-    idx = idx[np.argsort(fl[idx], kind="stable")][:N_GRID_STARTS]
-    xl, yl = x.ravel(), y.ravel()
-    minima = [(float(fl[i]), float(xl[i]), float(yl[i])) for i in idx.tolist()]
-    return Grid(x, y, f, minima)
+    return idx[np.argsort(values.ravel()[idx], kind="stable")]
 
 
 def grid_starts(
