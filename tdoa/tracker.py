@@ -41,8 +41,12 @@ __all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", 
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
 #: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
 SPREAD_SIGMAS = 5.0
-#: The first pass (the bearing spread only) takes every SPREAD_COARSE-th range.
+#: The first pass (the bearing spread and the ranges that hold the weight) takes every SPREAD_COARSE-th range.
 SPREAD_COARSE = 3
+#: The second pass skips the ranges beyond the first pass's outermost ranges whose share of the weight exceeds
+#: this, plus one coarse step each side (a second moment about the fix from the skipped share is below
+#: SPREAD_TAIL x max_fix_range^2, 1 m^2 at 30 km).
+SPREAD_TAIL = 1e-9
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
 USABLE_FIX = ("ok", "inaccurate")
@@ -180,9 +184,10 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     which the bound changes along the valley; the moment is what the fix's error spreads over.
     Computed on polar grids about the centroid with ``SPREAD_RANGES`` ranges log-spaced from a
     quarter of the aperture to ``max_fix_range`` (area element ``r^2 d(log r) d theta``): first
-    over the full circle (every ``SPREAD_COARSE``-th range: it only sizes the bearing span), then
-    over ``SPREAD_SIGMAS`` bearing standard deviations of that first pass about the fix's
-    bearing, ``SPREAD_ANGLES`` bearings (:func:`~tdoa.estimators.likelihood.polar_moments`).
+    over the full circle (``SPREAD_ANGLES`` bearings, every ``SPREAD_COARSE``-th range: it sizes the
+    bearing span and finds the ranges that hold the weight), then over ``SPREAD_SIGMAS`` bearing standard deviations of that
+    first pass about the fix's bearing, ``SPREAD_ANGLES`` bearings, and the ranges with a share
+    above ``SPREAD_TAIL`` (:func:`~tdoa.estimators.likelihood.polar_moments`).
     """
     cx, cy = sensors.mean(axis=0).tolist()
     aperture = float(np.ptp(sensors, axis=0).max())
@@ -191,10 +196,14 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     fx, fy = fix.position.tolist()
     th_hat = math.atan2(fy - cy, fx - cx)
     args = (z, sensors, scenario.noise, scenario.ref, (cx, cy))
-    th = th_hat + np.linspace(-math.pi, math.pi, 2 * SPREAD_ANGLES, endpoint=False)
-    s_th = math.sqrt(polar_moments(*args, th, th_hat, rad[::SPREAD_COARSE], (fx, fy))[0])
-    half = min(math.pi, SPREAD_SIGMAS * s_th + 2.0 * math.pi / SPREAD_ANGLES)
-    _, sxx, sxy, syy = polar_moments(*args, th_hat + np.linspace(-half, half, SPREAD_ANGLES), th_hat, rad, (fx, fy))
+    th = th_hat + np.linspace(-math.pi, math.pi, SPREAD_ANGLES, endpoint=False)
+    m_th, _, _, _, p_r = polar_moments(*args, th, th_hat, rad[::SPREAD_COARSE], (fx, fy))
+    half = min(math.pi, SPREAD_SIGMAS * math.sqrt(m_th) + 2.0 * math.pi / SPREAD_ANGLES)
+    held = np.flatnonzero(p_r > SPREAD_TAIL)
+    lo = max(0, (int(held[0]) - 1) * SPREAD_COARSE) if held.size else 0
+    hi = min(SPREAD_RANGES, (int(held[-1]) + 1) * SPREAD_COARSE + 1) if held.size else SPREAD_RANGES
+    bearings = th_hat + np.linspace(-half, half, SPREAD_ANGLES)
+    _, sxx, sxy, syy, _ = polar_moments(*args, bearings, th_hat, rad[lo:hi], (fx, fy))
     return np.array([[sxx, sxy], [sxy, syy]])
 
 

@@ -173,8 +173,9 @@ def likelihood_terms_grid(
 
 
 @nb.njit(cache=True, nogil=True)
-def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay):
-    """Normalised moments of ``w = exp(-(l - l_min)) r^2`` on the polar grid (:func:`polar_moments`)."""
+def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay, wr):
+    """Normalised moments of ``w = exp(-(l - l_min)) r^2`` on the polar grid (:func:`polar_moments`); ``wr[i]``
+    the share of the weight at range ``rad[i]``."""
     na, nr = th.shape[0], rad.shape[0]
     ct, st = np.cos(th), np.sin(th)
     f = np.empty((nr, na))
@@ -187,6 +188,7 @@ def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay):
     sw = stt = sxx = sxy = syy = 0.0
     for i in range(nr):
         area = rad[i] * rad[i]
+        wr[i] = 0.0
         for j in range(na):
             if f[i, j] == math.inf:
                 continue
@@ -194,10 +196,13 @@ def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay):
             dt = th[j] - th0
             ex, ey = cx + rad[i] * ct[j] - ax, cy + rad[i] * st[j] - ay
             sw += w
+            wr[i] += w
             stt += w * dt * dt
             sxx += w * ex * ex
             sxy += w * ex * ey
             syy += w * ey * ey
+    for i in range(nr):
+        wr[i] /= sw
     return stt / sw, sxx / sw, sxy / sw, syy / sw
 
 
@@ -211,21 +216,24 @@ def polar_moments(
     th0: float,
     rad: np.ndarray,
     about: tuple[float, float],
-) -> tuple[float, float, float, float]:
+) -> tuple[float, float, float, float, np.ndarray]:
     """Moments of the normalised likelihood ``exp(-l)`` under a flat prior in area, on a polar grid.
 
     The grid is the bearings ``th (na,)`` [rad] times the log-spaced ranges ``rad (nr,)`` [m] about
     ``centre``; a point's weight is ``exp(-(l - l_min)) r^2`` (the area element ``r^2 d(log r)
-    d theta``). Returns ``(E[(theta - th0)^2], E[ex^2], E[ex ey], E[ey^2])``, ``ex, ey`` the offsets
-    [m] of the point from ``about``. One compiled pass (the kernel of :func:`neg_log_likelihood_grid`).
+    d theta``). Returns ``(E[(theta - th0)^2], E[ex^2], E[ex ey], E[ey^2], p_r)``, ``ex, ey`` the offsets
+    [m] of the point from ``about`` and ``p_r (nr,)`` the share of the weight at each range. One compiled
+    pass (the kernel of :func:`neg_log_likelihood_grid`).
     """
     var0, beta, r0 = variance_law(noise)
+    rad = np.asarray(rad, dtype=np.float64).ravel()
+    wr = np.empty(rad.shape[0])
     out = _polar_moments(
         np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
         float(centre[0]), float(centre[1]), np.asarray(th, dtype=np.float64), float(th0),
-        np.asarray(rad, dtype=np.float64).ravel(), float(about[0]), float(about[1]),
+        rad, float(about[0]), float(about[1]), wr,
     )  # fmt: skip
-    return out
+    return (*out, wr)
 
 
 def observed_information(z, sensors, noise, ref, x, y, step, score):
