@@ -278,10 +278,12 @@ def solve_ml(
         status = Status.AMBIGUOUS if converged else Status.NOT_CONVERGED
         cands = np.stack([pos, mirror(pos, s)]) if converged else None
         return Solution(pos, status, iters, cands, cost=f)
-    cf, cf_status, _, cf_cands, _, _ = closed_form_solution(zl, pts, noise, ref, x0)
-    roots = [] if cf is None or not np.isfinite(cf).all() else [cf]
-    if cf_status is Status.AMBIGUOUS and cf_cands is not None and len(cf_cands) == 2:
-        roots = [np.array(c) for c in cf_cands]  # M = 3, two exact roots: refine both
+    roots = []
+    if start == "global" or x0 is None or p.M == 3:  # a local start from x0 uses the closed form only at M = 3
+        cf, cf_status, _, cf_cands, _, _ = closed_form_solution(zl, pts, noise, ref, x0)
+        roots = [] if cf is None or not np.isfinite(cf).all() else [cf]
+        if cf_status is Status.AMBIGUOUS and cf_cands is not None and len(cf_cands) == 2:
+            roots = [np.array(c) for c in cf_cands]  # M = 3, two exact roots: refine both
     if start == "local":
         if x0 is None:
             guess = solve_sdp(p, None).position
