@@ -185,9 +185,9 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     Computed on polar grids about the centroid with ``SPREAD_RANGES`` ranges log-spaced from a
     quarter of the aperture to ``max_fix_range`` (area element ``r^2 d(log r) d theta``): first
     over the full circle (``SPREAD_ANGLES`` bearings, every ``SPREAD_COARSE``-th range: it sizes the
-    bearing span and finds the ranges that hold the weight), then over ``SPREAD_SIGMAS`` bearing standard deviations of that
-    first pass about the fix's bearing, ``SPREAD_ANGLES`` bearings, and the ranges with a share
-    above ``SPREAD_TAIL`` (:func:`~tdoa.estimators.likelihood.polar_moments`).
+    bearing span and finds the ranges that hold the weight), then over ``SPREAD_SIGMAS`` bearing
+    standard deviations of that first pass about the fix's bearing, ``SPREAD_ANGLES`` bearings, and
+    the ranges with a share above ``SPREAD_TAIL`` (:func:`~tdoa.estimators.likelihood.polar_moments`).
     """
     cx, cy = sensors.mean(axis=0).tolist()
     aperture = float(np.ptp(sensors, axis=0).max())

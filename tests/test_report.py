@@ -687,3 +687,43 @@ def test_efficiency_mse_ratio_counts_every_fix_against_its_own_bound():
         }
     )
     np.testing.assert_allclose(mse_ratio(frame), [(200.0 / 400.0) ** 2, (60.0 / 50.0) ** 2], rtol=1e-15)
+
+
+def test_consistency_claim_judges_the_acquisition_nees_against_the_chi2_band(results):
+    """TRACK_NEES: NEES 1 over steps 2-30 in every suite run holds, 20 differs, half of the runs at 1 and half at
+    20 (median straddling 7.38) is inconclusive; steps outside 2-30 do not count."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    for per_run, verdict in (([1.0] * 6, "holds"), ([20.0] * 6, "differs"), ([1.0, 20.0] * 3, "inconclusive")):
+        df = dr.df.copy()
+        suite = df["policy"] == "suite"
+        df.loc[suite, "nees"] = df.loc[suite, "run"].map(dict(enumerate(per_run)))
+        df.loc[suite & (df["step"] > 30), "nees"] = 1e6  # outside the window
+        studies_["distance_rule"] = dataclasses.replace(dr, df=df)
+        claim = _claim(studies_, "TRACK_NEES")
+        assert claim.verdict == verdict, claim.measured
+        assert "median NEES over steps 2–30" in claim.measured
+
+
+def test_lost_track_claim_counts_long_blocks_above_200_m_after_step_30(results):
+    """TRACK_LOST: one suite run 300 m off over steps 31-41 (11 steps) differs, over 31-40 (10 steps) or before
+    step 31 holds; the consistent count only counts the block when 300 m exceeds 3 sqrt(tr P)."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    for steps, p_trace, verdict, consistent in (
+        (range(31, 42), 100.0, "differs", 1),
+        (range(31, 42), 1e5, "differs", 0),
+        (range(31, 41), 100.0, "holds", 0),
+        (range(10, 31), 100.0, "holds", 0),
+    ):
+        df = dr.df.copy()
+        suite = df["policy"] == "suite"
+        df.loc[suite, "err"] = 1.0
+        df.loc[suite, "P_trace"] = p_trace
+        df.loc[suite & (df["run"] == 2) & df["step"].isin(list(steps)), "err"] = 300.0
+        studies_["distance_rule"] = dataclasses.replace(dr, df=df)
+        claim = _claim(studies_, "TRACK_LOST")
+        assert claim.verdict == verdict, claim.measured
+        n = 1 if verdict == "differs" else 0
+        assert claim.measured.startswith(f"{n} of 6 runs above 200 m"), claim.measured
+        assert f"√tr P)) {consistent} of 6" in claim.measured, claim.measured

@@ -84,6 +84,12 @@ RULES = {
     "and dynamic_emitter: steps inside R_l of the true emitter (g2 against the truth < 0), UAV-pair steps closer "
     "than c_l (g4 < 0) and turns above u_max. holds if all three counts are 0; differs otherwise (a count, no "
     "interval). The paper's planner is counted for reference only.",
+    "nees": "per run of suite: the median over steps 2–30 of the position NEES (x − x̂)ᵀ P⁻¹ (x − x̂) with the filter's "
+    "P_k|k; then the median over runs with its 95% bootstrap interval. holds if the interval lies inside the χ²₂ "
+    "95% band of one NEES value [0.05, 7.38]; differs if it lies wholly outside; else inconclusive.",
+    "lost": "per run of suite: the longest block of consecutive steps after step 30 with err > 200 m (issue 13's "
+    "lost track: a block longer than 10 steps). holds if no run has one; differs otherwise (a count, no interval). "
+    "Also counted, not decided on: blocks with err > max(200 m, 3 √tr P_k|k), the filter's own 3 σ.",
     "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
     "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
     "is above 1; else inconclusive.",

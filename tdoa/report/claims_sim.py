@@ -37,6 +37,7 @@ from .claims_rules import (
     size_text,
     window_medians,
 )
+from .claims_track import consistency_claim, lost_track_claim
 from .data import StudyData
 from .fmt import num
 from .limits import uaa_limit
@@ -301,6 +302,8 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
         _across_seeds(_ablation, dr),
         _across_seeds(limit_claim, dr),
         _across_seeds(formation_claim, dr),
+        _across_seeds(consistency_claim, dr),
+        _across_seeds(lost_track_claim, dr),
         _across_seeds(_swarm, studies["swarm_size"]),
         _across_seeds(swarm_limit_claim, studies["swarm_size"]),
         _across_seeds(
