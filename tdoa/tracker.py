@@ -133,7 +133,8 @@ def fix_r(
     With ``scenario.ekf.fix_r_at == "likelihood"``: :func:`likelihood_spread` of the fix if the
     bound ``R`` (2, 2) at the prediction fails the estimators' range test
     (:func:`~tdoa.estimators.result.range_test`: a range standard deviation above ``RANGE_RTOL``
-    of the prediction's distance from the sensors plus the aperture), else None (keep ``R``).
+    of the prediction's distance from the sensors plus the aperture), or if the prediction's own
+    covariance fails it and so does the fix's bound at the fix; else None (keep ``R``).
     ``z (M-1,)`` is the snapshot, ``X (M, 2)`` the sensors.
 
     Why: eq (40)'s ``R`` is the error a fix would have if the emitter were at the prediction, the
@@ -143,14 +144,22 @@ def fix_r(
     emitter there spread along a skewed likelihood valley that ``J^-1`` misstates, and averaging
     them with ``J^-1`` weights makes the filter's covariance shrink faster than its error. Below it
     the likelihood is near-Gaussian and its moment is ``J^-1``. The regime is judged at the
-    prediction, not at the fix: a confidently wrong fix (a spurious minimum inside the swarm, with
-    a small bound of its own) must not switch the filter to trusting it.
+    prediction: a confidently wrong fix (a spurious minimum inside the swarm, with a small bound of
+    its own) must not switch the filter to trusting it. But a prediction that is itself uncertain
+    in range (a track just started from such a spurious minimum, with its wide likelihood spread)
+    says little about where the emitter is; then a fix in the threshold region at its own position
+    keeps the spread too, or the bound at the wrong near point would make the filter trust a
+    far-field fix as if it were near (measured: a track locked 5.5 km off with tr P = 247 m^2).
     """
     if scenario.ekf.fix_r_at != "likelihood":
         return None
     px, py = pred.position.tolist()
     if range_test(X, px, py, R) is None:
-        return None
+        if range_test(X, px, py, pred.position_covariance) is None:
+            return None
+        fx, fy = fix.position.tolist()
+        if range_test(X, fx, fy, fix.crlb_full if scenario.ekf.variance_term else fix.crlb_j1) is None:
+            return None
     C = likelihood_spread(z, X, fix, scenario)
     (c11, c12), (_, c22) = C.tolist()
     return C if c11 > 0.0 and c11 * c22 - c12 * c12 > 0.0 else None
