@@ -13,7 +13,14 @@ from tdoa import ConstantNoise, crlb_trace, paper_noise, uaa
 from tdoa.dynamics import wrap_angle as wrap
 from tdoa.planner import PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
 from tdoa.planner.constraints import range_buffer
-from tdoa.planner.rollout import FIM_EVERY, assign_leads, rollout_plans, step_fim_trace
+from tdoa.planner.rollout import (
+    FIM_EVERY,
+    arrival_phase,
+    assign_leads,
+    rollout_plans,
+    step_fim_trace,
+    target_radius,
+)
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode, run_monte_carlo
 
@@ -81,6 +88,51 @@ def test_assign_leads_matches_a_brute_force_reference():
         assert out.min() == pytest.approx(0.0, abs=1e-12)
         phase = np.mod(alpha - out, 2 * np.pi / M)
         assert np.ptp(np.cos(M * phase)) < 1e-9 and np.ptp(np.sin(M * phase)) < 1e-9
+
+
+@pytest.mark.parametrize("d", [900.0, 1010.5, 1500.0, 4000.0, 11000.0])
+@pytest.mark.parametrize("bearing", [-2.9, -1.0, 0.4, 3.0])
+def test_arrival_phase_is_the_bearing_of_the_counter_clockwise_tangent_point_less_the_tangent(d, bearing):
+    """Outside the orbit, arrival_phase is the bearing of the tangent point T found by root-finding
+    (|T| = R, (T - P) . T = 0, T - P along the counter-clockwise tangent at T) less |T - P| / R; on
+    and inside it is the bearing, continuously at the orbit."""
+    from scipy.optimize import brentq
+
+    R = 1010.0
+    P = d * np.array([math.cos(bearing), math.sin(bearing)])
+    if d <= R:
+        assert arrival_phase(P[0], P[1], R) == pytest.approx(wrap(bearing), abs=1e-12)
+        edge = (R + 1e-9) * np.array([math.cos(bearing), math.sin(bearing)])
+        assert arrival_phase(edge[0], edge[1], R) == pytest.approx(wrap(bearing), abs=1e-5)
+        return
+    f = lambda th: R - P @ np.array([math.cos(th), math.sin(th)])  # noqa: E731 - zero where (T - P) . T = 0
+    roots = [brentq(f, bearing, bearing + math.pi), brentq(f, bearing - math.pi, bearing)]
+    ccw = [th for th in roots if (R * np.array([math.cos(th), math.sin(th)]) - P) @ [-math.sin(th), math.cos(th)] > 0]
+    assert len(ccw) == 1
+    T = R * np.array([math.cos(ccw[0]), math.sin(ccw[0])])
+    want = ccw[0] - np.hypot(*(T - P)) / R
+    got = arrival_phase(P[0], P[1], R)
+    assert -math.pi <= got < math.pi
+    assert math.cos(got - want) == pytest.approx(1.0, abs=1e-12) and math.sin(got - want) == pytest.approx(0, abs=1e-9)
+
+
+def test_target_radius_widens_by_the_lead_only_near_the_orbit():
+    """Full widening within 2 rho of R_star, none beyond 3 rho, linear between; and in the rollout a swarm far
+    out (the Table 1 start) flies the same first 40 steps whatever the radius gain, since every UAV is then
+    farther than 3 rho from the orbit."""
+    rho, R = CFG.turn_radius, 1010.0
+    assert target_radius(R + 2 * rho, R, 300.0, rho) == pytest.approx(R + 300.0)
+    assert target_radius(R - 5.0, R, 300.0, rho) == pytest.approx(R + 300.0)
+    assert target_radius(R + 2.5 * rho, R, 300.0, rho) == pytest.approx(R + 150.0)
+    assert target_radius(R + 3 * rho, R, 300.0, rho) == R and target_radius(R + 8000.0, R, 300.0, rho) == R
+    M, H = 4, 40
+    far = np.array([[-9600.0, -5000.0], [-10000.0, -5000.0], [-10000.0, -5400.0], [-9600.0, -5400.0]])
+    params = np.zeros((2, M + 1))
+    params[:, :M] = [0.3, -0.2, 0.5, -0.6]
+    params[:, M] = [200.0, 1200.0]
+    delta, _, margin = _run(far, np.full(M, np.pi / 2), params, np.zeros((2, H, M)), np.zeros(2, dtype=np.int64))
+    assert (margin >= 0).all()
+    np.testing.assert_array_equal(delta[0], delta[1])
 
 
 def _limits(R_lo=1000.0, R_star=1010.0):
@@ -246,7 +298,8 @@ def test_warm_start_is_the_shifted_previous_plan(table1_log):
     """Replaying an episode's states in order reproduces its headings exactly (determinism, warm start
     included), and a state handed out of order plans afresh, exactly as a new planner would. On a share of
     the steps the plan flown is the previous plan shifted by one step (the warm-start candidate won;
-    9-25% of the steps in the episodes of seeds 0-2, asserted >= 6% here)."""
+    3.3-4.7% of the steps in the episodes of seeds 0-2, asserted >= 2% here: a plan equal to the previous
+    one shifted, to the last bit, comes from the warm start only)."""
     planner = TrajectoryPlanner(CFG)
     for state, res, _ in table1_log:
         np.testing.assert_array_equal(planner.plan(state).headings, res.headings)
@@ -255,7 +308,7 @@ def test_warm_start_is_the_shifted_previous_plan(table1_log):
         if prev is not None and plan is not None:
             n = min(prev.shape[0] - 1, plan.shape[0])
             kept += bool(np.array_equal(plan[:n], prev[1 : n + 1]))
-    assert kept >= 0.06 * len(table1_log)
+    assert kept >= 0.02 * len(table1_log)
     cold = planner.plan(table1_log[90][0])  # not consecutive: starts afresh, like a new planner
     again = TrajectoryPlanner(CFG).plan(table1_log[90][0])
     np.testing.assert_array_equal(cold.headings, again.headings)

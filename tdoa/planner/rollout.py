@@ -9,16 +9,26 @@ the smallest constraint margins met along the whole plan.
 
 Guidance law (in the frame of the emitter, which moves with the velocity estimate):
 
-* Slots. The UAVs, sorted by their bearing ``alpha_i`` about the emitter, take the M slots
-  of a uniform angular array in that cyclic order (no UAV overtakes another); of the M
-  cyclic labellings and M reference UAVs, the one with the least ``10 max + sum`` of the
-  *leads* ``l_i = (alpha_i - 2 pi j_i / M - phi_0) mod 2 pi`` is used. A lead can only
-  be given up (no UAV may fly inside R_l, where it would be faster in angle), so the
-  reference is the most lagging UAV.
+* Phases. A UAV on the orbit (radius ``R_star``) has its bearing as phase. A UAV outside
+  it at distance ``d`` is given the phase it would have on the orbit if it flew the
+  tangent to it and joined counter-clockwise (:func:`arrival_phase`): the bearing of the
+  tangent point, ``alpha_i + acos(R_star / d)``, less the tangent's length in radians of
+  the orbit, ``sqrt(d^2 - R_star^2) / R_star`` (a UAV farther out arrives later, so it
+  is behind in phase by the time the others spend orbiting).
+* Slots. The UAVs, sorted by phase ``alpha_i``, take the M slots of a uniform angular
+  array in that cyclic order (no UAV overtakes another); of the M cyclic labellings and
+  M reference UAVs, the one with the least ``10 max + sum`` of the *leads*
+  ``l_i = (alpha_i - 2 pi j_i / M - phi_0) mod 2 pi`` is used. A lead can only be given
+  up (no UAV may fly inside R_l, where it would be faster in angle), so the reference is
+  the most lagging UAV.
 * Radius. UAV i flies counter-clockwise about the emitter towards the circle of radius
   ``R_i = R_star + k_r l_i``: a UAV ahead of its slot orbits wider, where its angular
   rate ``v0 / R_i`` is lower, until the slot catches up (Theorem 3: the UAA; the distance
-  rule: ``R_star``, the smallest radius the range constraint allows).
+  rule: ``R_star``, the smallest radius the range constraint allows). Only a UAV on the
+  orbit gives up its lead this way: the widening applies in full within ``2 rho`` of
+  ``R_star`` and fades out linearly by ``3 rho`` (:func:`target_radius`); farther out a
+  UAV steers to ``R_star`` itself, and its arrival phase is set by its approach (the
+  bias below), so the UAVs bound for far slots do not queue on wide orbits.
 * Heading. Within one step of that circle the heading that puts the next waypoint on
   it (``|q + L e(u)| = R_i``, ``q`` the position relative to where the emitter will be);
   farther out the vector-field loiter law ``u = phi - (pi/2 - atan((d - R_i)/(kappa rho)))``
@@ -41,7 +51,15 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["rollout_plans", "step_fim_trace", "assign_leads", "LEAD_EVERY", "FIM_EVERY"]
+__all__ = [
+    "rollout_plans",
+    "step_fim_trace",
+    "assign_leads",
+    "arrival_phase",
+    "target_radius",
+    "LEAD_EVERY",
+    "FIM_EVERY",
+]
 
 #: Steps between re-assignments of the slots along a rollout (the leads change slowly).
 LEAD_EVERY = 4
@@ -52,6 +70,28 @@ FIM_EVERY = 2
 @nb.njit(cache=True, error_model="numpy")
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True, error_model="numpy")
+def arrival_phase(x, y, R):
+    """Phase [rad] on the counter-clockwise orbit of radius ``R`` of a UAV at ``(x, y)`` relative to the
+    emitter (module docstring): its bearing on the orbit, or, outside it, the bearing of the tangent point
+    it would join counter-clockwise, ``atan2(y, x) + acos(R/d)``, less the tangent's length
+    ``sqrt(d^2 - R^2)`` in radians of the orbit; wrapped to ``[-pi, pi)``."""
+    d = math.sqrt(x * x + y * y)
+    a = math.atan2(y, x)
+    if d > R:
+        a += math.acos(R / d) - math.sqrt(d * d - R * R) / R
+    return _wrap(a)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def target_radius(d, R_star, extra, rho):
+    """Orbit radius [m] a UAV at distance ``d`` [m] from the emitter steers to: ``R_star + extra`` (``extra
+    = k_r l``, its lead's widening) within ``2 rho`` of ``R_star``, fading linearly to ``R_star`` at ``3 rho``
+    (module docstring: a lead is given up on the orbit only by a UAV that is on it)."""
+    w = 3.0 - (d - R_star) / rho
+    return R_star + extra * min(max(w, 0.0), 1.0)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -283,13 +323,13 @@ def rollout_plans(
         for t in range(H):
             if t >= n_prefix[n] and (t - n_prefix[n]) % LEAD_EVERY == 0:
                 for i in range(M):
-                    alpha[i] = math.atan2(y[i], x[i])
+                    alpha[i] = arrival_phase(x[i], y[i], R_star)
                 _leads(alpha, lead, rank, e)
             for i in range(M):
                 if t < n_prefix[n]:
                     dl = prefix[n, t, i]
                 else:
-                    R = R_star + kr * lead[i]
+                    R = target_radius(math.sqrt(x[i] * x[i] + y[i] * y[i]), R_star, kr * lead[i], rho)
                     des = _guidance(x[i] - dx, y[i] - dy, h[i], R, params[n, i], L, rho, fade, capture, dx, dy)
                     dl = _wrap(des - h[i])
                 if dl > u_max:
