@@ -16,6 +16,7 @@ import pytest
 from scipy import stats
 
 from tdoa import crlb_trace, paper_noise, uaa
+from tdoa.planner import formation_time
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_monte_carlo
 
@@ -109,3 +110,19 @@ def test_filter_converges(table1):
     """Both policies end with the EKF within 100 m of the emitter in most runs (the far-field start is hard)."""
     last = table1[table1.step == 150]
     assert (last.groupby("policy").err.median() < 100.0).all()
+
+
+def test_planned_swarm_forms_within_20_steps_of_the_formation_bound(table1):
+    """Issue 14: the pooled median over runs of the first step with tr CRLB <= 1.2x the UAA bound (120 m^2) is at
+    most 20 steps after the formation-time bound (step 1 + k_f = 79 from the Table 1 start, k_f = 78 steps flown).
+    Measured 93 / 92.5 / 93 at seeds 0-2 (50 runs each; docs/planner.md) with 10% of the 150 runs later than step
+    99; the 48-run pooled median passes step 99 only if 24 of 48 runs do (probability below 1e-9 at 10% per run).
+    The law before its arrival phases (leads from bearings, orbits widened far out) gave 99 / 99 / 103.5, and 101
+    on these 48 runs."""
+    sc = paper_scenario()
+    start = np.array(sc.uav_start)
+    k_f = formation_time(start, np.full(len(start), sc.heading_start), np.array(sc.emitter_start[::2]), sc.planner)
+    d = table1[table1.policy == "planned"]
+    first = d[d.crlb_trace <= 1.2 * UAA_BOUND].groupby(["seed", "run"]).step.min()
+    first = first.reindex(pd.MultiIndex.from_product([SEEDS, range(N_RUNS)]), fill_value=sc.n_steps + 1)
+    assert np.median(first) <= 1 + k_f.steps + 20
