@@ -84,6 +84,29 @@ def test_fix_r_uses_the_spread_only_in_the_threshold_region():
     assert fix_r(pred, bound_r(pred, fix.position, near.tolist(), sc), fix, z, near, sc) is None
 
 
+def test_an_uncertain_prediction_at_a_collapsed_point_keeps_the_spread_for_a_far_fix():
+    """A track started inside the swarm (a collapsed first fix) with a wide covariance: the bound at that point
+    passes the range test, but the prediction's own covariance and the next fix's bound at the fix (a far-field
+    fix) do not, so fix_r gives the fix's spread; the same prediction with a small covariance keeps the bound (None)."""
+    from tdoa.estimators.ekf import ekf_init
+    from tdoa.estimators.result import range_test
+    from tdoa.tracker import bound_r, fix_r
+
+    sc = paper_scenario()
+    z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))
+    fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)
+    assert range_test(SENSORS, *fix.position, fix.crlb_full) is not None  # a threshold-region fix
+    inside = SENSORS.mean(axis=0) + np.array([150.0, 100.0])
+    for P0, spread in ((3.0e8, True), (100.0, False)):
+        pred = ekf_init(inside, P0 * np.eye(2), sc.ekf)
+        R = bound_r(pred, fix.position, SENSORS.tolist(), sc)
+        got = fix_r(pred, R, fix, z, SENSORS, sc)
+        if spread:
+            np.testing.assert_array_equal(got, likelihood_spread(z, SENSORS, fix, sc))
+        else:
+            assert got is None
+
+
 def test_track_step_updates_with_the_spread_as_r():
     """With fix_r_at="likelihood" and the prediction in the threshold region, a fix updates
     the static filter as a textbook Kalman step with R = its likelihood spread (H = I: P+ = (P^-1 + R^-1)^-1,
