@@ -121,7 +121,7 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
         res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
-        if _fits(res, sensors):
+        if _fits(res, sensors, scenario.max_fix_range):
             return res
         return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
     hint = tracker.estimate
@@ -133,10 +133,15 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     return res
 
 
-def _fits(res: EstimateResult, sensors: np.ndarray) -> bool:
-    """A usable fix whose weighted residual ``e^T Sigma^-1 e`` (chi-square, M - 2 dof, at the emitter) is
-    below its 99.9% point: else the local optimum is not the one the data point to. M = 3 fits exactly."""
+def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float) -> bool:
+    """A usable fix within ``max_range`` [m] of the sensors' centroid whose weighted residual ``e^T Sigma^-1 e``
+    (chi-square, M - 2 dof, at the emitter) is below its 99.9% point: else the local optimum is not the one the
+    data point to (a refinement from a wrong prediction can run off beyond the tracker's range, where the
+    noise level lets it fit, and the tracker would then never see a usable fix). M = 3 fits exactly."""
     if res.status.code not in USABLE_FIX or not np.isfinite(res.position).all():
+        return False
+    c = sensors.mean(axis=0)
+    if math.hypot(float(res.position[0] - c[0]), float(res.position[1] - c[1])) > max_range:
         return False
     M = sensors.shape[0]
     if M < 4:
