@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from tdoa import ConstantNoise, crlb_trace, paper_noise, uaa
+from tdoa.dynamics import step_uavs
 from tdoa.dynamics import wrap_angle as wrap
-from tdoa.planner import PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
+from tdoa.planner import BarrierPlanner, PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
 from tdoa.planner.constraints import range_buffer
 from tdoa.planner.rollout import FIM_EVERY, assign_leads, rollout_plans, step_fim_trace
 from tdoa.scenario import paper_scenario
@@ -441,7 +442,6 @@ def test_recovery_after_an_estimate_jump_gets_out_and_keeps_the_uav_separation(t
     """An estimate that jumps to 600 m from a UAV (inside R_l + b): no plan keeps every margin, so the planner
     recovers (status recovering); flying its headings with the estimate held there, every UAV is outside
     R_l + b within 40 steps, and c_l <= |x_i - x_j| <= c_h and the turn limit hold at every step."""
-    from tdoa.dynamics import step_uavs
 
     checked = 0
     for state, _, _ in table1_log[90:150:12]:
@@ -464,3 +464,32 @@ def test_recovery_after_an_estimate_jump_gets_out_and_keeps_the_uav_separation(t
         assert np.hypot(*(s.positions - est).T).min() >= CFG.R_l + b - 1e-6
         checked += 1
     assert checked == 5
+
+
+def test_fallback_with_a_moving_emitter_keeps_r_l_of_its_one_step_prediction():
+    """When no plan qualifies, the one-step barrier fallback keeps the next waypoints R_l + b from the emitter
+    predicted at step k+1, x_hat + T v (the mean P_pred describes), not from x_hat: a UAV 60 m outside R_l + b
+    of x_hat, ahead of an emitter moving at 50 m/s. The barrier planner told the static x_hat flies it inside."""
+    v = np.array([50.0, 0.0])
+    ang = 2 * np.pi * np.arange(4) / 4
+    pos = np.array([1090.0, 1500.0, 1500.0, 1500.0])[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+    state = PlanningState(
+        5,
+        pos,
+        ang + np.pi / 2,
+        np.zeros(2),
+        100.0 * np.eye(2),
+        paper_noise(),
+        velocity=v,
+        velocity_covariance=np.eye(2),
+    )
+    _, b = range_buffer(state, CFG)
+    planner = TrajectoryPlanner(CFG)
+    planner._choose = lambda *args: None  # no candidate qualifies: the fallback flies
+    res = planner.plan(state)
+    predicted = state.estimate + CFG.T * v
+    X = step_uavs(pos, res.headings, CFG.v0, CFG.T)
+    assert res.status.code == "ok" and np.hypot(*(X - predicted).T).min() >= CFG.R_l + b
+    raw = BarrierPlanner(CFG).plan(state)  # the barrier planner keeps its margins about state.estimate
+    X_raw = step_uavs(pos, raw.headings, CFG.v0, CFG.T)
+    assert np.hypot(*X_raw.T).min() >= CFG.R_l + b > np.hypot(*(X_raw - predicted).T).min()

@@ -27,7 +27,9 @@ their relative angles, so the whole difficulty is the *arrival phases*. Each ste
    step, keep the plan for the next step's warm start.
 4. If no candidate qualifies (a far-field estimate among the UAVs, an estimate jump that
    puts a UAV inside ``R_l + b``), the warm start is dropped and the one-step barrier planner
-   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings. When it cannot keep
+   (:class:`~tdoa.planner.barrier.BarrierPlanner`) picks the headings (with a moving emitter it is
+   told the emitter's prediction for step k+1, ``x_hat + T v``, which the next waypoints must keep
+   R_l + b of: it keeps its margins about the estimate it is given). When it cannot keep
    every margin either (its status ``recovering``) and the estimate is precise enough for its
    margin to mean what it says (the robust buffer ``b`` below its cap ``range_margin_cap``; a
    first far-field fix among the UAVs is not), the planner recovers over the whole horizon
@@ -186,6 +188,16 @@ def _localised(state: PlanningState, R_l: float) -> bool:
         return False
     lam = largest_variance(P)
     return bool(math.isfinite(lam) and lam < R_l * R_l)
+
+
+def _one_step(state: PlanningState, T: float) -> PlanningState:
+    """The state the one-step barrier planner falls back on: with a moving emitter, a static one at its
+    prediction for step k+1, ``x_hat + T v`` (the mean whose covariance is ``P_pred``), which is what the next
+    waypoints must keep R_l of; the barrier planner keeps its margins against ``state.estimate``."""
+    if state.velocity is None:
+        return state
+    v = np.asarray(state.velocity, dtype=float)
+    return dataclasses.replace(state, estimate=state.estimate + T * v, velocity=None, velocity_covariance=None)
 
 
 def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
@@ -390,7 +402,7 @@ class TrajectoryPlanner:
             if n is not None:
                 return self._result(state, p, e_delta[n, 0], PlanStatus.OK, N, t0)
         else:
-            res = self._fallback.plan(state)
+            res = self._fallback.plan(_one_step(state, cfg.T))
             N += res.n_evals
             if res.status is not PlanStatus.RECOVERING or not _localised(state, cfg.R_l):
                 return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
@@ -404,7 +416,7 @@ class TrajectoryPlanner:
             n = ok[np.argmin(f_viol[ok])]
             return self._result(state, p, f_delta[n, 0], PlanStatus.RECOVERING, N, t0)
         if keep:
-            res = self._fallback.plan(state)
+            res = self._fallback.plan(_one_step(state, cfg.T))
             N += res.n_evals
         return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
 
