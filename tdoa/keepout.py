@@ -13,15 +13,6 @@ the estimate, a short list of *hypotheses* (:attr:`~tdoa.planner.PlanningState.k
   ``C_fix + P`` (the fix's covariance, the track's) exceeds the 99.9% point of chi-square with 2 dof.
   An unambiguous fix adds none: the gate and the restart rule deal with it, and as a hypothesis
   it would put the planner into recovery on fixes the filter is right to reject;
-* with M >= 4 (each snapshot over-determines a fix, so a snapshot can test a point), a usable fix
-  becomes a hypothesis when the estimate lies outside the fix's own 99.9% region
-  (``(x_hat - x_fix)^T C_fix^-1 (x_hat - x_fix)`` above the chi-square point) *and* the snapshots
-  of the :data:`WINDOW` - 1 steps before it, which the fix did not use, prefer the fix to the
-  estimate by the likelihood ratio ``2 sum_j (l_j(x_hat) - l_j(x_fix)) > chi2_2(99.9%)`` (points
-  moved back along the track's velocity for a moving emitter): the recent data rule out the
-  estimate, not only this snapshot. This is the track that has lost the emitter while the fixes
-  near it are weighed as far-field fixes or gated. Not with M = 3: an exactly determined fix
-  fits any snapshot, half of them at the wrong root;
 * a hypothesis stays while the current snapshot cannot rule it out: the likelihood ratio
   ``2 (l(h) - l_min)`` of the snapshot ``z`` (``l`` the negative log-likelihood of eq 2-4,
   ``l_min`` its least value over the fix, the estimate and the hypotheses) is below the same
@@ -41,14 +32,12 @@ from .estimators.result import EstimateResult, Status, chi2_999
 from .scenario import Scenario
 from .tracker import Tracker
 
-__all__ = ["MAX_HYPOTHESES", "CHI2_2DOF_999", "WINDOW", "window_log_ratio", "update_keep_out"]
+__all__ = ["MAX_HYPOTHESES", "CHI2_2DOF_999", "update_keep_out"]
 
 #: The most hypotheses kept (the newest); each costs the planner one more distance per waypoint.
 MAX_HYPOTHESES = 8
 #: 99.9% point of chi-square with 2 dof: the test for "explained by the estimate" and "ruled out".
 CHI2_2DOF_999 = chi2_999(2)
-#: Snapshots the estimate is tested on against a fix: the fix's own and the WINDOW - 1 before it.
-WINDOW = 5
 
 
 def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> np.ndarray:
@@ -65,60 +54,6 @@ def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> n
     return points[np.isfinite(points).all(axis=1) & (q > CHI2_2DOF_999)]
 
 
-def window_log_ratio(
-    a: np.ndarray,
-    b: np.ndarray,
-    history,
-    scenario: Scenario,
-    shift: np.ndarray | None = None,
-) -> float:
-    """``2 sum_j (l_j(a_j) - l_j(b_j))`` over earlier snapshots: how much better ``b`` explains them than ``a``.
-
-    Parameters
-    ----------
-    a, b : ndarray (2,)
-        Emitter positions [m] at the current step.
-    history : sequence of (z_j (M-1,), sensors_j (M, 2))
-        Earlier snapshots, oldest first; the last is one step before the current one.
-    shift : ndarray (2,) or None
-        Emitter displacement per step [m] (``T v``): snapshot ``j`` steps back is evaluated at
-        ``a - j shift`` and ``b - j shift``. None: a static emitter.
-
-    Returns
-    -------
-    float
-        The log-likelihood ratio (``l`` of eq 2-4 per snapshot); 0 for no history, +inf where ``a``
-        sits on a sensor of a snapshot.
-    """
-    total = 0.0
-    step = np.zeros(2) if shift is None else np.asarray(shift, dtype=float)
-    for lag, (zj, Xj) in enumerate(reversed(list(history)), start=1):
-        pa, pb = np.asarray(a, dtype=float) - lag * step, np.asarray(b, dtype=float) - lag * step
-        pts = np.stack([pa, pb])
-        nll = neg_log_likelihood_grid(zj, Xj, scenario.noise, scenario.ref, pts[:, 0], pts[:, 1])
-        total += 2.0 * float(nll[0] - nll[1])
-    return total
-
-
-def _rules_out_estimate(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker, history, scenario, shift) -> bool:
-    """Whether a usable M >= 4 fix becomes a hypothesis against the estimate (module docstring)."""
-    if sensors.shape[0] < 4 or fix.status.code not in ("ok", "inaccurate") or tracker.estimate is None:
-        return False
-    C = np.asarray(fix.covariance, dtype=float)
-    x = np.asarray(fix.position, dtype=float)
-    if not (np.isfinite(C).all() and np.isfinite(x).all()) or not len(history):
-        return False
-    det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
-    if not (det > 0.0 and C[0, 0] > 0.0):
-        return False
-    d = np.asarray(tracker.estimate, dtype=float) - x
-    q = (C[1, 1] * d[0] ** 2 - (C[0, 1] + C[1, 0]) * d[0] * d[1] + C[0, 0] * d[1] ** 2) / det
-    if not q > CHI2_2DOF_999:
-        return False
-    recent = list(history)[-(WINDOW - 1) :]
-    return window_log_ratio(tracker.estimate, x, recent, scenario, shift) > CHI2_2DOF_999
-
-
 def update_keep_out(
     previous: np.ndarray,
     fix: EstimateResult,
@@ -126,8 +61,6 @@ def update_keep_out(
     sensors: np.ndarray,
     tracker: Tracker,
     scenario: Scenario,
-    history=(),
-    shift: np.ndarray | None = None,
 ) -> np.ndarray:
     """The hypotheses ``(K, 2)`` [m] after step k (module docstring).
 
@@ -143,18 +76,12 @@ def update_keep_out(
         The tracker after step k's update (its estimate is what the planner keeps R_l of).
     scenario : Scenario
         Noise model and reference sensor of the snapshot.
-    history : sequence of (z_j, sensors_j)
-        The snapshots of the steps before k, oldest first (the last :data:`WINDOW` - 1 are used).
-    shift : ndarray (2,) or None
-        The track's emitter displacement per step ``T v`` [m] (None: static).
     """
     if fix.status is Status.AMBIGUOUS:
         roots = np.asarray(fix.candidates, dtype=float).reshape(-1, 2)
         pts = np.concatenate([previous, _unexplained(roots, fix, tracker)])
     else:
         pts = previous
-    if _rules_out_estimate(fix, sensors, tracker, history, scenario, shift):
-        pts = np.concatenate([pts, np.asarray(fix.position, dtype=float)[None]])
     if pts.shape[0] == 0:
         return pts
     ref_pts = [pts]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from tdoa.estimators.ekf import TrackState
 from tdoa.estimators.likelihood import neg_log_likelihood_grid
@@ -58,24 +57,3 @@ def test_a_hypothesis_stays_until_the_snapshot_rules_it_out():
     lr = 2.0 * (nll[:2] - nll.min())
     assert lr[0] < CHI2_2DOF_999 < lr[1]
     np.testing.assert_array_equal(keep, near[None])
-
-
-def test_window_log_ratio_is_the_summed_snapshot_likelihood_ratio_along_the_shift():
-    """2 sum_j (l_j(a - j s) - l_j(b - j s)) over the earlier snapshots (j = 1 for the newest), against the
-    scalar likelihood of each snapshot; no history gives 0."""
-    from tdoa.estimators.likelihood import neg_log_likelihood
-    from tdoa.keepout import window_log_ratio
-
-    rng = np.random.default_rng(3)
-    sensors = [SENSORS + np.array([150.0 * j, 40.0 * j]) for j in range(4)]
-    shift = np.array([30.0, -20.0])
-    history = [(draw_tdoa(X, EMITTER - (4 - j) * shift, SCEN.noise, SCEN.ref, rng), X) for j, X in enumerate(sensors)]
-    a, b = EMITTER + np.array([400.0, -300.0]), EMITTER
-    want = 0.0
-    for lag, (zj, Xj) in enumerate(reversed(history), start=1):
-        la = neg_log_likelihood(zj, Xj, SCEN.noise, SCEN.ref, *(a - lag * shift), grad=False)[0]
-        lb = neg_log_likelihood(zj, Xj, SCEN.noise, SCEN.ref, *(b - lag * shift), grad=False)[0]
-        want += 2.0 * (la - lb)
-    got = window_log_ratio(a, b, history, SCEN, shift)
-    assert got == pytest.approx(want, rel=1e-12) and got > CHI2_2DOF_999
-    assert window_log_ratio(a, b, [], SCEN) == 0.0
