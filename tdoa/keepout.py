@@ -13,6 +13,17 @@ the estimate, a short list of *hypotheses* (:attr:`~tdoa.planner.PlanningState.k
   ``C_fix + P`` (the fix's covariance, the track's) exceeds the 99.9% point of chi-square with 2 dof.
   An unambiguous fix adds none: the gate and the restart rule deal with it, and as a hypothesis
   it would put the planner into recovery on fixes the filter is right to reject;
+* with M >= 4 (each snapshot over-determines a fix, so a snapshot can test a point), a usable fix
+  becomes a hypothesis when the recent data rule out the whole region the track puts the emitter
+  in: the fix localises the emitter (its largest standard deviation below R_l), lies outside the
+  track's region ``(x_fix - x_hat)^T P^-1 (x_fix - x_hat) > range_sigma^2`` (the region the
+  planner's robust buffer describes) while the estimate lies outside the fix's 99.9% region (under
+  ``C_fix``), and the snapshots of the :data:`WINDOW` - 1 steps before it, which the fix did not
+  use, prefer the fix to the region's point nearest it, ``p``, by the likelihood ratio
+  ``2 sum_j (l_j(p) - l_j(x_fix)) > chi2_2(99.9%)`` (:func:`window_log_ratio`; points moved back
+  along the track's velocity for a moving emitter). This is a track that has lost the emitter
+  while the fixes near it are weighed as far-field fixes or gated. Not with M = 3: an exactly
+  determined fix fits any snapshot, half of them at the wrong root;
 * a hypothesis stays while the current snapshot cannot rule it out: the likelihood ratio
   ``2 (l(h) - l_min)`` of the snapshot ``z`` (``l`` the negative log-likelihood of eq 2-4,
   ``l_min`` its least value over the fix, the estimate and the hypotheses) is below the same
@@ -29,15 +40,18 @@ import numpy as np
 
 from .estimators.likelihood import neg_log_likelihood_grid
 from .estimators.result import EstimateResult, Status, chi2_999
+from .planner.constraints import largest_variance
 from .scenario import Scenario
-from .tracker import Tracker
+from .tracker import USABLE_FIX, Tracker
 
-__all__ = ["MAX_HYPOTHESES", "CHI2_2DOF_999", "update_keep_out"]
+__all__ = ["MAX_HYPOTHESES", "CHI2_2DOF_999", "WINDOW", "window_log_ratio", "update_keep_out"]
 
 #: The most hypotheses kept (the newest); each costs the planner one more distance per waypoint.
 MAX_HYPOTHESES = 8
 #: 99.9% point of chi-square with 2 dof: the test for "explained by the estimate" and "ruled out".
 CHI2_2DOF_999 = chi2_999(2)
+#: Snapshots the estimate is tested on against a fix: the fix's own and the WINDOW - 1 before it.
+WINDOW = 5
 
 
 def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> np.ndarray:
@@ -54,6 +68,71 @@ def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> n
     return points[np.isfinite(points).all(axis=1) & (q > CHI2_2DOF_999)]
 
 
+def window_log_ratio(
+    a: np.ndarray,
+    b: np.ndarray,
+    history,
+    scenario: Scenario,
+    shift: np.ndarray | None = None,
+) -> float:
+    """``2 sum_j (l_j(a_j) - l_j(b_j))`` over earlier snapshots: how much better ``b`` explains them than ``a``.
+
+    Parameters
+    ----------
+    a, b : ndarray (2,)
+        Emitter positions [m] at the current step.
+    history : sequence of (z_j (M-1,), sensors_j (M, 2))
+        Earlier snapshots, oldest first; the last is one step before the current one.
+    shift : ndarray (2,) or None
+        Emitter displacement per step [m] (``T v``): snapshot ``j`` steps back is evaluated at
+        ``a - j shift`` and ``b - j shift``. None: a static emitter.
+
+    Returns
+    -------
+    float
+        The log-likelihood ratio (``l`` of eq 2-4 per snapshot); 0 for no history, +inf where ``a``
+        sits on a sensor of a snapshot.
+    """
+    total = 0.0
+    step = np.zeros(2) if shift is None else np.asarray(shift, dtype=float)
+    for lag, (zj, Xj) in enumerate(reversed(list(history)), start=1):
+        pa, pb = np.asarray(a, dtype=float) - lag * step, np.asarray(b, dtype=float) - lag * step
+        pts = np.stack([pa, pb])
+        nll = neg_log_likelihood_grid(zj, Xj, scenario.noise, scenario.ref, pts[:, 0], pts[:, 1])
+        total += 2.0 * float(nll[0] - nll[1])
+    return total
+
+
+def _mahalanobis2(d: np.ndarray, C: np.ndarray) -> float:
+    """``d^T C^-1 d`` for a 2-vector and a symmetric 2x2 ``C``; NaN unless C is finite and positive definite."""
+    C = np.asarray(C, dtype=float)
+    det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
+    if not (np.isfinite(C).all() and det > 0.0 and C[0, 0] > 0.0):
+        return float("nan")
+    return float((C[1, 1] * d[0] ** 2 - (C[0, 1] + C[1, 0]) * d[0] * d[1] + C[0, 0] * d[1] ** 2) / det)
+
+
+def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker, history, scenario, shift) -> bool:
+    """Whether a usable M >= 4 fix becomes a hypothesis because the recent snapshots rule out the track
+    (module docstring)."""
+    track = tracker.track
+    if sensors.shape[0] < 4 or fix.status.code not in USABLE_FIX or track is None or not len(history):
+        return False
+    x, C = np.asarray(fix.position, dtype=float), np.asarray(fix.covariance, dtype=float)
+    cfg = scenario.planner
+    if not (np.isfinite(x).all() and np.isfinite(C).all() and largest_variance(C) < cfg.R_l * cfg.R_l):
+        return False
+    estimate = np.asarray(tracker.estimate, dtype=float)
+    if not _mahalanobis2(estimate - x, C) > CHI2_2DOF_999:  # the estimate inside the fix's own region
+        return False
+    q = _mahalanobis2(x - estimate, track.position_covariance)
+    if not q > cfg.range_sigma**2:  # the fix inside the track's region
+        return False
+    edge = estimate + (x - estimate) * (cfg.range_sigma / np.sqrt(q))  # the region's point nearest the fix
+    recent = list(history)[-(WINDOW - 1) :]
+    return window_log_ratio(edge, x, recent, scenario, shift) > CHI2_2DOF_999
+
+
 def update_keep_out(
     previous: np.ndarray,
     fix: EstimateResult,
@@ -61,6 +140,8 @@ def update_keep_out(
     sensors: np.ndarray,
     tracker: Tracker,
     scenario: Scenario,
+    history=(),
+    shift: np.ndarray | None = None,
 ) -> np.ndarray:
     """The hypotheses ``(K, 2)`` [m] after step k (module docstring).
 
@@ -76,12 +157,18 @@ def update_keep_out(
         The tracker after step k's update (its estimate is what the planner keeps R_l of).
     scenario : Scenario
         Noise model and reference sensor of the snapshot.
+    history : sequence of (z_j, sensors_j)
+        The snapshots of the steps before k, oldest first (the last :data:`WINDOW` - 1 are used).
+    shift : ndarray (2,) or None
+        The track's emitter displacement per step ``T v`` [m] (None: static).
     """
     if fix.status is Status.AMBIGUOUS:
         roots = np.asarray(fix.candidates, dtype=float).reshape(-1, 2)
         pts = np.concatenate([previous, _unexplained(roots, fix, tracker)])
     else:
         pts = previous
+    if _rules_out_track(fix, sensors, tracker, history, scenario, shift):
+        pts = np.concatenate([pts, np.asarray(fix.position, dtype=float)[None]])
     if pts.shape[0] == 0:
         return pts
     ref_pts = [pts]

@@ -27,6 +27,7 @@ FIM kernel and both sets of margins from one batched call.
 
 from __future__ import annotations
 
+import collections
 import copy
 import math
 import sys
@@ -44,7 +45,7 @@ from .estimators import closed_form, ml, sdp
 from .estimators.result import EstimateResult, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
-from .keepout import update_keep_out
+from .keepout import WINDOW, update_keep_out
 from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
@@ -279,6 +280,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
     H = np.full(scenario.M, scenario.heading_start)
     tracker = Tracker()
     keep = np.zeros((0, 2))  # keep-out hypotheses (tdoa.keepout)
+    history = collections.deque(maxlen=WINDOW - 1)  # the snapshots before step k (z, sensors), for tdoa.keepout
     rows = []
     for k in range(1, n + 1):
         x_true = truth[k - 1]
@@ -287,7 +289,10 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         pts = X.tolist()
         fix = _fix(scenario, z, X, tracker, t0)
         step = track_step(tracker, fix, z, X, pts, scenario)
-        keep = update_keep_out(keep, fix, z, X, step.tracker, scenario)
+        track = step.tracker.track
+        shift = cfg.T * track.x[1::2] if track is not None and track.x.shape[0] == 4 else None
+        keep = update_keep_out(keep, fix, z, X, step.tracker, scenario, history, shift)
+        history.append((z, X))
         t1 = time.perf_counter()
         plan = _plan(policy, k, X, H, step.tracker, scenario, keep)
         t2 = time.perf_counter()
