@@ -42,11 +42,13 @@ the SDP relaxation (`sdp`), Chan-Ho closed form (`closed_form`), and the global 
 SDP fix one of its starts); {trials} trials per cell, seed {seed}.
 
 **What to look at.** The x axis is the timeline `sigma0_mm` (σ0 in millimetres).
-- *RMSE / sqrt(tr CRLB)*: 1 is efficient. In the UAA all three sit near 1. In the far-field
-  cluster the closed form and the SDP use the TDOA mean alone and target the J1 bound (they
-  cannot exploit the variance term J2); the ML uses the full likelihood and targets J1 + J2.
-  Few far-field fixes pass the estimators' checks, so compare the RMSE over all fixes.
-- *RMSE and sqrt(tr CRLB)* in metres.
+- *RMSE / sqrt(tr CRLB)*, over every finite fix, each estimator against the bound it targets: 1 is
+  efficient. In the UAA all three sit near 1. In the far-field cluster the closed form and the SDP use
+  the TDOA mean alone and target the J1 bound (they cannot exploit the variance term J2); the ML uses
+  the full likelihood and targets J1 + J2. Few far-field fixes pass the estimators' checks (their
+  status says the data admit an emitter far from the fix), and at σ0 = 100 m neither do the UAA's:
+  the noise then grows to 3 km per range at 30 km, enough to explain its TDOAs from far away.
+- *RMSE and sqrt(tr CRLB)* (J1 + J2) in metres, over every finite fix.
 """
 
 

@@ -456,18 +456,26 @@ def close_file_recording(rec: rr.RecordingStream, path: str | os.PathLike) -> Pa
     return path
 
 
-_EFFICIENCY_SERIES = (("efficiency", "efficiency_ratio"), ("efficiency_j1", "efficiency_ratio_j1"), ("rmse", "rmse"))
+#: (path root, column): every finite fix, each estimator against the bound it targets (J1 for the mean-only
+#: estimators, J1 + J2 for ML), against J1, and the RMSE itself, as the report's efficiency figure.
+_EFFICIENCY_SERIES = (
+    ("efficiency", "efficiency_ratio_all_target"),
+    ("efficiency_j1", "efficiency_ratio_all_j1"),
+    ("rmse", "rmse_all"),
+)
 
 
 def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md: str) -> None:
     """Log the frame of :func:`tdoa.estimators.estimator_efficiency` (RMSE / sqrt(tr CRLB) against sigma0).
 
-    Timeline ``sigma0_mm`` (sequence): sigma0 in millimetres, so the x axis is sigma0.
-    Paths ``efficiency/{geometry}/{estimator}`` (RMSE / sqrt(tr CRLB), J1 + J2) and
-    ``efficiency_j1/{geometry}/{estimator}`` (against the J1-only bound), ``rmse/{geometry}/{estimator}``
-    and ``rmse/{geometry}/crlb`` [m]; ``description`` (markdown).
+    Timeline ``sigma0_mm`` (sequence): sigma0 in millimetres, so the x axis is sigma0. The RMSE is over
+    every finite fix, whatever its status (in the far field few fixes are ``ok``). Paths
+    ``efficiency/{geometry}/{estimator}`` (RMSE / sqrt(tr CRLB) of the bound the estimator targets: J1 for
+    the closed form and the SDP, J1 + J2 for ML) and ``efficiency_j1/{geometry}/{estimator}`` (against
+    the J1-only bound), ``rmse/{geometry}/{estimator}`` and ``rmse/{geometry}/crlb`` [m] (J1 + J2);
+    ``description`` (markdown).
     """
-    required = {"geometry", "sigma0", "estimator", "rmse", "crlb_rmse", "efficiency_ratio", "efficiency_ratio_j1"}
+    required = {"geometry", "sigma0", "estimator", "crlb_rmse", *(c for _, c in _EFFICIENCY_SERIES)}
     missing = sorted(required - set(df.columns))
     if missing:
         raise ValueError(f"df must be an estimator_efficiency frame; missing columns {missing}")

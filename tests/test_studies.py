@@ -136,7 +136,7 @@ def test_efficiency_study(smoke):
             rows.update(zip(b.column("sigma0_mm").to_pylist(), b.column("Scalars:scalars").to_pylist(), strict=True))
     sel = df[(df.geometry == "uaa_3km") & (df.estimator == "ml")].sort_values("sigma0")
     assert sorted(rows) == [round(s * 1000) for s in sel["sigma0"]]
-    np.testing.assert_allclose([rows[k][0] for k in sorted(rows)], sel["efficiency_ratio"], rtol=1e-12)
+    np.testing.assert_allclose([rows[k][0] for k in sorted(rows)], sel["efficiency_ratio_all_target"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("name", (*MONTE_CARLO, "estimator_efficiency"))
