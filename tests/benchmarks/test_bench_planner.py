@@ -33,15 +33,19 @@ class _Recorder:
 
 
 def _states():
-    """The planning states of three planned episodes of the Table 1 scenario (this suite's default method),
-    exactly as the closed loop passed them to the planner, split by the planner's status."""
+    """The planning states of planned episodes of the Table 1 scenario (this suite's default method), exactly as
+    the closed loop passed them to the planner, split by the planner's status: seeds 0, 1, 2, and further seeds
+    (up to 9) until at least 20 "recovering" states are found (recovery is rare once the first fixes are honest)."""
     sc = paper_scenario()
     out = {"ok": [], "recovering": []}
-    for seed in range(3):
+    for seed in range(10):
+        if seed >= 3 and len(out["recovering"]) >= 20:
+            break
         rec = _Recorder(sc.planner)
         run_episode(sc, rec, rng=np.random.default_rng(seed))
         for state, code in rec.log:
-            out.setdefault(code, []).append(state)
+            if seed < 3 or code == "recovering":
+                out.setdefault(code, []).append(state)
     return out
 
 
@@ -57,6 +61,8 @@ def test_planner_step(benchmark, states, kind):
     ("recovering": mostly early steps, while the far-field estimate sits among the UAVs)."""
     planner = BarrierPlanner(PlannerConfig())
     pool = states[kind]
+    if not pool:
+        pytest.skip(f"no {kind!r} planning state in 10 episodes")
     it = iter(range(10**9))
     result = benchmark(lambda: planner.plan(pool[next(it) % len(pool)]))
     benchmark.extra_info["n_states"] = len(pool)
