@@ -69,7 +69,7 @@ def consistency_claim(sd: StudyData) -> Claim:
     else:
         verdict = "inconclusive"
     measured = (f"median over runs of each run's median NEES over steps {a}–{b}: {num(iv.value)} "
-                f"[{num(iv.lo)}, {num(iv.hi)}] ({size_text(sd)})")  # fmt: skip
+                f"[{num(iv.lo)}, {num(iv.hi)}] ({size_text(sd)}).")  # fmt: skip
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
@@ -102,6 +102,6 @@ def lost_track_claim(sd: StudyData) -> Claim:
     measured = (
         f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; against the filter's own "
         f"covariance (error beyond max({LOST_ERROR:g} m, {LOST_SIGMAS:g} √tr P)) {consistent} of {runs}. The filter's "
-        f"median √tr P at step {LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})"
+        f"median √tr P at step {LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
