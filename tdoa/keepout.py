@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .consistency import nees
 from .estimators.likelihood import neg_log_likelihood_grid
 from .estimators.result import EstimateResult, Status, chi2_999
 from .planner.constraints import largest_variance
@@ -60,12 +61,11 @@ def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> n
     if track is None or tracker.estimate is None or points.shape[0] == 0:
         return points[:0]
     S = np.asarray(fix.covariance, dtype=float) + track.position_covariance
-    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
-    if not (np.isfinite(S).all() and det > 0.0 and S[0, 0] > 0.0):
+    if not (np.isfinite(S).all() and S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0] > 0.0 and S[0, 0] > 0.0):
         return points[:0]
-    d = points - tracker.estimate
-    q = (S[1, 1] * d[:, 0] ** 2 - (S[0, 1] + S[1, 0]) * d[:, 0] * d[:, 1] + S[0, 0] * d[:, 1] ** 2) / det
-    return points[np.isfinite(points).all(axis=1) & (q > CHI2_2DOF_999)]
+    finite = np.isfinite(points).all(axis=1)
+    q = np.array([nees(p - tracker.estimate, S) if ok else np.nan for p, ok in zip(points, finite, strict=True)])
+    return points[finite & (q > CHI2_2DOF_999)]
 
 
 def window_log_ratio(
@@ -103,15 +103,6 @@ def window_log_ratio(
     return total
 
 
-def _mahalanobis2(d: np.ndarray, C: np.ndarray) -> float:
-    """``d^T C^-1 d`` for a 2-vector and a symmetric 2x2 ``C``; NaN unless C is finite and positive definite."""
-    C = np.asarray(C, dtype=float)
-    det = C[0, 0] * C[1, 1] - C[0, 1] * C[1, 0]
-    if not (np.isfinite(C).all() and det > 0.0 and C[0, 0] > 0.0):
-        return float("nan")
-    return float((C[1, 1] * d[0] ** 2 - (C[0, 1] + C[1, 0]) * d[0] * d[1] + C[0, 0] * d[1] ** 2) / det)
-
-
 def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker, history, scenario, shift) -> bool:
     """Whether a usable M >= 4 fix becomes a hypothesis because the recent snapshots rule out the track
     (module docstring)."""
@@ -123,9 +114,11 @@ def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker,
     if not (np.isfinite(x).all() and np.isfinite(C).all() and largest_variance(C) < cfg.R_l * cfg.R_l):
         return False
     estimate = np.asarray(tracker.estimate, dtype=float)
-    if not _mahalanobis2(estimate - x, C) > CHI2_2DOF_999:  # the estimate inside the fix's own region
+    d2, q = nees(estimate - x, C), nees(x - estimate, track.position_covariance)
+    if not (np.isfinite(d2) and np.isfinite(q)):  # a singular covariance: no region to test against
         return False
-    q = _mahalanobis2(x - estimate, track.position_covariance)
+    if not d2 > CHI2_2DOF_999:  # the estimate inside the fix's own region
+        return False
     if not q > cfg.range_sigma**2:  # the fix inside the track's region
         return False
     edge = estimate + (x - estimate) * (cfg.range_sigma / np.sqrt(q))  # the region's point nearest the fix

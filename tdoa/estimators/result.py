@@ -311,13 +311,9 @@ def threshold_test(p: Problem, x: float, y: float, cov: np.ndarray, grid: Grid |
         reach = d2[inside].max(initial=0.0)
         if reach > FAR_D2:
             far = float(np.sqrt(dx * dx + dy * dy)[inside & (d2 > FAR_D2)].max())
-            return _far_region(name, far, reach)
+            return (f"the {name} 99.9% confidence region reaches {far:.4g} m from the fix, {math.sqrt(reach):.3g} "
+                    "sigma of the reported covariance")  # fmt: skip
     return None
-
-
-def _far_region(name: str, far: float, reach: float) -> str:
-    return (f"the {name} 99.9% confidence region reaches {far:.4g} m from the fix, {math.sqrt(reach):.3g} "
-            "sigma of the reported covariance")  # fmt: skip
 
 
 def j1_share(j1: tuple[float, float, float], j: tuple[float, float, float]) -> float:

@@ -8,10 +8,9 @@ filter), and the error against the filter's own covariance ``P_{k|k}`` (``P_trac
 from __future__ import annotations
 
 import numpy as np
-import pandas as pd
-import scipy.stats
 
-from .bootstrap import bootstrap, median_of
+from ..consistency import chi2_band
+from .bootstrap import bootstrap, combine, interval_verdict, median_of
 from .claims_rules import RULES, guarded_claim, not_run_claim, size_text
 from .data import StudyData
 from .fmt import num
@@ -23,7 +22,7 @@ __all__ = ["ACQUIRE_STEPS", "LOST_ERROR", "LOST_STEPS", "NEES_BAND", "consistenc
 #: The acquisition window of the NEES row (steps 2-30: the far field, where the filter starts).
 ACQUIRE_STEPS = (2, 30)
 #: chi-square(2) 95% band of one NEES value.
-NEES_BAND = (float(scipy.stats.chi2.ppf(0.025, 2)), float(scipy.stats.chi2.ppf(0.975, 2)))
+NEES_BAND = chi2_band(2, 0.95)
 #: Issue 13's lost track: error above LOST_ERROR [m] for more than LOST_STEPS consecutive steps after step 30.
 LOST_ERROR, LOST_STEPS, LOST_AFTER = 200.0, 10, 30
 #: The consistent variant counts an error beyond max(LOST_ERROR, LOST_SIGMAS sqrt(tr P_k|k)).
@@ -39,8 +38,15 @@ def longest_run(flags: np.ndarray) -> int:
     return best
 
 
-def _suite(sd: StudyData) -> pd.DataFrame:
-    return sd.df[sd.df["policy"] == "suite"].sort_values(["run", "step"])
+def _suite(sd: StudyData, key: str, where: str, statement: str, links, rule: str, column: str):
+    """``(suite rows sorted by run and step, None)``, or ``(None, the "not run" row)`` when the study did not run or
+    its frame has no suite rows with ``column``."""
+    if not sd.ok:
+        return None, not_run_claim(key, where, statement, sd, links, rule)
+    g = sd.df[sd.df["policy"] == "suite"]
+    if g.empty or column not in g.columns:
+        return None, Claim(key, where, statement, f"no suite {column} in the results.", "not run", links, None, rule)
+    return g.sort_values(["run", "step"]), None
 
 
 @guarded_claim
@@ -54,22 +60,13 @@ def consistency_claim(sd: StudyData) -> Claim:
     )
     links = (("NEES", "#distance_rule_consistency"), ("test", "tests/test_closed_loop.py"))
     rule = RULES["nees"]
-    if not sd.ok:
-        return not_run_claim(key, where, statement, sd, links, rule)
-    g = _suite(sd)
-    if g.empty or "nees" not in g.columns:
-        return Claim(key, where, statement, "no suite NEES in the results.", "not run", links, None, rule)
+    g, missing = _suite(sd, key, where, statement, links, rule, "nees")
+    if missing is not None:
+        return missing
     w = g[(g["step"] >= a) & (g["step"] <= b)]
-    per_run = w.groupby("run")["nees"].median().fillna(np.inf).to_numpy(dtype=float)
-    iv = bootstrap(median_of, per_run)
-    if lo < iv.lo and iv.hi < hi:
-        verdict = "holds"
-    elif iv.hi < lo or iv.lo > hi:
-        verdict = "differs"
-    else:
-        verdict = "inconclusive"
-    measured = (f"median over runs of each run's median NEES over steps {a}–{b}: {num(iv.value)} "
-                f"[{num(iv.lo)}, {num(iv.hi)}] ({size_text(sd)}).")  # fmt: skip
+    iv = bootstrap(median_of, w.groupby("run")["nees"].median().fillna(np.inf).to_numpy(dtype=float))
+    verdict = combine([interval_verdict(iv, lo, claimed="above"), interval_verdict(iv, hi, claimed="below")])
+    measured = f"median over runs of each run's median NEES over steps {a}–{b}: {iv.text()} ({size_text(sd)})."
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
@@ -82,19 +79,17 @@ def lost_track_claim(sd: StudyData) -> Claim:
     )
     links = (("error", "#distance_rule_rmse"), ("NEES", "#distance_rule_consistency"))
     rule = RULES["lost"]
-    if not sd.ok:
-        return not_run_claim(key, where, statement, sd, links, rule)
-    g = _suite(sd)
-    if g.empty or "P_trace" not in g.columns:
-        return Claim(key, where, statement, "no suite filter covariance in the results.", "not run", links, None, rule)
+    g, missing = _suite(sd, key, where, statement, links, rule, "P_trace")
+    if missing is not None:
+        return missing
     late = g[g["step"] > LOST_AFTER]
     literal = consistent = 0
     for _, r in late.groupby("run"):
         err = r["err"].to_numpy(dtype=float)
         err = np.where(np.isfinite(err), err, np.inf)
-        sd_p = np.sqrt(np.maximum(r["P_trace"].to_numpy(dtype=float), 0.0))
+        sd_p = np.sqrt(np.nan_to_num(r["P_trace"].to_numpy(dtype=float), nan=0.0).clip(min=0.0))  # no track: 0
         literal += longest_run(err > LOST_ERROR) > LOST_STEPS
-        consistent += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * np.nan_to_num(sd_p, nan=0.0))) > LOST_STEPS
+        consistent += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * sd_p)) > LOST_STEPS
     runs = int(late["run"].nunique())
     at = late[late["step"] == LOST_AFTER + 10]
     sd_at = float(np.sqrt(at["P_trace"].median())) if not at.empty else float("nan")
