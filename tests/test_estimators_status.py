@@ -73,7 +73,6 @@ def test_a_far_emitter_that_fits_the_data_makes_a_near_fix_threshold():
     rng = np.random.default_rng(4000)
     s, e = random_geometry(rng, 4, near=990.0)
     z = tdoa_mean(s, e)
-    d2, far = None, None
     for name, fn in ESTIMATORS.items():
         res = fn(z, s, NOISE)
         assert res.status is Status.THRESHOLD and "goodness-of-fit" in res.detail, (name, res.detail)
