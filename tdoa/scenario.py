@@ -116,13 +116,13 @@ class Scenario:
     both roles the planner steers for the information the filter will use. Two costs: the filter
     assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
     of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
-    spread. :func:`paper_scenario`'s default method therefore weights such fixes by their
-    likelihood spread (``EKFConfig(fix_r_at="likelihood")``, :func:`tdoa.tracker.fix_r`), which
-    keeps the acquiring filter consistent. Its price: a swarm that never leaves the far field
-    (the straight-line baseline) keeps weighting its fixes by the spread, whose flat prior out to
-    ``max_fix_range`` makes it conservative, and its track converges far more slowly than with
-    ``J^-1``. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison
-    is in docs/filter.md.
+    spread. :func:`paper_scenario`'s default method therefore gates such fixes with their
+    likelihood spread and, for M >= 4, updates the track with the moments of its prediction
+    times the snapshot's likelihood (``EKFConfig(fix_r_at="posterior")``, :func:`tdoa.tracker.fix_r`,
+    :func:`tdoa.estimators.likelihood.posterior_moments`) instead of with the fix as a point, which
+    keeps the acquiring filter consistent and at its information bound. M = 3 fixes keep the spread
+    as ``R`` (``"likelihood"``): their two-root likelihoods make a poor single Gaussian. The paper
+    preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is in docs/filter.md.
     """
 
     name: str = "table1"
@@ -235,7 +235,7 @@ def paper_scenario(
         ekf=EKFConfig(
             motion="cv" if emitter == "cv" else "static",
             variance_term=preset != "paper",
-            fix_r_at="prediction" if preset == "paper" else "likelihood",
+            fix_r_at="prediction" if preset == "paper" else "posterior",
         ),
         **method,
     )

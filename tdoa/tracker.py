@@ -29,8 +29,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .estimators.ekf import EKFStep, TrackState, UpdateStatus, ekf_init, predict_state, update_state
-from .estimators.likelihood import polar_moments
+from .estimators.ekf import (
+    EKFStep,
+    TrackState,
+    UpdateStatus,
+    condition_on_position,
+    ekf_init,
+    predict_state,
+    update_state,
+)
+from .estimators.likelihood import polar_moments, posterior_moments
 from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
@@ -151,7 +159,7 @@ def fix_r(
     keeps the spread too, or the bound at the wrong near point would make the filter trust a
     far-field fix as if it were near (measured: a track locked 5.5 km off with tr P = 247 m^2).
     """
-    if scenario.ekf.fix_r_at != "likelihood":
+    if scenario.ekf.fix_r_at not in ("likelihood", "posterior"):
         return None
     px, py = pred.position.tolist()
     if range_test(X, px, py, R) is None:
@@ -269,7 +277,12 @@ def track_step(
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
-            if meas is None:
+            post = None
+            if meas is not None and spread is not None and ekf.fix_r_at == "posterior" and X.shape[0] >= 4:
+                post = posterior_moments(z, X, scenario.noise, scenario.ref, pred.position, pred.position_covariance)
+            if post is not None:
+                step = EKFStep(condition_on_position(pred, *post), UpdateStatus.APPLIED)
+            elif meas is None:
                 step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
             else:
                 step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts, R=R)

@@ -59,16 +59,16 @@ def test_likelihood_spread_is_an_honest_start():
 
 
 def test_fix_r_uses_the_spread_only_in_the_threshold_region():
-    """fix_r: None with fix_r_at="prediction" (the paper preset's), and with "likelihood" for a prediction in the near
-    field; the fix's likelihood spread for a prediction at the Table 1 emitter 11 km from the swarm, where the bound
-    there has a range sd above 10% of the range."""
+    """fix_r: None with fix_r_at="prediction" (the paper preset's), and with "posterior" (the default's) for a
+    prediction in the near field; the fix's likelihood spread for a prediction at the Table 1 emitter 11 km from the
+    swarm, where the bound there has a range sd above 10% of the range."""
     import dataclasses
 
     from tdoa.estimators.ekf import ekf_init
     from tdoa.geometry import uaa
     from tdoa.tracker import bound_r, fix_r
 
-    assert paper_scenario().ekf.fix_r_at == "likelihood" and paper_scenario(preset="paper").ekf.fix_r_at == "prediction"
+    assert paper_scenario().ekf.fix_r_at == "posterior" and paper_scenario(preset="paper").ekf.fix_r_at == "prediction"
     bound = dataclasses.replace(paper_scenario(), ekf=dataclasses.replace(paper_scenario().ekf, fix_r_at="prediction"))
     sc = paper_scenario()
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))

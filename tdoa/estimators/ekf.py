@@ -51,7 +51,17 @@ from ..geometry import ranges
 from ..measurement import check_noise, difference_matrix
 from ..noise import NoiseModel
 
-__all__ = ["EKFConfig", "EKFStep", "TrackState", "UpdateStatus", "ekf_init", "ekf_predict", "ekf_step", "ekf_update"]
+__all__ = [
+    "EKFConfig",
+    "EKFStep",
+    "TrackState",
+    "UpdateStatus",
+    "condition_on_position",
+    "ekf_init",
+    "ekf_predict",
+    "ekf_step",
+    "ekf_update",
+]
 
 
 def _as_nonnegative(value: object, name: str, unit: str) -> float:
@@ -102,11 +112,14 @@ class EKFConfig:
         Fix mode: ``R = (J1 + J2)^-1`` (True, the paper's J) or ``J1^-1``. J2 is the information
         the noise level carries about the range (sigma grows with it): a filter that uses it
         assumes the noise level a/SNR0 is known exactly, and credits it to every fix.
-    fix_r_at : {"prediction", "fix", "likelihood"}
+    fix_r_at : {"prediction", "fix", "likelihood", "posterior"}
         Fix mode: where eq (40)'s ``R = J^-1`` is evaluated, at the prediction (default) or at the
         fix. ``"likelihood"``: at the prediction, except that the closed loop's tracker gives a fix
         in the threshold region its likelihood spread instead (:func:`tdoa.tracker.fix_r`; it
         needs the snapshot, so the tracker passes it to :func:`update_state` as ``R``).
+        ``"posterior"``: as ``"likelihood"``, but a threshold-region fix that passes the gate is not
+        used as a point: the tracker updates with the moments of the prediction times the
+        snapshot's likelihood (:func:`condition_on_position`).
     """
 
     motion: Literal["static", "cv"] = "static"
@@ -117,7 +130,7 @@ class EKFConfig:
     init_velocity_std: float = 100.0
     init_inflation: float = 1.0
     variance_term: bool = True
-    fix_r_at: Literal["prediction", "fix", "likelihood"] = "prediction"
+    fix_r_at: Literal["prediction", "fix", "likelihood", "posterior"] = "prediction"
 
     def __post_init__(self) -> None:
         if self.motion not in ("static", "cv"):
@@ -137,8 +150,10 @@ class EKFConfig:
         if not isinstance(self.variance_term, (bool, np.bool_)):
             raise ValueError(f"variance_term must be True or False; got {self.variance_term!r}")
         object.__setattr__(self, "variance_term", bool(self.variance_term))
-        if self.fix_r_at not in ("prediction", "fix", "likelihood"):
-            raise ValueError(f"fix_r_at must be 'prediction', 'fix' or 'likelihood'; got {self.fix_r_at!r}")
+        if self.fix_r_at not in ("prediction", "fix", "likelihood", "posterior"):
+            raise ValueError(
+                f"fix_r_at must be 'prediction', 'fix', 'likelihood' or 'posterior'; got {self.fix_r_at!r}"
+            )
 
     @property
     def dim(self) -> int:
@@ -410,6 +425,28 @@ def update_state(
         meas = meas - T @ r + H @ state.x
     x, P = _kf_update(state.x, state.P, meas, R, H)
     return EKFStep(_new_state(x, P, state.k), UpdateStatus.APPLIED)
+
+
+def condition_on_position(state: TrackState, mean: np.ndarray, cov: np.ndarray) -> TrackState:
+    """The predicted state updated to a position posterior with moments ``mean`` (2,) [m], ``cov`` (2, 2) [m^2].
+
+    For a Gaussian prior ``N(x_pred, P)`` and a likelihood of the position ``p = H x`` alone, the
+    rest of the state given the position is unchanged by the measurement, ``x | p ~ N(x_pred +
+    G (p - H x_pred), ...)`` with ``G = P H^T (H P H^T)^-1``. Averaging it over a position posterior
+    of mean ``mu`` and covariance ``C`` gives the moments carried on (assumed-density filtering)::
+
+        x = x_pred + G (mu - H x_pred),    P_post = P - G (H P H^T - C) G^T.
+
+    With a Gaussian likelihood ``N(z; p, R)`` (``mu``, ``C`` the Kalman position posterior) this is
+    the Kalman update; for the position block it returns ``mu`` and ``C`` themselves. ``cov`` is
+    assumed symmetric positive definite (from :func:`tdoa.estimators.likelihood.posterior_moments`).
+    """
+    idx = _position_index(state.x.shape[0])
+    Pp = state.P[idx, idx]
+    G = state.P[:, idx] @ np.linalg.inv(Pp)
+    x = state.x + G @ (np.asarray(mean, dtype=np.float64) - state.x[idx])
+    P = state.P - G @ (Pp - np.asarray(cov, dtype=np.float64)) @ G.T
+    return _new_state(x, P, state.k)
 
 
 def ekf_step(

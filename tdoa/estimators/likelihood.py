@@ -18,7 +18,9 @@ the three terms being ``-dmu_k^T Sigma^-1 e``, ``-1/2 e^T Sigma^-1 dSigma_k Sigm
 One compiled kernel (numba) evaluates these sums at a point: :func:`neg_log_likelihood` calls it
 for ``l`` and the score at one point (the local refinement), :func:`neg_log_likelihood_grid` for
 ``l`` alone at many points (the global search and the threshold test), and :func:`polar_moments`
-for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread).
+for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread), and
+:func:`posterior_moments` for the moments of a Gaussian prior times the likelihood (the tracker's
+update in the threshold region).
 The noise law enters as the three numbers of :func:`~tdoa.noise.variance_law`.
 """
 
@@ -37,7 +39,15 @@ __all__ = [
     "neg_log_likelihood_grid",
     "observed_information",
     "polar_moments",
+    "posterior_moments",
 ]
+
+#: :func:`posterior_moments`: nodes per polar axis, the grid's half-width in standard deviations, the most grids
+#: it tries, and the margin (posterior standard deviations) the grid must keep.
+POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN = 25, 6.0, 6, 5.0
+#: The largest node spacing it accepts, in posterior standard deviations: for a Gaussian sampled at spacing h the
+#: relative error of a midpoint moment is ~exp(-2 pi^2 sd^2 / h^2), 1.6e-4 at h = 1.5 sd.
+POSTERIOR_SPACING = 1.5
 
 
 def neg_log_likelihood(
@@ -250,3 +260,133 @@ def observed_information(z, sensors, noise, ref, x, y, step, score):
         cols.append(((plus[1][0] - gx) / step, (plus[1][1] - gy) / step))
     h11, h22, h12 = cols[0][0], cols[1][1], 0.5 * (cols[0][1] + cols[1][0])
     return (h11, h12, h22) if h11 > 0.0 and h11 * h22 - h12 * h12 > 0.0 else None
+
+
+@nb.njit(cache=True, nogil=True)
+def _polar_posterior(z, s, ref, var0, beta, r0, g, th, rad, m, Pi):
+    """Moments of ``w = exp(-(l(x) + 1/2 (x - m)^T Pi (x - m))) r`` on the polar grid ``x = g + r (cos th, sin th)``
+    (:func:`posterior_moments`): ``(mean x, mean y, cxx, cxy, cyy, mean th, var th, mean r, var r)``, NaN if
+    every node is on a sensor."""
+    na, nr = th.shape[0], rad.shape[0]
+    ct, st = np.cos(th), np.sin(th)
+    f = np.empty((nr, na))
+    fmin = math.inf
+    for i in range(nr):
+        for j in range(na):
+            x, y = g[0] + rad[i] * ct[j], g[1] + rad[i] * st[j]
+            dx, dy = x - m[0], y - m[1]
+            v = _nll_at(z, s, ref, var0, beta, r0, x, y, False)[0]
+            v += 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+            f[i, j] = v
+            fmin = min(fmin, v)
+    sw = sx = sy = sxx = sxy = syy = sth = stt = sr = srr = 0.0
+    for i in range(nr):
+        for j in range(na):
+            if f[i, j] == math.inf:
+                continue
+            w = math.exp(-(f[i, j] - fmin)) * rad[i]
+            ox, oy = rad[i] * ct[j], rad[i] * st[j]
+            sw += w
+            sx += w * ox
+            sy += w * oy
+            sxx += w * ox * ox
+            sxy += w * ox * oy
+            syy += w * oy * oy
+            sth += w * th[j]
+            stt += w * th[j] * th[j]
+            sr += w * rad[i]
+            srr += w * rad[i] * rad[i]
+    if sw == 0.0:
+        nan = math.nan
+        return nan, nan, nan, nan, nan, nan, nan, nan, nan
+    mx, my, mt, mr = sx / sw, sy / sw, sth / sw, sr / sw
+    return (g[0] + mx, g[1] + my, sxx / sw - mx * mx, sxy / sw - mx * my, syy / sw - my * my,
+            mt, stt / sw - mt * mt, mr, srr / sw - mr * mr)  # fmt: skip
+
+
+@nb.njit(cache=True, nogil=True)
+def _covers(lo, hi, step, lo_limit, hi_limit, mean, var, margin, spacing):
+    """Whether the posterior's ``mean +- margin sd`` lies in ``[lo, hi]`` (or ``lo``/``hi`` is at its hard limit) and
+    the node spacing ``step`` is at most ``spacing`` posterior standard deviations."""
+    sd = math.sqrt(max(var, 0.0))
+    inside = (lo <= lo_limit or mean - margin * sd >= lo) and (hi >= hi_limit or mean + margin * sd <= hi)
+    return inside and step <= spacing * sd
+
+
+@nb.njit(cache=True, nogil=True)
+def _posterior_search(z, s, ref, var0, beta, r0, g, r_in, m, Pi, th_c, r_c, sd_t, sd_r, n, sigmas, passes, margin,
+                      spacing):  # fmt: skip
+    """The adaptive polar grids of :func:`posterior_moments`: ``(accepted, mean x, mean y, cxx, cxy, cyy)``."""
+    nan = math.nan
+    for _ in range(passes):
+        t_lo, t_hi = max(th_c - math.pi, th_c - sigmas * sd_t), min(th_c + math.pi, th_c + sigmas * sd_t)
+        r_lo, r_hi = max(r_in, r_c - sigmas * sd_r), r_c + sigmas * sd_r
+        th, rad = np.linspace(t_lo, t_hi, n), np.linspace(r_lo, r_hi, n)
+        mx, my, c11, c12, c22, mt, vt, mr, vr = _polar_posterior(z, s, ref, var0, beta, r0, g, th, rad, m, Pi)
+        if not (math.isfinite(mx + my + c11 + c12 + c22 + mt + vt + mr + vr)):
+            return False, nan, nan, nan, nan, nan
+        dt, dr = th[1] - th[0], rad[1] - rad[0]
+        if _covers(t_lo, t_hi, dt, th_c - math.pi, th_c + math.pi, mt, vt, margin, spacing) and _covers(
+            r_lo, r_hi, dr, r_in, math.inf, mr, vr, margin, spacing
+        ):
+            return True, mx, my, c11, c12, c22
+        th_c, r_c = mt, mr
+        sd_t = 1.5 * math.sqrt(max(vt, 0.0)) + 0.5 * dt
+        sd_r = 1.5 * math.sqrt(max(vr, 0.0)) + 0.5 * dr
+    return False, nan, nan, nan, nan, nan
+
+
+def posterior_moments(
+    z: np.ndarray,
+    sensors: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    mean: np.ndarray,
+    cov: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Mean (2,) [m] and covariance (2, 2) [m^2] of the posterior ``N(x; mean, cov) exp(-l(x))``, or None.
+
+    The Bayesian update of a Gaussian prior on the emitter position by one snapshot's full likelihood
+    (eq 3-4, with the ``1/2 log det Sigma(x)`` term), without linearising the measurement: in the
+    threshold region the likelihood is a long valley along the bearing whose local Gaussian form
+    misstates it, but its product with a prior that has already ruled most of the valley out is
+    close to Gaussian, and its first two moments are what an assumed-density filter carries on.
+
+    The moments are sums over a polar grid about the sensors' centroid (``POSTERIOR_NODES`` bearings
+    times as many ranges, area element ``r dr dtheta``): in those coordinates the valley and the
+    arcs of equal range are straight, so a node spacing below the posterior's spread in bearing and
+    in range resolves it. The grid spans ``+-POSTERIOR_SIGMAS`` standard deviations in bearing and in
+    range, first of the prior, then of the posterior found so far (widened 1.5 times plus half a
+    spacing), until the posterior lies ``POSTERIOR_MARGIN`` of its standard deviations inside and the
+    spacing is at most ``POSTERIOR_SPACING`` of them (then the sums of a smooth, near-Gaussian
+    integrand are exact to far below the moments' own Monte Carlo scatter). Ranges start one
+    aperture (the sensors' largest coordinate extent) from the centroid: closer in, the likelihood
+    has spikes (points that fit the differences exactly with a near emitter's small noise) narrower
+    than any spacing, and the posterior is for an emitter outside the swarm, where the tracker uses
+    it. None when no grid of ``POSTERIOR_PASSES`` is accepted.
+
+    ``z (M-1,)``, ``sensors (M, 2)``, ``noise`` and ``ref`` as for :func:`neg_log_likelihood`;
+    ``cov`` symmetric positive definite.
+    """
+    var0, beta, r0 = variance_law(noise)
+    z = np.asarray(z, dtype=np.float64)
+    sensors = np.asarray(sensors, dtype=np.float64)
+    (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
+    det = p11 * p22 - p12 * p12
+    Pi = np.array([[p22 / det, -p12 / det], [-p12 / det, p11 / det]])
+    (gx, gy), (ex, ey) = sensors.mean(axis=0).tolist(), np.ptp(sensors, axis=0).tolist()
+    dx, dy = mx - gx, my - gy
+    d = math.hypot(dx, dy)
+    r_c = max(d, max(ex, ey))
+    ux, uy = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+    sd_r = math.sqrt(ux * ux * p11 + 2.0 * ux * uy * p12 + uy * uy * p22)
+    sd_t = math.sqrt(uy * uy * p11 - 2.0 * ux * uy * p12 + ux * ux * p22) / r_c
+    ok, *out = _posterior_search(
+        z, sensors, int(ref), var0, beta, r0, np.array([gx, gy]), max(ex, ey), np.array([mx, my]), Pi,
+        math.atan2(dy, dx), r_c, sd_t, sd_r, POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN,
+        POSTERIOR_SPACING,
+    )  # fmt: skip
+    if not ok:
+        return None
+    ax, ay, c11, c12, c22 = out
+    return np.array([ax, ay]), np.array([[c11, c12], [c12, c22]])

@@ -1,0 +1,131 @@
+"""The tracker's threshold-region update: a Gaussian prior times one snapshot's full likelihood, moment-matched.
+
+Checked three ways: the grid moments against a dense Cartesian integration; their Bayesian honesty by Monte Carlo
+(for the exact posterior, the NEES of the truth against the posterior's own mean and covariance averages exactly 2
+over draws of emitter and noise, Gaussian or not); and the state conditioning against the Kalman update, which it
+must equal for a Gaussian likelihood.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from filterpy.kalman import update as kf_update
+
+from tdoa.estimators.ekf import EKFConfig, TrackState, condition_on_position, predict_state
+from tdoa.estimators.likelihood import neg_log_likelihood_grid, posterior_moments
+from tdoa.estimators.ml import ml_fix
+from tdoa.measurement import simulate_tdoa
+from tdoa.noise import paper_noise
+from tdoa.scenario import paper_scenario
+from tdoa.tracker import Tracker, track_step
+
+NOISE = paper_noise()
+SQUARE = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 400.0], [0.0, 400.0]])  # Table 1's 400 m square
+
+
+def _dense(z, sensors, m, P, n=2001, span=8.0):
+    """Oracle: the posterior's moments on an n x n Cartesian grid over +-span prior sds along its axes, leaving out
+    the nodes within one aperture of the centroid as posterior_moments does."""
+    lam, V = np.linalg.eigh(P)
+    A = V * np.sqrt(lam)
+    u = np.linspace(-span, span, n)
+    u1, u2 = np.meshgrid(u, u, indexing="ij")
+    x, y = m[0] + A[0, 0] * u1 + A[0, 1] * u2, m[1] + A[1, 0] * u1 + A[1, 1] * u2
+    f = neg_log_likelihood_grid(z, sensors, NOISE, 0, x, y) + 0.5 * (u1**2 + u2**2)
+    g = sensors.mean(axis=0)
+    f[np.hypot(x - g[0], y - g[1]) < np.ptp(sensors, axis=0).max()] = np.inf
+    w = np.exp(-(f - f.min()))
+    w /= w.sum()
+    mu = np.array([(w * x).sum(), (w * y).sum()])
+    dx, dy = x - mu[0], y - mu[1]
+    return mu, np.array([[(w * dx * dx).sum(), (w * dx * dy).sum()], [(w * dx * dy).sum(), (w * dy * dy).sum()]])
+
+
+@pytest.mark.parametrize(
+    ("distance", "prior_sd"), [(11000.0, 3000.0), (7000.0, 1500.0), (5000.0, 400.0), (3000.0, 50.0)]
+)
+def test_posterior_moments_match_a_dense_grid(distance, prior_sd):
+    """The regimes the tracker meets from the Table 1 start to the orbit: the mean within 0.02 posterior sds and each
+    posterior sd within 2% of a 2001^2-node Cartesian integration (the polar grid accepts a spacing of 1.5 sds, whose
+    midpoint error for a Gaussian is ~1e-4; the rest is the valley's skew at the coarsest accepted spacing)."""
+    sensors = SQUARE + [-distance, -200.0]
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        z = simulate_tdoa(sensors, np.zeros(2), NOISE, rng=rng)
+        m = rng.normal(0.0, prior_sd, 2)
+        P = np.array([[prior_sd**2, 0.3 * prior_sd**2], [0.3 * prior_sd**2, (0.6 * prior_sd) ** 2]])
+        got = posterior_moments(z, sensors, NOISE, 0, m, P)
+        assert got is not None
+        mu, C = _dense(z, sensors, m, P)
+        sd = np.sqrt(np.diag(C))
+        np.testing.assert_array_less(np.abs(got[0] - mu) / sd, 0.02)
+        np.testing.assert_allclose(np.sqrt(np.diag(got[1])), sd, rtol=0.02)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_posterior_is_honest_by_monte_carlo(seed):
+    """Emitter drawn from the prior, snapshot from the emitter: the NEES of the truth against the posterior averages
+    2 (exactly, for the exact posterior, whatever its shape). 400 draws at 7 km with a 1.5 km prior: the mean is
+    within 4 standard errors of 2 (a 1.3 km-wide prior ~7 km out is where the tracker hands over)."""
+    sensors = SQUARE + [-7000.0, -200.0]
+    P = np.diag([1500.0**2, 700.0**2])
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(400):
+        m = np.zeros(2)
+        x = rng.multivariate_normal(m, P)
+        z = simulate_tdoa(sensors, x, NOISE, rng=rng)
+        mu, C = posterior_moments(z, sensors, NOISE, 0, m, P)
+        e = x - mu
+        vals.append(e @ np.linalg.solve(C, e))
+    vals = np.array(vals)
+    se = vals.std(ddof=1) / np.sqrt(vals.size)
+    assert abs(vals.mean() - 2.0) <= 4.0 * se, (vals.mean(), se)
+
+
+@pytest.mark.parametrize("motion", ["static", "cv"])
+def test_conditioning_on_a_gaussian_position_posterior_is_the_kalman_update(motion):
+    """With a Gaussian likelihood N(z; p, R) the position posterior is the Kalman one; conditioning the whole state
+    on it must give the Kalman update of every state (velocities included) to rounding."""
+    cfg = EKFConfig(motion=motion)
+    rng = np.random.default_rng(3)
+    B = rng.normal(size=(cfg.dim, cfg.dim))
+    P = B @ B.T + np.eye(cfg.dim)
+    pred = TrackState(rng.normal(size=cfg.dim) * 100.0, P * 1e4)
+    H = cfg.H_position
+    R = np.array([[900.0, 200.0], [200.0, 400.0]])
+    z = H @ pred.x + rng.normal(size=2) * 30.0
+    x_kf, P_kf = kf_update(pred.x, pred.P, z, R, H)
+    Pp = H @ pred.P @ H.T
+    C = np.linalg.inv(np.linalg.inv(Pp) + np.linalg.inv(R))
+    mu = C @ (np.linalg.solve(Pp, H @ pred.x) + np.linalg.solve(R, z))
+    got = condition_on_position(pred, mu, C)
+    np.testing.assert_allclose(got.x, x_kf, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(got.P, P_kf, rtol=1e-9, atol=1e-6)
+    assert got.k == pred.k
+
+
+def test_the_tracker_uses_the_posterior_in_the_threshold_region():
+    """Default scenario at the Table 1 start with fix_r_at="posterior" (the closed loop's calls: unchecked ML fixes,
+    global then from the prediction): a far-field fix that passes the gate moves the track to the posterior's
+    moments, not to the fix."""
+    sc = paper_scenario()
+    sc = dataclasses.replace(sc, ekf=dataclasses.replace(sc.ekf, fix_r_at="posterior"))
+    X = sc.start_positions
+    rng = np.random.default_rng(11)
+    z0 = simulate_tdoa(X, np.zeros(2), sc.noise, rng=rng)
+    first = track_step(Tracker(), ml_fix(z0, X, sc.noise, sc.ref, start="global", checks=False), z0, X, X.tolist(), sc)
+    assert first.status == "initialised"
+    pred = first.tracker.prediction
+    z = simulate_tdoa(X, np.zeros(2), sc.noise, rng=rng)
+    fix = ml_fix(z, X, sc.noise, sc.ref, pred.position, start="local", checks=False)
+    out = track_step(first.tracker, fix, z, X, X.tolist(), sc)
+    assert out.status == "applied"
+    mu, C = posterior_moments(z, X, sc.noise, sc.ref, pred.position, pred.position_covariance)
+    np.testing.assert_allclose(out.tracker.track.position, mu, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out.tracker.track.position_covariance, C, rtol=1e-12)
+    assert np.linalg.norm(out.tracker.track.position - fix.position) > 1.0
+    assert predict_state(out.tracker.track, sc.ekf).k == out.tracker.track.k + 1
