@@ -129,3 +129,16 @@ def test_the_tracker_uses_the_posterior_in_the_threshold_region():
     np.testing.assert_allclose(out.tracker.track.position_covariance, C, rtol=1e-12)
     assert np.linalg.norm(out.tracker.track.position - fix.position) > 1.0
     assert predict_state(out.tracker.track, sc.ekf).k == out.tracker.track.k + 1
+
+
+def test_no_posterior_for_an_emitter_among_the_sensors():
+    """A swarm spread on a 3 km orbit with the prior at its centre: the prior's mean is within one aperture of the
+    centroid, where the grid leaves nodes out, so the update declines (None) rather than miss the prior's core."""
+    from tdoa.geometry import uaa
+
+    sensors = uaa(4, 3000.0)
+    z = simulate_tdoa(sensors, np.array([100.0, 50.0]), NOISE, rng=np.random.default_rng(0))
+    assert posterior_moments(z, sensors, NOISE, 0, np.array([100.0, 0.0]), np.diag([1e4, 4e3])) is None
+    far = SQUARE + [-7000.0, -200.0]
+    z = simulate_tdoa(far, np.zeros(2), NOISE, rng=np.random.default_rng(0))
+    assert posterior_moments(z, far, NOISE, 0, np.zeros(2), np.diag([1e6, 2.5e5])) is not None

@@ -363,7 +363,8 @@ def posterior_moments(
     aperture (the sensors' largest coordinate extent) from the centroid: closer in, the likelihood
     has spikes (points that fit the differences exactly with a near emitter's small noise) narrower
     than any spacing, and the posterior is for an emitter outside the swarm, where the tracker uses
-    it. None when no grid of ``POSTERIOR_PASSES`` is accepted.
+    it. None when the prior's mean is within that aperture (an emitter among the sensors, e.g. a swarm
+    spread on an orbit about it), or no grid of ``POSTERIOR_PASSES`` is accepted.
 
     ``z (M-1,)``, ``sensors (M, 2)``, ``noise`` and ``ref`` as for :func:`neg_log_likelihood`;
     ``cov`` symmetric positive definite.
@@ -377,8 +378,10 @@ def posterior_moments(
     (gx, gy), (ex, ey) = sensors.mean(axis=0).tolist(), np.ptp(sensors, axis=0).tolist()
     dx, dy = mx - gx, my - gy
     d = math.hypot(dx, dy)
-    r_c = max(d, max(ex, ey))
-    ux, uy = (dx / d, dy / d) if d > 0.0 else (1.0, 0.0)
+    if not d > max(ex, ey):  # the prior puts the emitter among the sensors: not the regime of this update
+        return None
+    r_c = d
+    ux, uy = dx / d, dy / d
     sd_r = math.sqrt(ux * ux * p11 + 2.0 * ux * uy * p12 + uy * uy * p22)
     sd_t = math.sqrt(uy * uy * p11 - 2.0 * ux * uy * p12 + ux * ux * p22) / r_c
     ok, *out = _posterior_search(

@@ -125,3 +125,21 @@ def test_likelihood_grid(benchmark, n_points):
     median = benchmark.stats.stats.median
     benchmark.extra_info.update(median_s=median, s_per_point=median / n_points, l_min=float(f.min()))
     assert np.isfinite(f).all()
+
+
+@pytest.mark.parametrize(("distance", "prior_sd"), [(11000.0, 3000.0), (5000.0, 400.0)])
+def test_posterior_moments(benchmark, distance, prior_sd):
+    """The tracker's threshold-region update: a Gaussian prior times one snapshot's likelihood on the adaptive polar
+    grid (Table 1's square at the distance; a 2:1 prior of the sd given); records the posterior it found."""
+    import tdoa.estimators.likelihood as lik
+
+    s = np.array(TABLE1_UAV_START) - np.array(TABLE1_UAV_START).mean(axis=0) + [-distance, 0.0]
+    z = simulate_tdoa(s, np.zeros(2), NOISE, rng=np.random.default_rng(0))
+    m, P = np.array([0.3, -0.2]) * prior_sd, np.diag([prior_sd**2, (0.5 * prior_sd) ** 2])
+    assert lik.posterior_moments(z, s, NOISE, 0, m, P) is not None  # warm-up (loads the compiled kernel)
+    mu, C = benchmark(lik.posterior_moments, z, s, NOISE, 0, m, P)
+    benchmark.extra_info.update(
+        median_s=benchmark.stats.stats.median,
+        posterior_sd_m=np.sqrt(np.diag(C)).tolist(),
+        error_m=float(np.linalg.norm(mu)),
+    )
