@@ -62,6 +62,7 @@ from .static_geometry import (
     optimal_geometry,
     trace_surface,
 )
+from .track_bound import TrackModel, efficient_track_errors, track_bound, track_bound_trace
 
 __version__ = "0.1.0"
 
@@ -100,6 +101,10 @@ __all__ = [
     "run_episode",
     "run_monte_carlo",
     "SINGULAR_RTOL",
+    "TrackModel",
+    "efficient_track_errors",
+    "track_bound",
+    "track_bound_trace",
     "ConstantNoise",
     "DistanceDependentNoise",
     "NoiseModel",

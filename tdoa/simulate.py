@@ -49,6 +49,7 @@ from .keepout import WINDOW, update_keep_out
 from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
+from .track_bound import scenario_track_bound
 from .tracker import USABLE_FIX, Tracker, TrackStep, track_step
 
 __all__ = ["Episode", "run_episode", "episode_frame", "run_monte_carlo", "make_policy", "COLUMNS", "USABLE_FIX"]
@@ -314,15 +315,19 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
 #: Columns of the tidy Monte Carlo frame, in order (``{i}`` runs over the M UAVs).
 COLUMNS = (
     "study policy M run step t x_true y_true x_hat y_hat err x_fix y_fix fix_err crlb_trace "
-    "crlb_trace_j1 crlb_trace_est P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max "
+    "crlb_trace_j1 crlb_trace_est crlb_trace_track P_trace P_xx P_xy P_yy nees nis fim_eig_min fim_eig_max "
     "margin_g1 margin_g2 margin_g3 margin_g4 "
     "margin_g1_true margin_g2_true max_turn "
     "fix_status ekf_status plan_status log_objective t_estimate_s t_plan_s"
 ).split()
 
 
-def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataFrame:
-    """One row per step of an episode, columns :data:`COLUMNS` then ``x_uav{i}, y_uav{i}, heading_uav{i}``."""
+def episode_frame(ep: Episode, *, scenario: Scenario, study: str, policy: str, run: int) -> pd.DataFrame:
+    """One row per step of an episode, columns :data:`COLUMNS` then ``x_uav{i}, y_uav{i}, heading_uav{i}``.
+
+    ``crlb_trace_track`` is the trace of the track bound at the truth (:mod:`tdoa.track_bound`: all snapshots
+    1..k of the episode, the scenario's noise and true emitter motion); ``crlb_trace`` is one snapshot's.
+    """
     n, M = ep.uav.shape[:2]
     data = {
         "study": np.full(n, study),
@@ -342,6 +347,7 @@ def episode_frame(ep: Episode, *, study: str, policy: str, run: int) -> pd.DataF
         "crlb_trace": ep.crlb_true,
         "crlb_trace_j1": ep.crlb_true_j1,
         "crlb_trace_est": ep.crlb_est,
+        "crlb_trace_track": scenario_track_bound(scenario, ep.uav, ep.truth),
         "P_trace": np.trace(ep.ekf_cov, axis1=1, axis2=2),
         "P_xx": ep.ekf_cov[:, 0, 0],
         "P_xy": ep.ekf_cov[:, 0, 1],
@@ -377,7 +383,7 @@ def _task(args) -> pd.DataFrame:
     # Monte Carlo plans with its own copy, so episodes that run at the same time (a thread pool) never
     # share one, and the result does not depend on the executor.
     ep = run_episode(scenario, copy.deepcopy(policy), rng=np.random.default_rng(seed_seq))
-    return episode_frame(ep, study=study, policy=name, run=run)
+    return episode_frame(ep, scenario=scenario, study=study, policy=name, run=run)
 
 
 def _progress(iterable: Iterable, total: int, enabled: bool, desc: str):

@@ -74,6 +74,7 @@ def _episode(M: int, steps: int, *, moving: bool, decay: float, floor: float, sc
         "crlb_trace": crlb,
         "crlb_trace_j1": 10 * crlb,
         "crlb_trace_est": crlb,
+        "crlb_trace_track": crlb / (k + 1),
         "P_trace": 2 * crlb,
         "P_xx": crlb,
         "P_xy": 0.1 * crlb,

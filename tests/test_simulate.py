@@ -28,6 +28,29 @@ def test_episode_arrays_and_frame_columns():
     assert list(df.policy.unique()) == ["planned", "straight"]
 
 
+@pytest.mark.parametrize("emitter", ["static", "cv"])
+def test_track_bound_column_is_the_bound_of_the_recorded_snapshots(emitter):
+    """crlb_trace_track is the trace of the track bound (no prior) from the frame's own UAV and emitter positions,
+    under the true motion: the summed snapshot information (static, from step 1), the CV recursion (infinite at
+    step 1, finite after); it never exceeds the one-snapshot bound and never rises for a static emitter."""
+    from tdoa import fim
+    from tdoa.track_bound import TrackModel, track_bound_trace
+
+    scen = dataclasses.replace(paper_scenario(emitter=emitter), n_steps=12)
+    df = run_monte_carlo(scen, ("planned",), n_runs=1, seed=3, executor="serial", progress=False)
+    S = np.stack([df[[f"x_uav{i}", f"y_uav{i}"]].to_numpy() for i in range(4)], 1)
+    J = fim(S, df[["x_true", "y_true"]].to_numpy(), scen.noise)
+    model = TrackModel("static") if emitter == "static" else TrackModel("cv", 1.0, 0.0)
+    got = df["crlb_trace_track"].to_numpy()
+    np.testing.assert_allclose(got, track_bound_trace(J, model), rtol=1e-12)
+    if emitter == "static":
+        np.testing.assert_allclose(got[0], df["crlb_trace"].iloc[0], rtol=1e-9)
+        assert (np.diff(got) <= 1e-12 * got[1:]).all()
+    else:
+        assert np.isinf(got[0]) and np.isfinite(got[1:]).all()
+    assert (got[1:] <= df["crlb_trace"].to_numpy()[1:] * (1 + 1e-9)).all()
+
+
 def test_waypoints_follow_eq50_and_the_turn_limit():
     """x_i(k+1) = x_i(k) + v0 T (cos u, sin u), and |u_i(k) - u_i(k-1)| <= u_max at every step."""
     ep = run_episode(SHORT, "planned", rng=np.random.default_rng(2))
