@@ -24,11 +24,13 @@ from tdoa.fim import crlb_trace
 from tdoa.geometry import uaa
 from tdoa.io import manifest, save_results
 from tdoa.metrics import orbit_onsets, rmse_per_step, uav_columns
+from tdoa.noise import ConstantNoise
 from tdoa.planner import formation_time
 from tdoa.report import VERDICTS, build_report, load_studies, theory
 from tdoa.report.__main__ import main as report_main
 from tdoa.report.bootstrap import Interval, bootstrap, interval_verdict, median_ratio
 from tdoa.report.claims import build_claims
+from tdoa.report.claims_track import oracle_lost
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
 from tdoa.report.figures_static import EFFICIENT_BAND, mse_ratio, target_bound
@@ -728,3 +730,49 @@ def test_lost_track_claim_counts_long_blocks_above_200_m_after_step_30(results):
         n = 1 if verdict == "differs" else 0
         assert claim.measured.startswith(f"{n} of 6 runs above 200 m"), claim.measured
         assert f"√tr P)) {consistent} of 6" in claim.measured, claim.measured
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bound_claim_holds_at_the_bound_and_differs_three_times_off(results, seed):
+    """TRACK_BOUND (and §5.4's): errors drawn at the bound (e ~ N(0, tr B / 2 I_2), so E err^2 = tr B) hold in
+    every window; the same errors against a bound 9x smaller (RMSE 3x off) differ; no column: not run."""
+    studies_ = load_studies(results)
+    rng = np.random.default_rng(seed)
+    for study, key in (("distance_rule", "TRACK_BOUND"), ("dynamic_emitter", "S54_TRACK_BOUND")):
+        sd = studies_[study]
+        df = sd.df.copy()
+        suite = df["policy"] == "suite"
+        B = 1e4 * np.exp(-df.loc[suite, "step"].to_numpy() / 20.0) + 1.0
+        df.loc[suite, "crlb_trace_track"] = B
+        df.loc[suite, "err"] = np.hypot(*rng.normal(0.0, np.sqrt(B / 2.0), (2, B.size)))
+        for scale, verdict in ((1.0, "holds"), (1 / 9, "differs")):
+            df2 = df.copy()
+            df2.loc[suite, "crlb_trace_track"] = scale * B
+            studies_[study] = dataclasses.replace(sd, df=df2)
+            claim = _claim(studies_, key)
+            assert claim.verdict == verdict, claim.measured
+            assert claim.measured.count("steps ") == 3, claim.measured  # 31-50, 51-70, 71-90 of the 90-step frames
+        studies_[study] = dataclasses.replace(sd, df=df.drop(columns="crlb_trace_track"))
+        assert _claim(studies_, key).verdict == "not run"
+        studies_[study] = sd
+
+
+def test_oracle_lost_count_is_zero_for_a_tiny_bound_and_every_run_for_a_huge_one(results):
+    """An estimator at the track bound is never lost when the noise is 1 cm (bound ~1e-4 m^2) and always lost when
+    it is 10 km: the share of its error records counted lost is 0 in every run, then 1 in every run; the TRACK_LOST
+    text reports that expected count."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    g = dr.df[dr.df["policy"] == "suite"].sort_values(["run", "step"])
+    tiny = oracle_lost(g, dataclasses.replace(paper_scenario(), noise=ConstantNoise(0.01)))
+    huge = oracle_lost(g, dataclasses.replace(paper_scenario(), noise=ConstantNoise(1e4)))
+    np.testing.assert_array_equal(tiny, np.zeros(6))
+    np.testing.assert_array_equal(huge, np.ones(6))
+    config = copy.deepcopy(dr.config)
+    for label in config["scenarios"]:  # the synthetic policy table does not name suite's scenario: any is used
+        config["scenarios"][label] = scenario_to_dict(dataclasses.replace(paper_scenario(), noise=ConstantNoise(1e4)))
+    studies_["distance_rule"] = dataclasses.replace(dr, config=config)
+    claim = _claim(studies_, "TRACK_LOST")
+    assert "track bound (any estimator fusing every snapshot so far) would count 6 (95% CI 6–6" in claim.measured, (
+        claim.measured
+    )

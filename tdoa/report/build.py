@@ -21,6 +21,11 @@ from .render import render_html, render_markdown
 __all__ = ["build_report", "repo_root"]
 
 _RMSE = "RMSE(k) = sqrt(mean over runs of err(k)²), err the EKF position error; runs without a track at k left out."
+_TRACK_BOUND = (
+    " Dotted, in each policy's colour: √(mean over runs of tr B_k), B_k the track bound at the truth (the Cramér–Rao "
+    "bound on the position from snapshots 1..k of that run's path under the true emitter motion, no prior): the RMSE "
+    "of an estimator that fuses every snapshot as well as possible."
+)
 
 
 def repo_root() -> Path | None:
@@ -104,8 +109,9 @@ _LAYOUT = {
              _BOUNDS + " Dotted: tr CRLB of a UAA of M on R_l (the limit); dash-dot: the formation-time bound, the "
              "first step k_f = 1 + formation_time(...).steps at which every UAV can be on its slot of such a UAA "
              "(speed v0, turn limit u_max), t = (k_f − 1)T.", {"limits": True}),
-            (mc.rmse_figure, "distance_rule", "distance_rule_rmse", "Fig 5c — RMSE, planned vs straight-line", _RMSE,
-             {"policies": ("planned", "straight")}),
+            (mc.rmse_figure, "distance_rule", "distance_rule_rmse",
+             "Fig 5c — RMSE, planned vs straight-line, and this suite's default method against its track bound",
+             _RMSE + _TRACK_BOUND, {"policies": ("planned", "straight", "suite"), "track_bound": True}),
             (mc.ablation_figure, "distance_rule", "distance_rule_ablation",
              "Ablation — objective J1 + J2 (planned) vs J1 only (planned_j1)", _ABLATION, {}),
             (fc.consistency_figure, "distance_rule", "distance_rule_consistency",
@@ -125,7 +131,8 @@ _LAYOUT = {
             (mc.paths_figure, "dynamic_emitter", "dynamic_emitter_paths", "Fig 7a — paths with the moving emitter",
              _PATHS + " Red line: the true emitter path.", {}),
             (mc.rmse_figure, "dynamic_emitter", "dynamic_emitter_rmse",
-             "Fig 7b — tracking RMSE, planned vs straight-line", _RMSE, {}),
+             "Fig 7b — tracking RMSE, planned vs straight-line, and the track bound", _RMSE + _TRACK_BOUND,
+             {"track_bound": True}),
             (mc.bounds_figure, "dynamic_emitter", "dynamic_emitter_bounds", "tr CRLB and FIM eigenvalues (§5.4)",
              _BOUNDS, {}),
             (fc.consistency_figure, "dynamic_emitter", "dynamic_emitter_consistency",

@@ -20,6 +20,10 @@ __all__ = [
     "FORMATION_SLACK",
     "LATE_WINDOW",
     "LIMIT_MARGIN",
+    "BOUND_RATIO",
+    "BOUND_WINDOWS",
+    "ORACLE_DRAWS",
+    "ORACLE_SEED",
     "ORBIT_T",
     "RULES",
     "SWARM_LIMIT_MARGIN",
@@ -43,6 +47,16 @@ FORMATION_SLACK = 20
 SWARM_LIMIT_MARGIN = 1.1
 DROP_RANGE = (5, 20)  # "after the 10th time step": the step of the sharp drop, accepted range
 ORBIT_T = (48.0, 78.0)  # "at about t = 63 s": ±15 s
+
+#: The track-bound row: step windows (inclusive, cut at K; the bound falls ~1000x over steps 31-150, so a window
+#: spans at most a factor ~30 of it and its sums are not decided by its first steps alone) and the ratio
+#: RMSE / √(mean track bound) below which a filter counts as at the bound. 1.2 in RMSE is 1.44 in MSE, and the 95%
+#: interval of an RMSE over 50 runs is about ±10%, so a smaller margin could not be told from 1 while a filter
+#: 1.5× off is clearly not at it.
+BOUND_WINDOWS = ((31, 50), (51, 70), (71, 100), (101, 150))
+BOUND_RATIO = 1.2
+#: The lost-track row's estimator at the track bound: error records per run and the root seed of their draws.
+ORACLE_DRAWS, ORACLE_SEED = 20, 13
 
 #: Windows as fractions of the episode length K: the tracking window (k > K/5: after the first fix and the
 #: filter's start-up, including the approach, where the paths differ most) for "localises better" claims;
@@ -89,7 +103,17 @@ RULES = {
     "95% band of one NEES value [0.05, 7.38]; differs if it lies wholly outside; else inconclusive.",
     "lost": "per run of suite: the longest block of consecutive steps after step 30 with err > 200 m (issue 13's "
     "lost track: a block longer than 10 steps). holds if no run has one; differs otherwise (a count, no interval). "
-    "Also counted, not decided on: blocks with err > max(200 m, 3 √tr P_k|k), the filter's own 3 σ.",
+    "Also counted, not decided on: blocks with err > max(200 m, 3 √tr P_k|k), the filter's own 3 σ; blocks with "
+    "err > max(200 m, 3 √tr B_k), B_k the track bound; and the expected count of an estimator at the track bound "
+    f"under the literal rule ({ORACLE_DRAWS} error records per run drawn on the run's geometry with the information "
+    f"filter of the linear Gaussian model of the same information, seeds [{ORACLE_SEED}, run]), with a 95% bootstrap "
+    "interval over runs: if it is well above 0 the literal target is beyond what any estimator can do.",
+    "bound": f"per run of suite and window of steps ({', '.join(f'{a}–{b}' for a, b in BOUND_WINDOWS)}, cut at K): "
+    "the sums over the window of err² and tr B_k, "
+    "B_k the track bound at the truth (frame column crlb_trace_track: the CRB on the position from snapshots 1..k "
+    f"under the true emitter motion, no prior); ratio = √(Σ err² / Σ tr B_k) over runs, bootstrap over runs. holds if "
+    f"every window's 95% CI is below {BOUND_RATIO:g}; differs if one is wholly above; else inconclusive. A run "
+    "without a track in a window counts as err = +∞.",
     "swarm": f"{_LATE}; stability per run = std over the late window of err. For consecutive M: ratios "
     "median(M + 1)/median(M) of both, bootstrap within each M. holds if every 95% CI is below 1; differs if one "
     "is above 1; else inconclusive.",

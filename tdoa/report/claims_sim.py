@@ -37,7 +37,7 @@ from .claims_rules import (
     size_text,
     window_medians,
 )
-from .claims_track import consistency_claim, lost_track_claim
+from .claims_track import bound_claim, consistency_claim, lost_track_claim
 from .data import StudyData
 from .fmt import num
 from .limits import uaa_limit
@@ -304,6 +304,7 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
         _across_seeds(formation_claim, dr),
         _across_seeds(consistency_claim, dr),
         _across_seeds(lost_track_claim, dr),
+        _across_seeds(bound_claim, dr),
         _across_seeds(_swarm, studies["swarm_size"]),
         _across_seeds(swarm_limit_claim, studies["swarm_size"]),
         _across_seeds(
@@ -316,6 +317,7 @@ def simulation_claims(studies: dict[str, StudyData]) -> list[Claim]:
             stability=True,
         ),
         _across_seeds(moving_limit_claim, dyn),
+        _across_seeds(bound_claim, dyn, "S54_TRACK_BOUND", "§5.4, filter against the track bound (this suite)"),
         _across_seeds(
             _beats,
             dyn,

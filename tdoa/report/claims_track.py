@@ -1,23 +1,41 @@
-"""§5.2 rows on the default method's filter: consistent while it acquires, and never losing the track.
+"""§5.2 rows on the default method's filter: consistent while it acquires, never losing the track, at its bound.
 
-Both read the Monte Carlo frame of ``distance_rule`` (policy ``suite``): the position NEES of the
+They read the Monte Carlo frame of ``distance_rule`` (policy ``suite``): the position NEES of the
 filter, ``(x - x_hat)^T P^-1 (x - x_hat)`` per step (chi-square with 2 dof for a consistent
-filter), and the error against the filter's own covariance ``P_{k|k}`` (``P_trace``).
+filter), the error against the filter's own covariance ``P_{k|k}`` (``P_trace``), and against the
+track bound ``crlb_trace_track`` (:mod:`tdoa.track_bound`: what any estimator using every snapshot
+so far could reach). The lost-track row also counts what an estimator at the track bound would do
+under the same rule, with errors drawn by :func:`tdoa.track_bound.efficient_track_errors` on the
+run's own geometry; the bound row (also for §5.4) compares the filter's RMSE with the bound.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from ..consistency import chi2_band
+from ..fim import fim
+from ..metrics import uav_columns
+from ..track_bound import TrackModel, efficient_track_errors
 from .bootstrap import bootstrap, combine, interval_verdict, median_of
-from .claims_rules import RULES, guarded_claim, not_run_claim, size_text
+from .claims_rules import (
+    BOUND_RATIO,
+    BOUND_WINDOWS,
+    ORACLE_DRAWS,
+    ORACLE_SEED,
+    RULES,
+    guarded_claim,
+    not_run_claim,
+    size_text,
+)
 from .data import StudyData
 from .fmt import num
+from .limits import policy_scenario
 from .model import Claim
 
-__all__ = ["ACQUIRE_STEPS", "LOST_ERROR", "LOST_STEPS", "NEES_BAND", "consistency_claim", "lost_track_claim",
-           "longest_run"]  # fmt: skip
+__all__ = ["ACQUIRE_STEPS", "LOST_ERROR", "LOST_STEPS", "NEES_BAND", "bound_claim", "consistency_claim",
+           "longest_run", "lost_track_claim", "oracle_lost"]  # fmt: skip
 
 #: The acquisition window of the NEES row (steps 2-30: the far field, where the filter starts).
 ACQUIRE_STEPS = (2, 30)
@@ -70,6 +88,37 @@ def consistency_claim(sd: StudyData) -> Claim:
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
 
+def _geometry(r: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """``(sensors (n, M, 2), truth (n, 2))`` [m] of one run's rows, in step order."""
+    S = np.stack([r[[x, y]].to_numpy(dtype=float) for x, y, _ in uav_columns(r)], axis=1)
+    return S, r[["x_true", "y_true"]].to_numpy(dtype=float)
+
+
+def oracle_lost(g: pd.DataFrame, scenario, *, n_draws: int = ORACLE_DRAWS, seed: int = ORACLE_SEED) -> np.ndarray:
+    """Per run (sorted ids) the share of ``n_draws`` error records of an estimator at the track bound that issue 13's
+    rule counts lost.
+
+    The records are drawn on the run's own geometry (its UAV and emitter positions, the scenario's noise and true
+    motion) by :func:`tdoa.track_bound.efficient_track_errors`, run r from ``default_rng([seed, r])``, so a run's
+    draws do not depend on the other runs.
+    """
+    model = TrackModel.of(scenario)
+    out = []
+    for run, r in g.groupby("run", sort=True):
+        r = r.sort_values("step")
+        S, E = _geometry(r)
+        e = efficient_track_errors(fim(S, E, scenario.noise), model, rng=np.random.default_rng([seed, int(run)]),
+                                   n_draws=n_draws)  # fmt: skip
+        err = np.hypot(e[..., 0], e[..., 1])
+        err = np.where(np.isnan(err), np.inf, err)[:, r["step"].to_numpy() > LOST_AFTER]
+        out.append(np.mean([longest_run(d > LOST_ERROR) > LOST_STEPS for d in err]))
+    return np.array(out, dtype=float)
+
+
+def _expected_count(share: np.ndarray, axis: int = -1) -> np.ndarray:
+    return share.sum(axis=axis)
+
+
 @guarded_claim
 def lost_track_claim(sd: StudyData) -> Claim:
     key, where = "TRACK_LOST", "§5.2, lost tracks (this suite)"
@@ -83,20 +132,72 @@ def lost_track_claim(sd: StudyData) -> Claim:
     if missing is not None:
         return missing
     late = g[g["step"] > LOST_AFTER]
-    literal = consistent = 0
+    literal = consistent = physical = 0
     for _, r in late.groupby("run"):
         err = r["err"].to_numpy(dtype=float)
         err = np.where(np.isfinite(err), err, np.inf)
         sd_p = np.sqrt(np.nan_to_num(r["P_trace"].to_numpy(dtype=float), nan=0.0).clip(min=0.0))  # no track: 0
         literal += longest_run(err > LOST_ERROR) > LOST_STEPS
         consistent += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * sd_p)) > LOST_STEPS
+        if "crlb_trace_track" in r:
+            sd_b = np.sqrt(r["crlb_trace_track"].to_numpy(dtype=float))
+            physical += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * sd_b)) > LOST_STEPS
     runs = int(late["run"].nunique())
     at = late[late["step"] == LOST_AFTER + 10]
     sd_at = float(np.sqrt(at["P_trace"].median())) if not at.empty else float("nan")
     verdict = "holds" if literal == 0 else "differs"
+    oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "suite")))
+    if "crlb_trace_track" in g:
+        first = g[g["step"].isin([LOST_AFTER + 1, LOST_AFTER + 21])].groupby("step")["crlb_trace_track"].median()
+        bound = (
+            f" against the track bound (error beyond max({LOST_ERROR:g} m, {LOST_SIGMAS:g} √tr B_k)) {physical} of "
+            f"{runs}; the median √tr B_k at steps {LOST_AFTER + 1} / {LOST_AFTER + 21} is "
+            f"{' / '.join(num(np.sqrt(v)) for v in first.to_numpy())} m"
+        )
+    else:
+        bound = " (no crlb_trace_track column: the count against the track bound is not shown)"
     measured = (
-        f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; against the filter's own "
-        f"covariance (error beyond max({LOST_ERROR:g} m, {LOST_SIGMAS:g} √tr P)) {consistent} of {runs}. The filter's "
-        f"median √tr P at step {LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
+        f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps. An estimator at the "
+        f"track bound (any estimator fusing every snapshot so far) would count "
+        f"{oracle.text()} runs lost by the same rule ({ORACLE_DRAWS} error records per run on the run's own "
+        f"geometry, seed {ORACLE_SEED}). Against the filter's own covariance (error beyond max({LOST_ERROR:g} m, "
+        f"{LOST_SIGMAS:g} √tr P)) {consistent} of {runs};{bound}. The filter's median √tr P at step "
+        f"{LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
+
+
+def _rmse_ratio(sse: np.ndarray, bsum: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.sqrt(sse.sum(axis=axis) / bsum.sum(axis=axis))
+
+
+@guarded_claim
+def bound_claim(sd: StudyData, key: str = "TRACK_BOUND", where: str = "§5.2, filter against the track bound (this "
+                "suite)") -> Claim:  # fmt: skip
+    """The default method's filter RMSE over runs against √(mean track bound), per window of :data:`BOUND_WINDOWS`."""
+    spans = ", ".join(f"{a}–{b}" for a, b in BOUND_WINDOWS)
+    statement = (
+        f"The default method's filter reaches the track bound from the far field: over runs its RMSE is within "
+        f"{BOUND_RATIO:g}× √(mean tr B_k), the bound of any estimator fusing every snapshot so far, in steps {spans}."
+    )
+    links = (("error", f"#{sd.name}_rmse"), ("test", "tests/test_track_bound.py"))
+    g, missing = _suite(sd, key, where, statement, links, RULES["bound"], "crlb_trace_track")
+    if missing is not None:
+        return missing
+    K = int(g["step"].max())
+    parts, verdicts = [], []
+    for a, b in BOUND_WINDOWS:
+        b = min(b, K)
+        if a > b:
+            continue
+        w = g[(g["step"] >= a) & (g["step"] <= b)]
+        err = w["err"].to_numpy(dtype=float)
+        sse = pd.Series(np.where(np.isnan(err), np.inf, err) ** 2, index=w.index).groupby(w["run"]).sum()
+        bsum = w.groupby("run")["crlb_trace_track"].sum().reindex(sse.index)
+        iv = bootstrap(_rmse_ratio, sse.to_numpy(), bsum.to_numpy())
+        verdicts.append(interval_verdict(iv, BOUND_RATIO, claimed="below"))
+        n = len(w)
+        parts.append(f"steps {a}–{b}: {iv.text()} (RMSE {num(np.sqrt(sse.sum() / n))} m, "
+                     f"√ mean bound {num(np.sqrt(bsum.sum() / n))} m)")  # fmt: skip
+    measured = f"RMSE over runs / √(mean tr B_k), {'; '.join(parts)} ({size_text(sd)})."
+    return Claim(key, where, statement, measured, combine(verdicts), links, sd.runs, RULES["bound"], (sd.seed,))

@@ -192,9 +192,21 @@ def bounds_figure(
 
 @guarded
 def rmse_figure(
-    sd: StudyData, out: Path, *, key: str, title: str, caption: str, policies=None, by_M: bool = False
+    sd: StudyData,
+    out: Path,
+    *,
+    key: str,
+    title: str,
+    caption: str,
+    policies=None,
+    by_M: bool = False,
+    track_bound: bool = False,
 ) -> FigureItem:
-    """RMSE per step (log scale) per policy, or per M (solid: planned, dashed: other policies)."""
+    """RMSE per step (log scale) per policy, or per M (solid: planned, dashed: other policies).
+
+    ``track_bound``: also draw, dotted in the policy's colour, ``sqrt(mean over runs of tr B_k)`` of the frame's
+    ``crlb_trace_track`` (:mod:`tdoa.track_bound`), the RMSE an estimator at the track bound would have.
+    """
     if not sd.ok:
         return missing(key, title, caption, sd.name, sd.reason or "not run")
     df = sd.df
@@ -214,6 +226,10 @@ def rmse_figure(
         else:
             color, ls, label = policy_color(pol, j), "-", pol
         ax.semilogy(g["t"], g["rmse"], ls, color=color, lw=1.3, label=f"{label} ({int(g['n'].max())} runs)")
+        if track_bound and not by_M and "crlb_trace_track" in df.columns:
+            b = df[df["policy"] == pol].groupby("t")["crlb_trace_track"].mean()
+            b = b[np.isfinite(b)]
+            ax.semilogy(b.index, np.sqrt(b.to_numpy()), ":", color=color, lw=1.3, label=f"{label}: √ mean tr B_k")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("RMSE [m]")
     ax.grid(True, which="both", alpha=0.3)
