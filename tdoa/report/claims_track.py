@@ -157,7 +157,7 @@ def lost_track_claim(sd: StudyData) -> Claim:
     else:
         bound = " (no crlb_trace_track column: the count against the track bound is not shown)"
     measured = (
-        f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps. An estimator at the "
+        f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; an estimator at the "
         f"track bound (any estimator fusing every snapshot so far) would count "
         f"{oracle.text()} runs lost by the same rule ({ORACLE_DRAWS} error records per run on the run's own "
         f"geometry, seed {ORACLE_SEED}). Against the filter's own covariance (error beyond max({LOST_ERROR:g} m, "
