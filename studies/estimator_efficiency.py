@@ -41,7 +41,9 @@ SNR0 = 30 dB), σ0 ∈ {{1, 3, 10, 30, 100}} m; geometries: the paper's initial 
 the SDP relaxation (`sdp`), Chan-Ho closed form (`closed_form`), and the global ML (`ml`, the
 SDP fix one of its starts); {trials} trials per cell, seed {seed}.
 
-**What to look at.** The x axis is the timeline `sigma0_mm` (σ0 in millimetres).
+**What to look at.** The x axis is the timeline `log10_sigma0_mm_x1000` = 1000·log10(σ0 / 1 mm), a
+logarithmic σ0 axis: 3000 is σ0 = 1 m, 3477 is 3 m, 4000 is 10 m, 4477 is 30 m, 5000 is 100 m (the
+timeline `sigma0_mm`, σ0 in millimetres, gives the linear axis).
 - *RMSE / sqrt(tr CRLB)*, over every finite fix, each estimator against the bound it targets: 1 is
   efficient. In the UAA all three sit near 1. In the far-field cluster the closed form and the SDP use
   the TDOA mean alone and target the J1 bound (they cannot exploit the variance term J2); the ML uses

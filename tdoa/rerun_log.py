@@ -71,6 +71,7 @@ from .planner import formation_time
 from .scenario import scenario_from_dict
 
 __all__ = [
+    "SIGMA0_LOG_TIMELINE",
     "close_file_recording",
     "efficiency_blueprint",
     "log_efficiency",
@@ -465,10 +466,26 @@ _EFFICIENCY_SERIES = (
 )
 
 
+#: The efficiency recording's default timeline: sigma0 on a log scale, 1000 log10(sigma0 / 1 mm).
+SIGMA0_LOG_TIMELINE = "log10_sigma0_mm_x1000"
+
+
+def _sigma0_log(sigma0: np.ndarray) -> np.ndarray:
+    return np.rint(1e3 * np.log10(np.asarray(sigma0, dtype=float) * 1e3)).astype(np.int64)
+
+
+def _sigma0_index(sigma0: np.ndarray) -> list:
+    """Both sigma0 timelines of the efficiency recording for sigma0 [m] values (logarithmic first)."""
+    mm = np.rint(np.asarray(sigma0, dtype=float) * 1e3).astype(np.int64)
+    return [rr.TimeColumn(SIGMA0_LOG_TIMELINE, sequence=_sigma0_log(sigma0)), rr.TimeColumn("sigma0_mm", sequence=mm)]
+
+
 def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md: str) -> None:
     """Log the frame of :func:`tdoa.estimators.estimator_efficiency` (RMSE / sqrt(tr CRLB) against sigma0).
 
-    Timeline ``sigma0_mm`` (sequence): sigma0 in millimetres, so the x axis is sigma0. The RMSE is over
+    Timelines (sequences): ``log10_sigma0_mm_x1000`` = round(1000 log10(sigma0 / 1 mm)), the default x axis (3000
+    is 1 m, 4000 10 m, 5000 100 m: a logarithmic sigma0 axis, which Rerun's time-series views do not offer), and
+    ``sigma0_mm``, sigma0 in millimetres (linear). The RMSE is over
     every finite fix, whatever its status (in the far field few fixes are ``ok``). Paths
     ``efficiency/{geometry}/{estimator}`` (RMSE / sqrt(tr CRLB) of the bound the estimator targets: J1 for
     the closed form and the SDP, J1 + J2 for ML) and ``efficiency_j1/{geometry}/{estimator}`` (against
@@ -483,7 +500,7 @@ def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md:
     for geometry, g in df.groupby("geometry", sort=False):
         for k, (estimator, e) in enumerate(g.groupby("estimator", sort=False)):
             e = e.sort_values("sigma0")
-            sigma_mm = np.rint(e["sigma0"].to_numpy(dtype=float) * 1e3).astype(np.int64)
+            sigma0 = e["sigma0"].to_numpy(dtype=float)
             color = _color(POLICY_COLORS, k)
             for root, column in _EFFICIENCY_SERIES:
                 path = f"{root}/{geometry}/{estimator}"
@@ -491,27 +508,28 @@ def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md:
                 values = e[column].to_numpy(dtype=float)
                 ok = np.isfinite(values)
                 if ok.any():
-                    idx = [rr.TimeColumn("sigma0_mm", sequence=sigma_mm[ok])]
+                    idx = _sigma0_index(sigma0[ok])
                     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values[ok]))
         c = g.drop_duplicates("sigma0").sort_values("sigma0")
         path = f"rmse/{geometry}/crlb"
         rec.log(path, rr.SeriesLines(names="sqrt tr CRLB", colors=EMITTER_COLOR), static=True)
-        idx = [rr.TimeColumn("sigma0_mm", sequence=np.rint(c["sigma0"].to_numpy() * 1e3).astype(np.int64))]
+        idx = _sigma0_index(c["sigma0"].to_numpy(dtype=float))
         rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=c["crlb_rmse"].to_numpy(dtype=float)))
 
 
 def efficiency_blueprint(geometries: Sequence[str], sigma0: Sequence[float] | None = None) -> rrb.Blueprint:
     """Default layout of :func:`log_efficiency`: per geometry, the efficiency ratio and the RMSE against sigma0.
 
-    ``sigma0`` [m] (the swept values) fixes every plot's x range to the whole sweep; the side
+    The x axis is the logarithmic timeline :data:`SIGMA0_LOG_TIMELINE`. ``sigma0`` [m] (the swept values)
+    fixes every plot's x range to the whole sweep; the side
     panels start collapsed.
     """
     axis = None
     if sigma0 is not None and len(sigma0):
-        mm = np.rint(np.asarray(sigma0, dtype=float) * 1e3).astype(np.int64)
-        lo, hi = int(mm.min()), int(mm.max())
+        x = _sigma0_log(sigma0)
+        lo, hi = int(x.min()), int(x.max())
         pad = max((hi - lo) // 50, 1)
-        start = rrb.TimeRangeBoundary.absolute(seq=max(lo - pad, 0))
+        start = rrb.TimeRangeBoundary.absolute(seq=lo - pad)
         axis = rrb.TimeAxis(view_range=rr.TimeRange(start=start, end=rrb.TimeRangeBoundary.absolute(seq=hi + pad)))
     views = []
     for g in geometries:
@@ -522,5 +540,5 @@ def efficiency_blueprint(geometries: Sequence[str], sigma0: Sequence[float] | No
         rrb.Horizontal(grid, rrb.TextDocumentView(origin="description", name="description"), column_shares=[3, 1]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline="sigma0_mm", state="collapsed"),
+        rrb.TimePanel(timeline=SIGMA0_LOG_TIMELINE, state="collapsed"),
     )

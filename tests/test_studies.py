@@ -17,7 +17,7 @@ from rerun.chunk import RrdReader
 import studies
 from studies import _cli
 from tdoa.cli import main as tdoa_main
-from tdoa.rerun_log import series_names
+from tdoa.rerun_log import SIGMA0_LOG_TIMELINE, series_names
 
 _NEXT_TO_PYTHON = Path(sys.executable).with_name("rerun")
 RERUN_CLI = str(_NEXT_TO_PYTHON) if _NEXT_TO_PYTHON.exists() else shutil.which("rerun")
@@ -129,13 +129,15 @@ def test_efficiency_study(smoke):
     df = pd.read_parquet(folder / "results.parquet")
     assert set(df["geometry"]) == {"table1_start", "uaa_3km"} and set(df["estimator"]) == {"sdp", "closed_form", "ml"}
     chunks = _chunks(folder / "estimator_efficiency.rrd")
-    rows = {}
+    rows, log_x = {}, {}
     for c in chunks:
         if c.entity_path == "/efficiency/uaa_3km/ml" and not c.is_static:
             b = c.to_record_batch()
             rows.update(zip(b.column("sigma0_mm").to_pylist(), b.column("Scalars:scalars").to_pylist(), strict=True))
+            log_x.update(zip(b.column("sigma0_mm").to_pylist(), b.column(SIGMA0_LOG_TIMELINE).to_pylist(), strict=True))
     sel = df[(df.geometry == "uaa_3km") & (df.estimator == "ml")].sort_values("sigma0")
     assert sorted(rows) == [round(s * 1000) for s in sel["sigma0"]]
+    assert [log_x[k] for k in sorted(rows)] == [round(1000 * np.log10(s * 1000)) for s in sel["sigma0"]]  # log axis
     np.testing.assert_allclose([rows[k][0] for k in sorted(rows)], sel["efficiency_ratio_all_target"], rtol=1e-12)
 
 
