@@ -155,7 +155,7 @@ def lost_track_claim(sd: StudyData) -> Claim:
             f"{' / '.join(num(np.sqrt(v)) for v in first.to_numpy())} m"
         )
     else:
-        bound = " (no crlb_trace_track column: the count against the track bound is not shown)"
+        bound = " against the track bound not counted (the frame has no crlb_trace_track column)"
     measured = (
         f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; an estimator at the "
         f"track bound (any estimator fusing every snapshot so far) would count "
