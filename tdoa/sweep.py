@@ -193,7 +193,7 @@ def _run_chunk(task: _Chunk) -> tuple[int, pd.DataFrame, list[dict[str, Any]]]:
         ids = {"point": ep.point, **dict(ep.params), "policy": ep.policy, "run": ep.run}
         try:
             episode = simulate.run_episode(ep.scenario, ep.policy, rng=np.random.default_rng(ep.seed))
-            frame = simulate.episode_frame(episode, study=ep.study, policy=ep.policy, run=ep.run)
+            frame = simulate.episode_frame(episode, scenario=ep.scenario, study=ep.study, policy=ep.policy, run=ep.run)
         except Exception as exc:  # one failed trial never kills the sweep
             msg = " ".join(f"{type(exc).__name__}: {exc}".split())
             faults.append({**ids, "status": "failed", "error": msg, **dict.fromkeys(FAULT_COLUMNS, 0)})
