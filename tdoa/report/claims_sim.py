@@ -268,8 +268,8 @@ def _across_seeds(fn, sd: StudyData, *args, **kw) -> Claim:
     others = [fn(r, *args, **kw) for r in sd.replicas]
     votes = {c.verdict for c in (primary, *others) if c.verdict != "not run"}
     verdict = "not run" if not votes else votes.pop() if len(votes) == 1 else "inconclusive across seeds"
-    per_seed = " ".join(f"Seed {r.seed}: {c.verdict}, {c.measured.split('. ')[0]}." for r, c in zip(sd.replicas, others,
-                        strict=True))  # fmt: skip
+    first = [c.measured.split(". ")[0].rstrip(".") for c in others]
+    per_seed = " ".join(f"Seed {r.seed}: {c.verdict}, {f}." for r, c, f in zip(sd.replicas, others, first, strict=True))
     seeds = (sd.seed, *(r.seed for r in sd.replicas))
     measured = f"Seed {sd.seed} ({primary.verdict}): {primary.measured} {per_seed}"
     return Claim(primary.key, primary.where, primary.statement, measured, verdict, primary.links, primary.runs,
