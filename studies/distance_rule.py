@@ -50,7 +50,9 @@ acquisition), `horizon` (the 20-step horizon barrier planner with the suite's es
   first spread in angle, then close in; UAV1 starts to orbit the emitter on R_l at about t = 63 s.
 - *bearings θ_i*: Fig 5b.
 - *RMSE over runs* (log10 and linear tabs): Fig 5c — planned below straight-line; the
-  ablation shows what the J2 term of the objective does to the path and the error.
+  ablation shows what the J2 term of the objective does to the path and the error. Beside each
+  policy's RMSE, in its paler colour, √(mean tr B_k): the track bound, the Cramér–Rao bound
+  from every snapshot so far along the run's path (the suite's filter follows it from the far field).
 - *margins*: g1..g4 of eq (53)-(56) against the estimate; negative means violated.
 """
 

@@ -39,7 +39,8 @@ trajectory planner predicting the emitter from the filter's velocity); {runs} Mo
   around it, and the swarm (U0..U3) following it; the EKF estimate (magenta) with its 95%
   covariance ellipse.
 - *RMSE over runs*: Fig 7b — the paper: planned tracking stays "high and stable" compared
-  with straight-line paths.
+  with straight-line paths. In each policy's paler colour, √(mean tr B_k): the track bound of a
+  uniformly moving emitter with unknown velocity (none at step 1, one snapshot says nothing of it).
 """
 
 

@@ -38,6 +38,10 @@ path                     archetype           content
 ``margin/P/g1`` .. g4    Scalars             constraint margins of eq (53)-(56) [m]
 ``rmse/P``               Scalars             sqrt(mean over runs of err^2) [m], all runs
 ``rmse_log10/P``         Scalars             log10 of the same (the RMSE spans 4 decades)
+``rmse/P/bound``         Scalars             sqrt(mean over runs of tr B_k) [m], B_k the track
+                                             bound (frame column ``crlb_trace_track``: the CRB
+                                             from every snapshot so far); also under
+                                             ``rmse_log10/P/bound`` as log10
 ``consistency/P/nees``   Scalars             log10 of the median over runs of the position NEES
 ``consistency/P/nis``    Scalars             log10 of the median over runs of the fix's NIS
 ``consistency/P/lo``, hi Scalars             log10 of the 95% band of that median for a
@@ -370,12 +374,27 @@ def log_study(
         _series(rec, f"rmse/{name}", step, t, value, name=name, color=color)
         with np.errstate(divide="ignore"):
             _series(rec, f"rmse_log10/{name}", step, t, np.log10(value), name=f"log10 {name}", color=color)
+        if "crlb_trace_track" in rows.columns:
+            _log_track_bound(rec, rows, name, color)
         if {"nees", "nis"} <= set(rows.columns):
             _log_consistency(rec, rows, name, color)
     text = description_md + (LIMIT_NOTE if limits else "")
     if config is not None:
         text += "\n\n## Scenario (config.json)\n\n```json\n" + json.dumps(config, indent=2, sort_keys=True) + "\n```\n"
     rec.log("description", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def _log_track_bound(rec, rows: pd.DataFrame, name: str, color) -> None:
+    """sqrt of the mean over runs of the track bound's trace per step, beside the RMSE it bounds (inf, at step 1 of
+    a moving emitter, is not logged)."""
+    b = rows.groupby("step").agg(t=("t", "first"), v=("crlb_trace_track", "mean"))
+    step, t = b.index.to_numpy(dtype=np.int64), b["t"].to_numpy(dtype=float)
+    value = np.sqrt(b["v"].to_numpy(dtype=float))
+    label = f"√ mean tr B_k {name}"
+    light = tuple(int(c + 0.5 * (255 - c)) for c in color)  # the policy's colour, paler: the bound beside its RMSE
+    _series(rec, f"rmse/{name}/bound", step, t, value, name=label, color=light)
+    with np.errstate(divide="ignore"):
+        _series(rec, f"rmse_log10/{name}/bound", step, t, np.log10(value), name=f"log10 {label}", color=light)
 
 
 def _log_consistency(rec, rows: pd.DataFrame, name: str, color) -> None:

@@ -258,6 +258,22 @@ def test_no_uaa_limit_for_a_moving_emitter(smoke_runs, tmp_path):
     assert uaa_limit(config, "planned", 4) is None  # angle_rule: no R_l
 
 
+def test_logged_track_bound_equals_saved_results(smoke_runs):
+    """rmse/P/bound is sqrt of the mean over runs of the frame's track bound (crlb_trace_track) at each step where
+    it is finite, beside the RMSE it bounds."""
+    folder, _ = smoke_runs
+    df = pd.read_parquet(folder / "results.parquet")
+    chunks = _chunks(folder / "angle_rule.rrd")
+    for policy in angle_rule.POLICIES:
+        mean = df[df["policy"] == policy].groupby("step")["crlb_trace_track"].mean()
+        expected = {int(k): float(np.sqrt(v)) for k, v in mean.items() if np.isfinite(v)}
+        logged = {s: v[0] for s, v in pa_rows(chunks, f"/rmse/{policy}/bound", "Scalars:scalars")}
+        assert logged.keys() == expected.keys() and len(logged) > 0
+        np.testing.assert_allclose(
+            [logged[s] for s in sorted(logged)], [expected[s] for s in sorted(logged)], rtol=1e-12
+        )
+
+
 def test_every_series_of_the_largest_study_has_its_own_colour():
     """swarm_size records one series per (policy, M): 2 policies x 3 swarm sizes, so at least six distinct colours."""
     from tdoa.rerun_log import POLICY_COLORS
