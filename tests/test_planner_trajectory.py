@@ -21,6 +21,7 @@ from tdoa.planner.rollout import (
     rollout_plans,
     step_fim_trace,
     target_radius,
+    wrap_pi,
 )
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode, run_monte_carlo
@@ -72,6 +73,20 @@ def _leads_reference(alpha):
             if score < best - 1e-12:
                 best, out = score, lead
     return best, out
+
+
+def test_wrap_pi_is_python_modulo_bit_for_bit():
+    """The kernels' wrap equals ``(a + pi) % (2 pi) - pi`` exactly: at the branch edges (multiples of pi and
+    their neighbouring floats), at zero, far out and over a dense random sweep of [-6 pi, 6 pi]."""
+    edges = [k * math.pi for k in range(-6, 7)] + [k * 2.0 * math.pi - math.pi for k in range(-3, 4)]
+    edges += [np.nextafter(e, s) for e in list(edges) for s in (-np.inf, np.inf)]
+    values = edges + [0.0, -0.0, 1e-300, -1e-300, 1e-17, -1e-17, 1e6, -1e6, 1e300, math.inf, math.nan]
+    values += np.random.default_rng(0).uniform(-6 * math.pi, 6 * math.pi, 20000).tolist()
+    for a in values:
+        want = (a + math.pi) % (2.0 * math.pi) - math.pi
+        got = wrap_pi(a)
+        same = got == want and math.copysign(1.0, got) == math.copysign(1.0, want)
+        assert same or (math.isnan(want) and math.isnan(got)), a
 
 
 def test_assign_leads_matches_a_brute_force_reference():

@@ -59,6 +59,7 @@ __all__ = [
     "target_radius",
     "LEAD_EVERY",
     "FIM_EVERY",
+    "wrap_pi",
 ]
 
 #: Steps between re-assignments of the slots along a rollout (the leads change slowly).
@@ -68,8 +69,30 @@ FIM_EVERY = 2
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _wrap(a):
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def wrap_pi(a):
+    """``(a + pi) mod 2 pi - pi``: the angle ``a`` [rad] wrapped to ``[-pi, pi)``, bit for bit the value of
+    Python's float modulo (:func:`tdoa.dynamics.wrap_angle`).
+
+    For ``|a + pi| < 4 pi`` the remainder is ``v``, ``v -/+ 2 pi`` or ``v + 4 pi`` (``v = a + pi``), and each
+    of those is what the modulo computes: fmod's remainder is exact, and ``v - 2 pi`` with ``v`` in
+    ``[2 pi, 4 pi)`` is exact too (Sterbenz), so fmod's ``v + 2 pi`` step and the sign correction that
+    follows are the same floating-point operations as here. Why: fmod is the kernels' costliest call.
+    """
+    w = 2.0 * math.pi
+    v = a + math.pi
+    if 0.0 < v < w:
+        m = v
+    elif -w < v < 0.0:
+        m = v + w  # the modulo's sign correction of fmod's remainder v
+    elif w <= v < 2.0 * w:
+        m = v - w  # exact
+    elif -2.0 * w < v <= -w:
+        m = v + w  # exact: fmod's remainder, then its sign correction unless it is zero
+        if m != 0.0:
+            m += w
+    else:  # zero (the modulo returns +0), |v| >= 4 pi, nan
+        m = v % w
+    return m - math.pi
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -82,7 +105,7 @@ def arrival_phase(x, y, R):
     a = math.atan2(y, x)
     if d > R:
         a += math.acos(R / d) - math.sqrt(d * d - R * R) / R
-    return _wrap(a)
+    return wrap_pi(a)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -331,7 +354,7 @@ def rollout_plans(
                 else:
                     R = target_radius(math.sqrt(x[i] * x[i] + y[i] * y[i]), R_star, kr * lead[i], rho)
                     des = _guidance(x[i] - dx, y[i] - dy, h[i], R, params[n, i], L, rho, fade, capture, dx, dy)
-                    dl = _wrap(des - h[i])
+                    dl = wrap_pi(des - h[i])
                 if dl > u_max:
                     dl = u_max
                 elif dl < -u_max:
