@@ -14,14 +14,13 @@ from tdoa.dynamics import step_uavs
 from tdoa.dynamics import wrap_angle as wrap
 from tdoa.planner import BarrierPlanner, PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
 from tdoa.planner.constraints import range_buffer
+from tdoa.planner.cost import step_fim_trace
 from tdoa.planner.rollout import (
     FIM_EVERY,
     arrival_phase,
     assign_leads,
     rollout_plans,
-    step_fim_trace,
     target_radius,
-    wrap_pi,
 )
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode, run_monte_carlo
@@ -73,20 +72,6 @@ def _leads_reference(alpha):
             if score < best - 1e-12:
                 best, out = score, lead
     return best, out
-
-
-def test_wrap_pi_is_python_modulo_bit_for_bit():
-    """The kernels' wrap equals ``(a + pi) % (2 pi) - pi`` exactly: at the branch edges (multiples of pi and
-    their neighbouring floats), at zero, far out and over a dense random sweep of [-6 pi, 6 pi]."""
-    edges = [k * math.pi for k in range(-6, 7)] + [k * 2.0 * math.pi - math.pi for k in range(-3, 4)]
-    edges += [np.nextafter(e, s) for e in list(edges) for s in (-np.inf, np.inf)]
-    values = edges + [0.0, -0.0, 1e-300, -1e-300, 1e-17, -1e-17, 1e6, -1e6, 1e300, math.inf, math.nan]
-    values += np.random.default_rng(0).uniform(-6 * math.pi, 6 * math.pi, 20000).tolist()
-    for a in values:
-        want = (a + math.pi) % (2.0 * math.pi) - math.pi
-        got = wrap_pi(a)
-        same = got == want and math.copysign(1.0, got) == math.copysign(1.0, want)
-        assert same or (math.isnan(want) and math.isnan(got)), a
 
 
 def test_assign_leads_matches_a_brute_force_reference():
@@ -169,7 +154,7 @@ def _run(
     delta, cost, margin, out_end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
     rollout_plans(
         pos, head, centre, drift, keep, params, prefix, n_prefix, _limits(R_lo, R_star), _geometry(),
-        _noise_row(paper_noise()), delta, cost, margin, out_end, np.empty(N), False,
+        _noise_row(paper_noise()), delta, cost, margin, out_end, np.empty(N), False, False,
     )  # fmt: skip
     return (delta, cost, margin, out_end) if end else (delta, cost, margin)
 

@@ -37,11 +37,7 @@ Guidance law (in the frame of the emitter, which moves with the velocity estimat
   fades out within ``2 rho + fade`` of the circle: the bias changes the path length and
   the side of approach, i.e. the arrival phase. Every change is clipped to ``u_max``.
 
-Cost of a plan: ``sum_h [min(r_h, cap) + w ln r_h]``, ``r_h = tr J(x(k+h))^-1 / limit`` over
-the horizon (sampled every :data:`FIM_EVERY` steps, each sample weighted by it; ``limit`` the
-UAA bound on ``R_star``), J = J1 (+ J2) at the predicted emitter:
-the number of steps spent far from the limit (each counting ``cap``) plus how close to it the
-others are; the log term ranks plans whose steps are all far from it (the far field).
+Cost of a plan: :mod:`~tdoa.planner.cost`.
 """
 
 from __future__ import annotations
@@ -51,9 +47,10 @@ import math
 import numba as nb
 import numpy as np
 
+from .cost import step_cost, step_cost_floor, step_fim_trace
+
 __all__ = [
     "rollout_plans",
-    "step_fim_trace",
     "assign_leads",
     "arrival_phase",
     "target_radius",
@@ -166,77 +163,6 @@ def _leads(alpha, out, rank, e):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def step_fim_trace(px, py, var0, r0, distance_dependent, variance_term):
-    """``tr J^-1`` [m^2] of sensors at ``(px, py) (M,)`` relative to the emitter (J1 + J2 of eq 9-14,
-    corrected; +inf if singular). ``var0`` is the variance at ``r <= r0``; beyond ``r0`` it grows
-    as ``(r/r0)^2`` when ``distance_dependent``, and J2 is added when also ``variance_term``."""
-    return _trace(px, py, var0, r0, distance_dependent, variance_term, np.empty((4, px.shape[0])))
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _trace(px, py, var0, r0, distance_dependent, variance_term, work):
-    """:func:`step_fim_trace` with work space ``(4, M)``."""
-    M = px.shape[0]
-    ux = work[0]
-    uy = work[1]
-    w = work[2]
-    c = work[3]
-    total = 0.0
-    for i in range(M):
-        r = math.sqrt(px[i] * px[i] + py[i] * py[i])
-        if not r > 0.0:
-            return math.inf
-        ux[i] = px[i] / r
-        uy[i] = py[i] / r
-        if distance_dependent and r > r0:
-            var = var0 * (r / r0) * (r / r0)
-            c[i] = 2.0 / r if variance_term else 0.0
-        else:
-            var = var0
-            c[i] = 0.0
-        w[i] = 1.0 / var
-        total += w[i]
-    mx = 0.0
-    my = 0.0
-    for i in range(M):
-        mx += w[i] * ux[i]
-        my += w[i] * uy[i]
-    mx /= total
-    my /= total
-    j11 = 0.0
-    j12 = 0.0
-    j22 = 0.0
-    bx = 0.0
-    by = 0.0
-    a11 = 0.0
-    a12 = 0.0
-    a22 = 0.0
-    for i in range(M):
-        cx = ux[i] - mx
-        cy = uy[i] - my
-        j11 += w[i] * cx * cx
-        j12 += w[i] * cx * cy
-        j22 += w[i] * cy * cy
-        p = w[i] / total
-        gx = c[i] * ux[i]
-        gy = c[i] * uy[i]
-        q = 1.0 - 2.0 * p
-        a11 += q * gx * gx
-        a12 += q * gx * gy
-        a22 += q * gy * gy
-        bx += p * gx
-        by += p * gy
-    j11 += 0.5 * (a11 + bx * bx)
-    j12 += 0.5 * (a12 + bx * by)
-    j22 += 0.5 * (a22 + by * by)
-    tr = j11 + j22
-    det = j11 * j22 - j12 * j12
-    if not det > 1e-13 * tr * tr:
-        return math.inf
-    return tr / det
-
-
-@nb.njit(cache=True, error_model="numpy")
 def _guidance(qx, qy, h, R, bias, L, rho, fade, capture, vx, vy):
     """Desired ground heading of one UAV (module docstring): ``(qx, qy)`` its position relative to
     where the emitter will be after the step, ``h`` its heading, ``R`` the target radius."""
@@ -279,6 +205,7 @@ def rollout_plans(
     out_end,
     out_violation,
     full,
+    prune,
 ):
     """Fly N candidate plans over H steps and score them (module docstring).
 
@@ -305,9 +232,15 @@ def rollout_plans(
     full : bool
         Fly every plan to its end even after a violated margin (the recovery's scoring: the margins are
         then the smallest over the whole plan and ``out_violation`` says how deep and long it is inside).
+    prune : bool
+        Abandon a plan once its cost provably exceeds that of the cheapest plan flown whole before it (its
+        cost so far plus :func:`~tdoa.planner.cost.step_cost_floor` for each sample to come; ignored when
+        ``full``): the plans flown whole have the outputs of the rollout without pruning, the cheapest
+        among them, and an abandoned plan costs more than that one.
 
     Unless ``full``, a plan is flown up to its first violated margin only: its cost is then +inf, its
-    margins those met so far (one of them negative) and its later heading changes are left unset.
+    margins those met so far (one of them negative) and its later heading changes are left unset. An
+    abandoned plan's cost is NaN, its other outputs those of the steps it was flown.
     """
     N = params.shape[0]
     H = prefix.shape[1]
@@ -331,8 +264,14 @@ def rollout_plans(
     lead = np.zeros(M)
     rank = np.empty(M, np.int64)
     e = np.empty(M)
-    work = np.empty((4, M))
+    # every cost sample still to come adds at least `floor`; when it is >= 0 the partial cost only grows (the
+    # factor 1 - 1e-9 below covers the rounding of the sum)
+    floor = -1.0
+    if prune and not full:
+        floor = FIM_EVERY * step_cost_floor(M, R_lo, var0, r0, dd, vt, lim, cap, log_weight)
+    best = math.inf
     for n in range(N):
+        abandoned = False
         for i in range(M):
             x[i] = pos[i, 0] - centre[0]  # relative to the emitter at step k
             y[i] = pos[i, 1] - centre[1]
@@ -396,9 +335,15 @@ def rollout_plans(
                 cost = math.inf
                 break
             if (H - 1 - t) % FIM_EVERY == 0:
-                ratio = _trace(x, y, var0, r0, dd, vt, work) / lim
-                cost += FIM_EVERY * (min(ratio, cap) + log_weight * math.log(max(ratio, 1e-300)))
+                cost += FIM_EVERY * step_cost(step_fim_trace(x, y, var0, r0, dd, vt) / lim, cap, log_weight)
+            if floor >= 0.0 and (cost + floor * ((H - 2 - t + FIM_EVERY) // FIM_EVERY)) * (1.0 - 1e-9) > best:
+                abandoned = True
+                break
         out_cost[n] = cost if m_range >= 0.0 and m_pair >= 0.0 else math.inf
+        if abandoned:
+            out_cost[n] = math.nan
+        elif out_cost[n] < best:
+            best = out_cost[n]
         out_violation[n] = viol
         for i in range(M):
             out_end[n, i, 0] = x[i]

@@ -62,8 +62,9 @@ from ..noise import variance_law
 from .barrier import BarrierPlanner
 from .config import PlannerConfig
 from .constraints import largest_variance, range_buffer, viability_margin
+from .cost import step_fim_trace
 from .policy import PlanningState, PlanResult, PlanStatus
-from .rollout import rollout_plans, step_fim_trace
+from .rollout import rollout_plans
 
 __all__ = ["TrajectorySettings", "TrajectoryPlanner"]
 
@@ -340,13 +341,13 @@ class TrajectoryPlanner:
             s = vv / (vv + self.settings.velocity_hedge * tr) if vv + tr > 0.0 else 0.0
         return self.config.T * s * v
 
-    def _rollout(self, p: dict, params, prefix, n_prefix, full=False):
+    def _rollout(self, p: dict, params, prefix, n_prefix, full=False, prune=False):
         N, H, M = prefix.shape
         delta, cost, margin, end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
         violation = np.empty(N)
         rollout_plans(
             p["pos"], p["head"], p["centre"], p["drift"], p["keep"], params, prefix, n_prefix,
-            p["limits"], p["geometry"], p["noise"], delta, cost, margin, end, violation, full,
+            p["limits"], p["geometry"], p["noise"], delta, cost, margin, end, violation, full, prune,
         )  # fmt: skip
         return delta, cost, margin, end, violation
 
@@ -386,8 +387,11 @@ class TrajectoryPlanner:
         p = self._problem(state)
         params, prefix, n_prefix = self._candidates(M, state.k, p["H"], memory)
         N = params.shape[0]
-        delta, cost, margin, end, _ = self._rollout(p, params, prefix, n_prefix)
+        delta, cost, margin, end, _ = self._rollout(p, params, prefix, n_prefix, prune=True)
         n = self._choose(cost, margin, end, state, p)
+        if n is None and np.isnan(cost).any():  # the cheapest plan failed the wall: the abandoned ones count
+            delta, cost, margin, end, _ = self._rollout(p, params, prefix, n_prefix)
+            n = self._choose(cost, margin, end, state, p)
         if n is not None:
             self._memory = (state.k, params[n].copy(), delta[n].copy())
             return self._result(state, p, delta[n, 0], PlanStatus.OK, N, t0)
@@ -421,13 +425,19 @@ class TrajectoryPlanner:
         return dataclasses.replace(res, n_evals=N, solve_time_s=time.perf_counter() - t0)
 
     def _choose(self, cost, margin, end, state: PlanningState, p: dict) -> int | None:
-        """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None)."""
-        admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0)
+        """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None).
+
+        Plans the rollout abandoned (cost NaN) cost more than the cheapest plan, which comes first in the
+        order either way; when it fails the wall, None: the next cheapest may be an abandoned one."""
+        abandoned = np.isnan(cost)
+        admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0) & ~abandoned
         for n in np.argsort(np.where(admissible, cost, np.inf)):
             if not admissible[n]:
                 break
             if self._viable(end[n], state, p["keep"], p["drift"], p["buffer"]):
                 return int(n)
+            if abandoned.any():
+                break
         return None
 
     def _result(self, state: PlanningState, p: dict, first: np.ndarray, status, n_evals: int, t0: float) -> PlanResult:
