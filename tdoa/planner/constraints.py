@@ -321,7 +321,7 @@ def viability_margin_z(
         return (joint, joint) if per_family else joint
     rng_idx, pair_idx = _assignment_index(M)
     side_u, coef = _escape_coefficients(config.step_length, rho, config.u_max)
-    ht = np.broadcast_to(heading, Z.shape).reshape(-1, M).T  # (M, N)
+    ht = (heading if heading.shape == Z.shape else np.broadcast_to(heading, Z.shape)).reshape(-1, M).T  # (M, N)
     e_h = np.exp(1j * (ht[:, None, :] + side_u[:, None]))  # (M, 2, N)
     C = Zt[:, None, :] + coef[:, None] * e_h  # escape circle centres
     parts = []
@@ -335,7 +335,7 @@ def viability_margin_z(
         if high:
             hi = (config.R_h - buffer - rho) - dc
             m = hi if m is None else np.minimum(m, hi)
-        parts.append(np.take(m.reshape(2 * M, -1), rng_idx, axis=0).min(axis=0))  # (2^M, N)
+        parts.append(m.reshape(2 * M, -1)[rng_idx].min(axis=0))  # (2^M, N)
     pair_part = None
     if coll or comm:
         E = (Zt[:, None, :] - C) / rho  # unit phase (M, 2, N)
@@ -367,7 +367,7 @@ def viability_margin_z(
             m_same = hi_same if m_same is None else np.minimum(m_same, hi_same)
             m_opp = hi_opp if m_opp is None else np.minimum(m_opp, hi_opp)
         m = np.concatenate([m_same, m_opp], axis=1)  # (P, 4, N)
-        pair_part = np.take(m.reshape(4 * len(i), -1), pair_idx, axis=0).min(axis=0)  # (2^M, N)
+        pair_part = m.reshape(4 * len(i), -1)[pair_idx].min(axis=0)  # (2^M, N)
         parts.append(pair_part)
     joint = (parts[0] if len(parts) == 1 else np.minimum(parts[0], parts[1])).max(axis=0).reshape(batch)
     if per_family:

@@ -55,6 +55,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -201,6 +202,16 @@ def _one_step(state: PlanningState, T: float) -> PlanningState:
     return dataclasses.replace(state, estimate=state.estimate + T * v, velocity=None, velocity_covariance=None)
 
 
+@lru_cache(maxsize=16)
+def _uaa_directions(M: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(cos, sin)`` of the bearings ``2 pi j / M`` of a UAA (read-only), for the cost's limit."""
+    angles = 2.0 * np.pi * np.arange(M) / M
+    out = np.cos(angles), np.sin(angles)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def _escapes(M: int, H: int, u_max: float) -> np.ndarray:
     """Constant-turn plans ``(3^M, H, M)`` (``2^M`` for M > 5): each UAV turns left or right at u_max, or (M <= 5)
     flies straight, for the whole horizon; a UAV turning at u_max stays within ``2 rho`` of where it starts."""
@@ -251,8 +262,8 @@ class TrajectoryPlanner:
         """Plan length: the steps the farthest UAV needs to fly straight to the orbit, plus
         ``settle`` steps on it, within ``[min_horizon, horizon]``."""
         st = self.settings
-        d = state.positions - state.estimate
-        far = float(np.sqrt((d * d).sum(axis=1)).max())
+        ex, ey = state.estimate.tolist()
+        far = max(math.sqrt((x - ex) * (x - ex) + (y - ey) * (y - ey)) for x, y in state.positions.tolist())
         need = math.ceil(max(far - R_star, 0.0) / self.config.step_length) + st.settle
         return int(min(st.horizon, max(st.min_horizon, need)))
 
@@ -272,18 +283,17 @@ class TrajectoryPlanner:
             fresh[0, M] = 0.5 * (lo + hi)
             return fresh, prefix, n_prefix
         _, best, plan = memory
-        params = np.empty((N, M + 1))
+        params = fresh  # the rows after the local ones stay fresh draws
         params[:2] = best
         n_shift = min(plan.shape[0] - 1, H)
         prefix[1, :n_shift] = plan[1 : n_shift + 1]
         n_prefix[1] = n_shift
         n_local = max(N - 2 - round(st.explore * N), 0)
-        local = slice(2, 2 + n_local)
-        params[local, :M] = best[:M] + st.bias_step * rng.standard_normal((n_local, M))
-        params[local, M] = best[M] + st.gain_step * rng.standard_normal(n_local)
-        params[2 + n_local :] = fresh[2 + n_local :]
-        params[:, :M] = np.clip(params[:, :M], -st.bias_max, st.bias_max)
-        params[:, M] = np.clip(params[:, M], lo, hi)
+        local = params[2 : 2 + n_local]
+        local[:, :M] = best[:M] + st.bias_step * rng.standard_normal((n_local, M))
+        local[:, M] = best[M] + st.gain_step * rng.standard_normal(n_local)
+        for column, low, high in ((params[:, :M], -st.bias_max, st.bias_max), (params[:, M], lo, hi)):
+            np.minimum(np.maximum(column, low, out=column), high, out=column)  # np.clip, in place
         return params, prefix, n_prefix
 
     def _problem(self, state: PlanningState) -> dict:
@@ -300,7 +310,6 @@ class TrajectoryPlanner:
         L = cfg.step_length
         static = state.velocity is None
         capture, fade = (st.capture, st.fade) if static else (st.capture_moving, st.fade_moving)
-        angles = 2.0 * np.pi * np.arange(M) / M
         H = self._horizon(state, R_star)
         keep = _keep_out(state)
         if keep.shape[0]:  # only hypotheses a plan (or the wall's escape circles at its end) can come near
@@ -308,7 +317,8 @@ class TrajectoryPlanner:
             gap = np.sqrt(((rel[:, None, :] - keep[None]) ** 2).sum(axis=-1)).min(axis=0)  # (K,)
             reach = R_lo + H * (cfg.step_length + float(np.hypot(*drift))) + 2.0 * cfg.turn_radius
             keep = np.ascontiguousarray(keep[gap <= reach])
-        limit = step_fim_trace(R_star * np.cos(angles), R_star * np.sin(angles), var0, r0, dd > 0, cfg.variance_term)
+        cos_a, sin_a = _uaa_directions(M)
+        limit = step_fim_trace(R_star * cos_a, R_star * sin_a, var0, r0, dd > 0, cfg.variance_term)
         return {
             "pos": np.ascontiguousarray(state.positions, dtype=float),
             "head": np.ascontiguousarray(state.headings, dtype=float),
@@ -444,13 +454,14 @@ class TrajectoryPlanner:
         """The PlanResult of flying heading changes ``first (M,)``, with ln tr CRLB at the next waypoints."""
         cfg = self.config
         var0, r0, dd, _, _ = p["noise"]
-        X1 = state.positions + cfg.step_length * np.stack(
-            [np.cos(state.headings + first), np.sin(state.headings + first)], axis=-1
-        )
-        rel = X1 - (state.estimate + p["drift"])
-        f = step_fim_trace(rel[:, 0].copy(), rel[:, 1].copy(), var0, r0, dd > 0.5, cfg.variance_term)
+        h = state.headings + first
+        c = state.estimate + p["drift"]  # the emitter at step k + 1
+        L = cfg.step_length
+        rx = (state.positions[:, 0] + L * np.cos(h)) - c[0]
+        ry = (state.positions[:, 1] + L * np.sin(h)) - c[1]
+        f = step_fim_trace(rx, ry, var0, r0, dd > 0.5, cfg.variance_term)
         return PlanResult(
-            headings=state.headings + first,
+            headings=h,
             status=status,
             log_objective=float(np.log(f)) if f > 0 else math.inf,
             n_evals=n_evals,
