@@ -14,12 +14,12 @@ from tdoa.dynamics import step_uavs
 from tdoa.dynamics import wrap_angle as wrap
 from tdoa.planner import BarrierPlanner, PlannerConfig, PlanningState, TrajectoryPlanner, TrajectorySettings
 from tdoa.planner.constraints import range_buffer
+from tdoa.planner.cost import step_fim_trace
 from tdoa.planner.rollout import (
     FIM_EVERY,
     arrival_phase,
     assign_leads,
     rollout_plans,
-    step_fim_trace,
     target_radius,
 )
 from tdoa.scenario import paper_scenario
@@ -154,7 +154,7 @@ def _run(
     delta, cost, margin, out_end = np.empty((N, H, M)), np.empty(N), np.empty((N, 3)), np.empty((N, M, 3))
     rollout_plans(
         pos, head, centre, drift, keep, params, prefix, n_prefix, _limits(R_lo, R_star), _geometry(),
-        _noise_row(paper_noise()), delta, cost, margin, out_end, np.empty(N), False,
+        _noise_row(paper_noise()), delta, cost, margin, out_end, np.empty(N), False, False,
     )  # fmt: skip
     return (delta, cost, margin, out_end) if end else (delta, cost, margin)
 
