@@ -10,7 +10,7 @@ import pytest
 
 from tdoa import ConstantNoise, DistanceDependentNoise, paper_noise
 from tdoa.noise import variance_law
-from tdoa.planner import PlannerConfig, TrajectorySettings
+from tdoa.planner import PlannerConfig
 from tdoa.planner.cost import step_cost, step_cost_floor, step_fim_trace
 from tdoa.planner.rollout import rollout_plans, wrap_pi
 
@@ -100,17 +100,3 @@ def test_pruning_keeps_the_cheapest_plan_and_abandons_only_costlier_ones():
             assert np.argmin(whole[1]) == np.nanargmin(pruned[1])
             n_chosen += 1
     assert n_abandoned >= 30 and n_chosen >= 10
-
-
-def test_the_cheapest_plan_comes_first_whatever_the_abandoned_plans_cost():
-    """The planner orders its candidates with np.argsort, whose order among equal costs is not stable: the first
-    entry must not depend on the costs above the minimum, which pruning replaces by +inf (equal costs occur:
-    candidates whose parameters do not change the plan), for the default number of candidates."""
-    rng = np.random.default_rng(4)
-    N = TrajectorySettings().n_samples
-    for _ in range(5000):
-        cost = rng.integers(0, 3, N) + rng.choice([0.0, 0.5], N)
-        cost[rng.random(N) < 0.2] = np.inf
-        above = cost > cost.min()
-        pruned = np.where(above & (rng.random(N) < 0.7), np.inf, cost)
-        assert np.argsort(pruned)[0] == np.argsort(cost)[0]

@@ -438,10 +438,12 @@ class TrajectoryPlanner:
         """The cheapest plan that keeps every margin along it and passes the viability wall at its end (or None).
 
         Plans the rollout abandoned (cost NaN) cost more than the cheapest plan, which comes first in the
-        order either way; when it fails the wall, None: the next cheapest may be an abandoned one."""
+        order either way (a stable order: equally cheap plans in candidate order, so what the abandoned plans
+        would have cost cannot change which comes first); when it fails the wall, None: the next cheapest may
+        be an abandoned one."""
         abandoned = np.isnan(cost)
         admissible = (margin[:, 0] >= 0.0) & (margin[:, 1] >= 0.0) & ~abandoned
-        for n in np.argsort(np.where(admissible, cost, np.inf)):
+        for n in np.argsort(np.where(admissible, cost, np.inf), kind="stable"):
             if not admissible[n]:
                 break
             if self._viable(end[n], state, p["keep"], p["drift"], p["buffer"]):
