@@ -39,7 +39,7 @@ from .estimators.ekf import (
     update_state,
 )
 from .estimators.likelihood import polar_moments, posterior_moments
-from .estimators.result import EstimateResult, Status, range_test
+from .estimators.result import EstimateResult, Status, centroid_aperture, range_test
 from .fim import fim_points, inverse_2x2
 from .scenario import Scenario
 
@@ -175,7 +175,7 @@ def fix_r(
 
 def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scenario) -> bool:
     fx, fy = fix.position.tolist()
-    cx, cy = X.mean(axis=0).tolist()
+    (cx, cy), _ = centroid_aperture(X)
     usable = fix.status.code in USABLE_FIX or (
         fix.status is Status.AMBIGUOUS and has_track and scenario.ambiguous_fixes == "track"
     )

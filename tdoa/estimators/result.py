@@ -55,7 +55,8 @@ from .likelihood import neg_log_likelihood
 from .problem import Problem
 from .search import Grid, likelihood_grid
 
-__all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Status", "build_result", "range_test"]
+__all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Status", "build_result", "centroid_aperture",
+           "range_test"]  # fmt: skip
 
 #: chi-square 99.9% point with 2 degrees of freedom: the threshold test and the NEES calibration.
 CHI2_2_999 = float(scipy.stats.chi2.ppf(0.999, 2))
@@ -264,12 +265,21 @@ RANGE_RTOL = 0.1
 J1_SHARE = 0.5
 
 
+def centroid_aperture(sensors: np.ndarray) -> tuple[tuple[float, float], float]:
+    """``((cx, cy), aperture)``: the sensors' centroid [m] and their largest coordinate extent [m] (``sensors (M,
+    2)``), as ``sensors.mean(axis=0)`` and ``np.ptp(sensors, axis=0).max()`` give them (the same sums in the same
+    order), in plain floats: the tracker asks for them several times a step, where numpy's per-call cost dominates."""
+    pts = sensors.tolist()
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    n = len(pts)
+    return (sum(xs) / n, sum(ys) / n), max(max(xs) - min(xs), max(ys) - min(ys))
+
+
 def range_test(sensors: np.ndarray, x: float, y: float, cov: np.ndarray) -> str | None:
     """Why the fix at ``(x, y)`` [m] with covariance ``cov`` (2, 2) [m^2] has a nearly unobservable range
     (:data:`RANGE_RTOL`; ``sensors (M, 2)`` [m]), or None."""
-    cx, cy = sensors.mean(axis=0).tolist()
+    (cx, cy), aperture = centroid_aperture(sensors)
     rho = math.hypot(x - cx, y - cy)
-    aperture = float(np.ptp(sensors, axis=0).max())
     if rho > 0.0:
         ux, uy = (x - cx) / rho, (y - cy) / rho
         var = float(cov[0, 0]) * ux * ux + 2.0 * float(cov[0, 1]) * ux * uy + float(cov[1, 1]) * uy * uy
