@@ -109,7 +109,7 @@ def test_centroid_aperture_is_numpy_bit_for_bit():
     from tdoa.estimators.result import centroid_aperture
 
     rng = np.random.default_rng(5)
-    for M in (3, 4, 5, 8):
+    for M in (3, 4, 5, 8, 16, 50):
         for _ in range(200):
             s = rng.normal(0.0, 1.0, (M, 2)) * rng.choice([1.0, 1e3, 1e5]) + rng.normal(0.0, 1e4, 2)
             (cx, cy), ap = centroid_aperture(s)
