@@ -12,6 +12,11 @@ One call of :func:`track_step` per step takes the step's fix (an
 * afterwards each step updates the prediction ``x_{k|k-1}`` (eq 38-42); in fix mode a fix
   whose normalised innovation squared (NIS, below) exceeds ``scenario.gate`` is not used;
   ``scenario.reinit_after`` such rejections in a row restart the track at the latest fix;
+* with ``EKFConfig.fix_r_at == "posterior"`` and M >= 4, a threshold-region fix that passes the gate
+  is not used as a point: the track becomes the moments of the prediction times the snapshot's full
+  likelihood (:func:`~tdoa.estimators.likelihood.posterior_moments`,
+  :func:`~tdoa.estimators.ekf.condition_on_position`); where that declines (a prediction among the
+  sensors) the fix updates with its spread as ``R``;
 * the state carries the prediction ``x_{k+1|k}``: the policy plans with its covariance at
   step k and the filter updates it at step k+1 (one prediction per step).
 
@@ -277,7 +282,7 @@ def track_step(
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
-            post = None
+            post = None  # the far-field posterior update (module docstring): M = 3's two-root likelihoods keep R
             if meas is not None and spread is not None and ekf.fix_r_at == "posterior" and X.shape[0] >= 4:
                 post = posterior_moments(z, X, scenario.noise, scenario.ref, pred.position, pred.position_covariance)
             if post is not None:
