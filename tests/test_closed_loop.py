@@ -1,9 +1,10 @@
 """Closed-loop checks on the Table 1 scenario (§5.2, M = 4), pooled over three seeds: 16 runs x 150 steps each.
 
 The suite's default method (``paper_scenario()``: trajectory planner, global-ML acquisition, ML fixes refined
-from the filter's prediction, a track started from the likelihood's spread, R = (J1 + J2)^-1 at the prediction or
-the fix's likelihood spread while the prediction is in the far field) against the straight-line baseline as the
-studies run it (the paper preset's estimation: SDP fixes, R = J1^-1), on common random numbers. Thresholds are
+from the filter's prediction, a track started from the likelihood's spread, R = (J1 + J2)^-1 at the prediction, or
+the moments of the prediction times the snapshot likelihood while the prediction is in the far field) against the
+straight-line baseline as the studies run it (the paper preset's estimation: SDP fixes, R = J1^-1), on common random
+numbers. Thresholds are
 stated with their margin against the values measured at 50 runs x 3 seeds (the project docs give them with their
 intervals).
 """
@@ -90,7 +91,7 @@ def test_planned_geometry_ends_near_the_physical_limit(table1):
 
 
 def test_no_track_is_lost_at_the_end(table1):
-    """Planned: every run's EKF is within 100 m of the emitter over steps 101-150 (measured RMSE there 2.2 m over
+    """Planned: every run's EKF is within 100 m of the emitter over steps 101-150 (measured RMSE there 1.6 m over
     150 runs); a track that locked onto a wrong point would stay kilometres off."""
     late = table1[(table1.policy == "planned") & (table1.step > 100)]
     assert late.err.max() < 100.0
@@ -98,9 +99,9 @@ def test_no_track_is_lost_at_the_end(table1):
 
 def test_early_filter_starts_honestly(table1):
     """Planned: the pooled median NEES over steps 2-30 lies inside the chi-square(2) 95% band [0.05, 7.38] (issue 13's
-    target). Measured 0.99 (95% interval 0.89-1.13) over 150 runs with the default's likelihood-spread R in the far
-    field; R = (J1 + J2)^-1 throughout gave 22.4, so the band separates the two by far more than the ~30% spread
-    of a 48-run median."""
+    target). Measured 1.39 (95% interval 1.21-1.61) over 150 runs with the default's far-field posterior update;
+    R = (J1 + J2)^-1 throughout gave 22.5, so the band separates the two by far more than the ~30% spread of a
+    48-run median."""
     early = table1[(table1.policy == "planned") & (table1.step >= 2) & (table1.step <= 30)]
     lo, hi = stats.chi2.ppf([0.025, 0.975], 2)
     assert lo <= np.nanmedian(early.nees) <= hi
@@ -115,7 +116,7 @@ def test_filter_converges(table1):
 def test_planned_swarm_forms_within_20_steps_of_the_formation_bound(table1):
     """Issue 14: the pooled median over runs of the first step with tr CRLB <= 1.2x the UAA bound (120 m^2) is at
     most 20 steps after the formation-time bound (step 1 + k_f = 79 from the Table 1 start, k_f = 78 steps flown).
-    Measured 93 / 92.5 / 93 at seeds 0-2 (50 runs each; docs/planner.md) with 10% of the 150 runs later than step
+    Measured 93 at each of seeds 0-2 (50 runs each; docs/planner.md) with 5% of the 150 runs later than step
     99; the 48-run pooled median passes step 99 only if 24 of 48 runs do (probability below 1e-9 at 10% per run).
     The law before its arrival phases (leads from bearings, orbits widened far out) gave 99 / 99 / 103.5, and 101
     on these 48 runs."""
@@ -126,3 +127,15 @@ def test_planned_swarm_forms_within_20_steps_of_the_formation_bound(table1):
     first = d[d.crlb_trace <= 1.2 * UAA_BOUND].groupby(["seed", "run"]).step.min()
     first = first.reindex(pd.MultiIndex.from_product([SEEDS, range(N_RUNS)]), fill_value=sc.n_steps + 1)
     assert np.median(first) <= 1 + k_f.steps + 20
+
+
+def test_the_filter_follows_the_track_bound_from_the_far_field(table1):
+    """Planned: over steps 31-50 (the swarm 7-4 km out) the pooled RMSE is within 2x the track bound, sqrt(sum err^2
+    / sum tr B_k) with B_k the CRB from every snapshot so far (frame column crlb_trace_track). Measured 1.33 on these
+    48 runs (1.28 over 150 runs; per seed 1.13-1.61 at 16 runs) with the far-field posterior update; weighting each
+    fix by its likelihood spread instead gave 4.78 on the same runs (3.75 over 150), so 2 is 1.5x above the one and
+    2.4x below the other. A run without a track in the window counts as an infinite error."""
+    w = table1[(table1.policy == "planned") & (table1.step >= 31) & (table1.step <= 50)]
+    err = w.err.to_numpy(dtype=float)
+    err = np.where(np.isfinite(err), err, np.inf)
+    assert np.sqrt(np.sum(err**2) / np.sum(w.crlb_trace_track.to_numpy(dtype=float))) <= 2.0
