@@ -23,8 +23,8 @@ One call of :func:`track_step` per step takes the step's fix (an
 The NIS of a fix is ``nu^T S^-1 nu`` with the innovation ``nu = fix - H x_{k|k-1}`` and
 ``S = H P_{k|k-1} H^T + R``, ``R = J^-1`` as the fix update uses it (``EKFConfig.fix_r_at``,
 ``EKFConfig.variance_term``), or a threshold-region fix's
-likelihood spread (:func:`fix_r`, ``EKFConfig.fix_r_at == "likelihood"``); for a consistent filter it is
-chi-square with 2 dof.
+likelihood spread (:func:`fix_r`, ``EKFConfig.fix_r_at`` ``"likelihood"`` or ``"posterior"``); for a consistent
+filter it is chi-square with 2 dof.
 """
 
 from __future__ import annotations
