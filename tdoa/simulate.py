@@ -42,7 +42,7 @@ import pandas as pd
 from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
-from .estimators.result import EstimateResult, chi2_999
+from .estimators.result import EstimateResult, Status, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
 from .keepout import WINDOW, update_keep_out
@@ -123,7 +123,7 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
         res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
-        if _fits(res, sensors, scenario.max_fix_range):
+        if _fits(res, sensors, scenario.max_fix_range, scenario.ambiguous_fixes == "track"):
             return res
         return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
     hint = tracker.estimate
@@ -135,12 +135,15 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     return res
 
 
-def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float) -> bool:
+def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float, ambiguous: bool) -> bool:
     """A usable fix within ``max_range`` [m] of the sensors' centroid whose weighted residual ``e^T Sigma^-1 e``
     (chi-square, M - 2 dof, at the emitter) is below its 99.9% point: else the local optimum is not the one the
     data point to (a refinement from a wrong prediction can run off beyond the tracker's range, where the
-    noise level lets it fit, and the tracker would then never see a usable fix). M = 3 fits exactly."""
-    if res.status.code not in USABLE_FIX or not np.isfinite(res.position).all():
+    noise level lets it fit, and the tracker would then never see a usable fix). M = 3 fits exactly, and with
+    ``ambiguous`` (the tracker takes AMBIGUOUS fixes) its local fix, the root nearest the prediction, is the one
+    the track wants: a global search would return the likelier root, which ``1/2 log det Sigma`` decides."""
+    usable = res.status.code in USABLE_FIX or (ambiguous and res.status is Status.AMBIGUOUS)
+    if not usable or not np.isfinite(res.position).all():
         return False
     c = sensors.mean(axis=0)
     if math.hypot(float(res.position[0] - c[0]), float(res.position[1] - c[1])) > max_range:

@@ -109,6 +109,23 @@ def test_m3_two_roots_are_both_refined():
         assert float(np.asarray(g) @ np.linalg.solve(fim(tri, c, NOISE), g)) <= 1e-16
 
 
+def test_m3_local_start_returns_the_root_nearest_it():
+    """M = 3 with two exact roots, local start: the position is the refined root nearest x0 whichever root the
+    likelihood prefers (the roots differ in l only through 1/2 log det Sigma), and the other root is the second
+    candidate; the global search returns the likelier root."""
+    tri = np.array([[0.0, 0.0], [4000.0, 0.0], [1500.0, 3000.0]])
+    z = tdoa_mean(tri, np.array([-3000.0, -2000.0])) + np.array([2.0, -3.0])
+    roots = localize_ml(z, tri, NOISE).candidates
+    likelier = localize_ml(z, tri, NOISE).position
+    for root in roots:
+        res = localize_ml(z, tri, NOISE, x0=root + [30.0, -20.0], start="local")
+        assert res.status is Status.AMBIGUOUS
+        np.testing.assert_allclose(res.position, root, atol=1e-6)
+        other = roots[np.argmax(np.linalg.norm(roots - root, axis=1))]
+        np.testing.assert_allclose(res.candidates[1], other, atol=1e-6)
+    assert any(np.linalg.norm(r - likelier) < 1e-6 for r in roots)
+
+
 def test_newton_switch_converges_where_pure_scoring_crawls():
     """Paper cluster at sigma0 = 100 m: the Newton switch converges in >= 18 of 20 fixes, pure scoring in <= 10."""
     # J misses the Hessian there by up to 2x in one direction, so pure Fisher scoring crawls.

@@ -13,7 +13,11 @@ Two ways to start (``start``):
   start is refined, lowest ``l`` first, and the lowest refined ``l`` wins. Robust to the
   collapsed closed-form/SDP fix of the far field; in the near field the closed-form start wins
   and the result is the local refinement of before.
-* ``"local"``: refine from ``x0`` alone (default: the SDP fix, else the closed-form fix).
+* ``"local"``: refine from ``x0`` alone (default: the SDP fix, else the closed-form fix). At M = 3
+  with two exact roots both are refined and the position is the one nearest ``x0`` (the other is in
+  the candidates): a local refinement answers which solution lies near the start, as a tracker
+  refining from its prediction needs; the roots' likelihoods differ only through ``1/2 log det
+  Sigma``, which favours the root nearer the sensors whether or not the emitter is there.
 
 Refinement (``method="scoring"``, the default): Newton steps on the observed information
 (:func:`~tdoa.estimators.likelihood.observed_information`, forward differences of the analytic
@@ -314,13 +318,17 @@ def solve_ml(
     if not found:
         return Solution(None, Status.SOLVER_FAILED, detail="likelihood not finite at any start")
     x, y, f, _, converged = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
+    if start == "local" and len(roots) == 2:  # M = 3: the refined root nearest the start (module docstring)
+        near = [r for r in found if r[4] and math.isfinite(r[2])]
+        if near:
+            x, y, f, _, converged = min(near, key=lambda r: math.hypot(r[0] - x0[0], r[1] - x0[1]))
     cands, detail = None, ""
     if converged and math.isfinite(f):
         tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
         x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol)
         detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
     status = Status.OK if converged else Status.NOT_CONVERGED
-    if len(roots) == 2 and converged:  # M = 3: the best fit and the best other minimum
+    if len(roots) == 2 and converged:  # M = 3: the chosen root and the best other minimum
         scale = aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1]))
         other = [r for r in found if r[4] and math.hypot(r[0] - x, r[1] - y) > 1e-6 * scale]
         if other:
