@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["wrap_angle", "step_uavs", "cv_transition", "emitter_trajectory"]
+__all__ = ["wrap_angle", "step_uavs", "cv_transition", "cv_noise_gain", "emitter_trajectory"]
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
@@ -38,6 +38,12 @@ def cv_transition(dt: float) -> np.ndarray:
     return F
 
 
+def cv_noise_gain(dt: float) -> np.ndarray:
+    """Eq (60)'s noise gain ``(4, 2)`` for the state ``[x, vx, y, vy]``: an acceleration held over one step of
+    ``dt`` [s] moves the position by ``dt^2 / 2`` and the velocity by ``dt`` per axis."""
+    return np.array([[0.5 * dt**2, 0.0], [dt, 0.0], [0.0, 0.5 * dt**2], [0.0, dt]])
+
+
 def emitter_trajectory(
     x0: np.ndarray,
     n_steps: int,
@@ -59,7 +65,7 @@ def emitter_trajectory(
     if accel_std > 0.0 and rng is None:
         raise ValueError("rng must be given when accel_std > 0")
     F = cv_transition(dt)
-    G = np.array([[0.5 * dt**2, 0.0], [dt, 0.0], [0.0, 0.5 * dt**2], [0.0, dt]])
+    G = cv_noise_gain(dt)
     out = np.empty((n_steps, 4))
     x = x0
     for k in range(n_steps):

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._validate import as_points, as_positive, broadcast_batch, check_sensor_count
 
-__all__ = ["bearings", "covariance_ellipse", "ranges", "uaa", "unit_vectors", "validate_geometry"]
+__all__ = ["bearings", "centroid_aperture", "covariance_ellipse", "ranges", "uaa", "unit_vectors", "validate_geometry"]
 
 
 def validate_geometry(
@@ -134,3 +134,14 @@ def covariance_ellipse(mean: object, cov: object, *, k2: float = CHI2_2DOF_95, n
     out = m[..., None, :] + np.einsum("...ij,pj->...pi", axes, circle)
     out[~ok] = np.nan
     return out
+
+
+def centroid_aperture(sensors: np.ndarray) -> tuple[tuple[float, float], float]:
+    """``((cx, cy), aperture)``: the sensors' centroid [m] and their largest coordinate extent [m] (``sensors
+    (M, 2)``), as ``sensors.mean(axis=0)`` and ``np.ptp(sensors, axis=0).max()`` give them (the same sums in the
+    same order), in plain floats: the closed loop asks for them several times a step, where numpy's per-call cost
+    dominates."""
+    pts = sensors.tolist()
+    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+    n = len(pts)
+    return (sum(xs) / n, sum(ys) / n), max(max(xs) - min(xs), max(ys) - min(ys))

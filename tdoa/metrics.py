@@ -38,6 +38,7 @@ __all__ = [
     "orbit_onsets",
     "representative_run",
     "rmse_per_step",
+    "track_bound_per_step",
     "spread_index",
     "uav_columns",
     "uav_positions",
@@ -106,6 +107,16 @@ def rmse_per_step(df: pd.DataFrame, by: tuple[str, ...] = ("policy",)) -> pd.Dat
     g = frame.groupby([*by, "step"], sort=False)
     out = g.agg(t=("t", "first"), mse=("sq", "mean"), n=("sq", "count")).reset_index()
     out["rmse"] = np.sqrt(out.pop("mse"))
+    return out.sort_values([*by, "step"], kind="stable").reset_index(drop=True)
+
+
+def track_bound_per_step(df: pd.DataFrame, by: tuple[str, ...] = ("policy",)) -> pd.DataFrame:
+    """Columns ``*by, step, t, bound``: ``sqrt`` of the mean over runs of the track bound's trace (frame column
+    ``crlb_trace_track``, :mod:`tdoa.track_bound`) [m], the RMSE an estimator at the bound would have; ``inf``
+    where a run's bound is (a moving emitter's first step). Groups in order of appearance."""
+    g = df.groupby([*by, "step"], sort=False)
+    out = g.agg(t=("t", "first"), mean=("crlb_trace_track", "mean")).reset_index()
+    out["bound"] = np.sqrt(out.pop("mean"))
     return out.sort_values([*by, "step"], kind="stable").reset_index(drop=True)
 
 

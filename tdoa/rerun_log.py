@@ -387,9 +387,8 @@ def log_study(
 def _log_track_bound(rec, rows: pd.DataFrame, name: str, color) -> None:
     """sqrt of the mean over runs of the track bound's trace per step, beside the RMSE it bounds (inf, at step 1 of
     a moving emitter, is not logged)."""
-    b = rows.groupby("step").agg(t=("t", "first"), v=("crlb_trace_track", "mean"))
-    step, t = b.index.to_numpy(dtype=np.int64), b["t"].to_numpy(dtype=float)
-    value = np.sqrt(b["v"].to_numpy(dtype=float))
+    b = metrics.track_bound_per_step(rows, by=())
+    step, t, value = b["step"].to_numpy(dtype=np.int64), b["t"].to_numpy(dtype=float), b["bound"].to_numpy()
     label = f"√ mean tr B_k {name}"
     light = tuple(int(c + 0.5 * (255 - c)) for c in color)  # the policy's colour, paler: the bound beside its RMSE
     _series(rec, f"rmse/{name}/bound", step, t, value, name=label, color=light)

@@ -45,6 +45,7 @@ from .estimators import closed_form, ml, sdp
 from .estimators.result import EstimateResult, Status, chi2_999
 from .executors import ProcessExecutor
 from .fim import fim_points, fim_terms, inverse_2x2
+from .geometry import centroid_aperture
 from .keepout import WINDOW, update_keep_out
 from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
@@ -145,8 +146,9 @@ def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float, ambiguous:
     usable = res.status.code in USABLE_FIX or (ambiguous and res.status is Status.AMBIGUOUS)
     if not usable or not np.isfinite(res.position).all():
         return False
-    c = sensors.mean(axis=0)
-    if math.hypot(float(res.position[0] - c[0]), float(res.position[1] - c[1])) > max_range:
+    (cx, cy), _ = centroid_aperture(sensors)
+    fx, fy = res.position.tolist()
+    if math.hypot(fx - cx, fy - cy) > max_range:
         return False
     M = sensors.shape[0]
     if M < 4:

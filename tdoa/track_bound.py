@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import cv_transition
+from .dynamics import cv_noise_gain, cv_transition
 from .fim import SINGULAR_RTOL, as_sym2, fim, inverse_2x2
 
 __all__ = ["MOTIONS", "TrackModel", "efficient_track_errors", "scenario_track_bound", "track_bound",
@@ -88,9 +88,8 @@ class TrackModel:
 
     @property
     def G(self) -> np.ndarray:
-        """Noise gain (4, 2) of eq (60): acceleration held over one step, per axis ``[dt^2/2, dt]``."""
-        dt = self.dt
-        return np.array([[0.5 * dt * dt, 0.0], [dt, 0.0], [0.0, 0.5 * dt * dt], [0.0, dt]])
+        """Noise gain (4, 2) of eq (60) (:func:`tdoa.dynamics.cv_noise_gain`)."""
+        return cv_noise_gain(self.dt)
 
 
 def _check_J(J: object) -> np.ndarray:

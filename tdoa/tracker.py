@@ -44,8 +44,9 @@ from .estimators.ekf import (
     update_state,
 )
 from .estimators.likelihood import polar_moments, posterior_moments
-from .estimators.result import EstimateResult, Status, centroid_aperture, range_test
+from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
+from .geometry import centroid_aperture
 from .scenario import Scenario
 
 __all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", "likelihood_spread", "track_step"]
@@ -211,8 +212,7 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     standard deviations of that first pass about the fix's bearing, ``SPREAD_ANGLES`` bearings, and
     the ranges with a share above ``SPREAD_TAIL`` (:func:`~tdoa.estimators.likelihood.polar_moments`).
     """
-    cx, cy = sensors.mean(axis=0).tolist()
-    aperture = float(np.ptp(sensors, axis=0).max())
+    (cx, cy), aperture = centroid_aperture(sensors)
     R = scenario.max_fix_range
     rad = np.geomspace(min(0.25 * aperture, 0.1 * R), R, SPREAD_RANGES)
     fx, fy = fix.position.tolist()

@@ -101,17 +101,3 @@ def test_estimation_error_message_and_result():
 def test_geometry_screen(sensors, kind):
     """Coincident = aperture below 1 m; collinear = second singular value below 1e-6 of the first."""
     assert screen_geometry(sensors, 1.0) == kind
-
-
-def test_centroid_aperture_is_numpy_bit_for_bit():
-    """The tracker's plain-float centroid and aperture equal numpy's mean and ptp exactly (same sums, same order),
-    so replacing the numpy calls changed no result."""
-    from tdoa.estimators.result import centroid_aperture
-
-    rng = np.random.default_rng(5)
-    for M in (3, 4, 5, 8, 16, 50):
-        for _ in range(200):
-            s = rng.normal(0.0, 1.0, (M, 2)) * rng.choice([1.0, 1e3, 1e5]) + rng.normal(0.0, 1e4, 2)
-            (cx, cy), ap = centroid_aperture(s)
-            assert (cx, cy) == tuple(s.mean(axis=0).tolist())
-            assert ap == float(np.ptp(s, axis=0).max())

@@ -61,3 +61,17 @@ def test_monte_carlo_coverage():
 def test_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         covariance_ellipse(**kwargs)
+
+
+def test_centroid_aperture_is_numpy_bit_for_bit():
+    """The tracker's plain-float centroid and aperture equal numpy's mean and ptp exactly (same sums, same order),
+    so using it in place of the numpy calls changes no result."""
+    from tdoa.geometry import centroid_aperture
+
+    rng = np.random.default_rng(5)
+    for M in (3, 4, 5, 8, 16, 50):
+        for _ in range(200):
+            s = rng.normal(0.0, 1.0, (M, 2)) * rng.choice([1.0, 1e3, 1e5]) + rng.normal(0.0, 1e4, 2)
+            (cx, cy), ap = centroid_aperture(s)
+            assert (cx, cy) == tuple(s.mean(axis=0).tolist())
+            assert ap == float(np.ptp(s, axis=0).max())

@@ -35,7 +35,7 @@ def _stacked_cv_bound(J, k, dt, accel_std=0.0):
     """Oracle: position bound at step k (1-based) from the batch linear model over theta = (x_1, v_1..v_{k-1}):
     x_j = F^(j-1) x_1 + sum_{i<j} F^(j-1-i) G v_i, z_j = H x_j + noise of information J_j, v_i ~ N(0, s^2 I)."""
     F = cv_transition(dt)
-    G = TrackModel("cv", dt, accel_std).G
+    G = np.array([[0.5 * dt * dt, 0.0], [dt, 0.0], [0.0, 0.5 * dt * dt], [0.0, dt]])  # eq (60)'s gain, written out
     H = np.zeros((2, 4))
     H[0, 0] = H[1, 2] = 1.0
     n_theta = 4 + 2 * (k - 1)

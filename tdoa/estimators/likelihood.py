@@ -31,6 +31,8 @@ import math
 import numba as nb
 import numpy as np
 
+from ..fim import inverse_2x2
+from ..geometry import centroid_aperture
 from ..noise import NoiseModel, variance_law
 
 __all__ = [
@@ -373,19 +375,21 @@ def posterior_moments(
     z = np.asarray(z, dtype=np.float64)
     sensors = np.asarray(sensors, dtype=np.float64)
     (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
-    det = p11 * p22 - p12 * p12
-    Pi = np.array([[p22 / det, -p12 / det], [-p12 / det, p11 / det]])
-    (gx, gy), (ex, ey) = sensors.mean(axis=0).tolist(), np.ptp(sensors, axis=0).tolist()
+    i11, i12, i22 = inverse_2x2(p11, p12, p22)
+    if i11 == math.inf:  # a singular prior: no Gaussian to multiply
+        return None
+    Pi = np.array([[i11, i12], [i12, i22]])
+    (gx, gy), r_in = centroid_aperture(sensors)
     dx, dy = mx - gx, my - gy
     d = math.hypot(dx, dy)
-    if not d > max(ex, ey):  # the prior puts the emitter among the sensors: not the regime of this update
+    if not d > r_in:  # the prior puts the emitter among the sensors: not the regime of this update
         return None
     r_c = d
     ux, uy = dx / d, dy / d
     sd_r = math.sqrt(ux * ux * p11 + 2.0 * ux * uy * p12 + uy * uy * p22)
     sd_t = math.sqrt(uy * uy * p11 - 2.0 * ux * uy * p12 + ux * ux * p22) / r_c
     ok, *out = _posterior_search(
-        z, sensors, int(ref), var0, beta, r0, np.array([gx, gy]), max(ex, ey), np.array([mx, my]), Pi,
+        z, sensors, int(ref), var0, beta, r0, np.array([gx, gy]), r_in, np.array([mx, my]), Pi,
         math.atan2(dy, dx), r_c, sd_t, sd_r, POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN,
         POSTERIOR_SPACING,
     )  # fmt: skip

@@ -51,12 +51,12 @@ import numpy as np
 import scipy.stats
 
 from ..fim import fim_sums, inverse_2x2, unit_terms
+from ..geometry import centroid_aperture
 from .likelihood import neg_log_likelihood
 from .problem import Problem
 from .search import Grid, likelihood_grid
 
-__all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Status", "build_result", "centroid_aperture",
-           "range_test"]  # fmt: skip
+__all__ = ["RANGE_RTOL", "EstimateResult", "EstimationError", "Solution", "Status", "build_result", "range_test"]
 
 #: chi-square 99.9% point with 2 degrees of freedom: the threshold test and the NEES calibration.
 CHI2_2_999 = float(scipy.stats.chi2.ppf(0.999, 2))
@@ -263,16 +263,6 @@ RANGE_RTOL = 0.1
 #: ML: the fix's range is "carried by the noise level" when J1 holds less than this share of the
 #: information along J's weakest direction.
 J1_SHARE = 0.5
-
-
-def centroid_aperture(sensors: np.ndarray) -> tuple[tuple[float, float], float]:
-    """``((cx, cy), aperture)``: the sensors' centroid [m] and their largest coordinate extent [m] (``sensors (M,
-    2)``), as ``sensors.mean(axis=0)`` and ``np.ptp(sensors, axis=0).max()`` give them (the same sums in the same
-    order), in plain floats: the tracker asks for them several times a step, where numpy's per-call cost dominates."""
-    pts = sensors.tolist()
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    n = len(pts)
-    return (sum(xs) / n, sum(ys) / n), max(max(xs) - min(xs), max(ys) - min(ys))
 
 
 def range_test(sensors: np.ndarray, x: float, y: float, cov: np.ndarray) -> str | None:

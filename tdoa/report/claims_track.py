@@ -35,7 +35,7 @@ from .limits import policy_scenario
 from .model import Claim
 
 __all__ = ["ACQUIRE_STEPS", "LOST_ERROR", "LOST_STEPS", "NEES_BAND", "bound_claim", "consistency_claim",
-           "longest_run", "lost_track_claim", "oracle_lost"]  # fmt: skip
+           "is_lost", "longest_run", "lost_track_claim", "oracle_lost"]  # fmt: skip
 
 #: The acquisition window of the NEES row (steps 2-30: the far field, where the filter starts).
 ACQUIRE_STEPS = (2, 30)
@@ -54,6 +54,13 @@ def longest_run(flags: np.ndarray) -> int:
         cur = cur + 1 if f else 0
         best = max(best, cur)
     return best
+
+
+def is_lost(err: np.ndarray, sigma: np.ndarray | float = 0.0) -> bool:
+    """Issue 13's lost track for one run's errors [m] after step :data:`LOST_AFTER`: a block of more than
+    :data:`LOST_STEPS` consecutive steps beyond max(:data:`LOST_ERROR`, :data:`LOST_SIGMAS` ``sigma``); ``sigma``
+    0 is the literal rule, else a standard deviation per step [m] (the filter's, or the track bound's)."""
+    return longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * np.asarray(sigma, dtype=float))) > LOST_STEPS
 
 
 def _suite(sd: StudyData, key: str, where: str, statement: str, links, rule: str, column: str):
@@ -111,7 +118,7 @@ def oracle_lost(g: pd.DataFrame, scenario, *, n_draws: int = ORACLE_DRAWS, seed:
                                    n_draws=n_draws)  # fmt: skip
         err = np.hypot(e[..., 0], e[..., 1])
         err = np.where(np.isnan(err), np.inf, err)[:, r["step"].to_numpy() > LOST_AFTER]
-        out.append(np.mean([longest_run(d > LOST_ERROR) > LOST_STEPS for d in err]))
+        out.append(np.mean([is_lost(d) for d in err]))
     return np.array(out, dtype=float)
 
 
@@ -137,11 +144,10 @@ def lost_track_claim(sd: StudyData) -> Claim:
         err = r["err"].to_numpy(dtype=float)
         err = np.where(np.isfinite(err), err, np.inf)
         sd_p = np.sqrt(np.nan_to_num(r["P_trace"].to_numpy(dtype=float), nan=0.0).clip(min=0.0))  # no track: 0
-        literal += longest_run(err > LOST_ERROR) > LOST_STEPS
-        consistent += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * sd_p)) > LOST_STEPS
+        literal += is_lost(err)
+        consistent += is_lost(err, sd_p)
         if "crlb_trace_track" in r:
-            sd_b = np.sqrt(r["crlb_trace_track"].to_numpy(dtype=float))
-            physical += longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * sd_b)) > LOST_STEPS
+            physical += is_lost(err, np.sqrt(r["crlb_trace_track"].to_numpy(dtype=float)))
     runs = int(late["run"].nunique())
     at = late[late["step"] == LOST_AFTER + 10]
     sd_at = float(np.sqrt(at["P_trace"].median())) if not at.empty else float("nan")

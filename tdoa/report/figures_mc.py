@@ -12,7 +12,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..metrics import bearings_deg, orbit_onsets, representative_run, rmse_per_step, spread_index, uav_positions
+from ..metrics import (
+    bearings_deg,
+    orbit_onsets,
+    representative_run,
+    rmse_per_step,
+    spread_index,
+    track_bound_per_step,
+    uav_positions,
+)
 from .data import StudyData
 from .limits import formation_step, policy_scenario, uaa_limit
 from .plotting import (
@@ -227,9 +235,9 @@ def rmse_figure(
             color, ls, label = policy_color(pol, j), "-", pol
         ax.semilogy(g["t"], g["rmse"], ls, color=color, lw=1.3, label=f"{label} ({int(g['n'].max())} runs)")
         if track_bound and not by_M and "crlb_trace_track" in df.columns:
-            b = df[df["policy"] == pol].groupby("t")["crlb_trace_track"].mean()
-            b = b[np.isfinite(b)]
-            ax.semilogy(b.index, np.sqrt(b.to_numpy()), ":", color=color, lw=1.3, label=f"{label}: √ mean tr B_k")
+            b = track_bound_per_step(df[df["policy"] == pol], by=())
+            b = b[np.isfinite(b["bound"])]
+            ax.semilogy(b["t"], b["bound"], ":", color=color, lw=1.3, label=f"{label}: √ mean tr B_k")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("RMSE [m]")
     ax.grid(True, which="both", alpha=0.3)
