@@ -117,12 +117,13 @@ class Scenario:
     assumes the noise level a/SNR0 is known exactly, and while the prediction is in the far field
     of the swarm (its range nearly unobservable) the Gaussian bound misstates how the fixes
     spread. :func:`paper_scenario`'s default method therefore gates such fixes with their
-    likelihood spread and, for M >= 4, updates the track with the moments of its prediction
-    times the snapshot's likelihood (``EKFConfig(fix_r_at="posterior")``, :func:`tdoa.tracker.fix_r`,
-    :func:`tdoa.estimators.likelihood.posterior_moments`) instead of with the fix as a point, which
-    keeps the acquiring filter consistent and at its information bound. M = 3 fixes keep the spread
-    as ``R`` (``"likelihood"``): their two-root likelihoods make a poor single Gaussian. The paper
-    preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is in docs/filter.md.
+    likelihood spread and updates the track with the moments of its prediction times the
+    snapshot's likelihood (``EKFConfig(fix_r_at="posterior")``, :func:`tdoa.tracker.fix_r`,
+    :func:`tdoa.estimators.likelihood.posterior_moments`, and for M = 3, whose snapshots have two
+    equally likely roots, :func:`~tdoa.estimators.likelihood.posterior_moments_cartesian`) instead
+    of with the fix as a point, which keeps the acquiring filter consistent and at its information
+    bound. The paper preset keeps ``R = J1^-1`` at the prediction. The closed-loop comparison is in
+    docs/filter.md.
     """
 
     name: str = "table1"

@@ -12,11 +12,16 @@ One call of :func:`track_step` per step takes the step's fix (an
 * afterwards each step updates the prediction ``x_{k|k-1}`` (eq 38-42); in fix mode a fix
   whose normalised innovation squared (NIS, below) exceeds ``scenario.gate`` is not used;
   ``scenario.reinit_after`` such rejections in a row restart the track at the latest fix;
-* with ``EKFConfig.fix_r_at == "posterior"`` and M >= 4, a threshold-region fix that passes the gate
-  is not used as a point: the track becomes the moments of the prediction times the snapshot's full
-  likelihood (:func:`~tdoa.estimators.likelihood.posterior_moments`,
-  :func:`~tdoa.estimators.ekf.condition_on_position`); where that declines (a prediction among the
-  sensors) the fix updates with its spread as ``R``;
+* with ``EKFConfig.fix_r_at == "posterior"``, a threshold-region fix that passes the gate is not used
+  as a point: the track becomes the moments of the prediction times the snapshot's full likelihood
+  (:func:`~tdoa.estimators.ekf.condition_on_position`). For M >= 4 on a polar grid
+  (:func:`~tdoa.estimators.likelihood.posterior_moments`); where that declines (a prediction among the
+  sensors) the fix updates with its spread as ``R``. For M = 3 an exactly determined snapshot's
+  likelihood has two equal peaks, the second often among or beside the sensors, and its spread under
+  a flat prior spans both and the far field, so as ``R`` it would make the filter ignore its fixes:
+  the polar grid serves only beyond :data:`FAR_APERTURES` apertures from the sensors' centroid (the
+  disc it leaves out then holds none of the posterior), and nearer (or where it declines) a grid along
+  the posterior's axes (:func:`~tdoa.estimators.likelihood.posterior_moments_cartesian`);
 * the state carries the prediction ``x_{k+1|k}``: the policy plans with its covariance at
   step k and the filter updates it at step k+1 (one prediction per step).
 
@@ -43,7 +48,7 @@ from .estimators.ekf import (
     predict_state,
     update_state,
 )
-from .estimators.likelihood import polar_moments, posterior_moments
+from .estimators.likelihood import polar_moments, posterior_moments, posterior_moments_cartesian
 from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .geometry import centroid_aperture
@@ -51,6 +56,9 @@ from .scenario import Scenario
 
 __all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", "likelihood_spread", "track_step"]
 
+#: M = 3: the prediction's distance from the sensors' centroid, in apertures, beyond which the posterior update takes
+#: the polar grid (the far field: the disc it leaves out holds none of the posterior); nearer, the Cartesian grid.
+FAR_APERTURES = 3.0
 #: Polar grid of :func:`likelihood_spread`: bearings and log-spaced ranges about the sensors' centroid.
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
 #: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
@@ -229,6 +237,17 @@ def likelihood_spread(z: np.ndarray, sensors: np.ndarray, fix: EstimateResult, s
     return np.array([[sxx, sxy], [sxy, syy]])
 
 
+def _posterior(z: np.ndarray, X: np.ndarray, pred: TrackState, scenario: Scenario) -> tuple | None:
+    """The threshold-region update's position posterior (module docstring), or None to update with the spread."""
+    args = (z, X, scenario.noise, scenario.ref, pred.position, pred.position_covariance)
+    if X.shape[0] >= 4:
+        return posterior_moments(*args)
+    (cx, cy), aperture = centroid_aperture(X)
+    px, py = pred.position.tolist()
+    post = posterior_moments(*args) if math.hypot(px - cx, py - cy) >= FAR_APERTURES * aperture else None
+    return post if post is not None else posterior_moments_cartesian(*args)
+
+
 def _start(
     fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario, spread: np.ndarray | None = None
 ) -> TrackState:
@@ -282,9 +301,9 @@ def track_step(
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
-            post = None  # the far-field posterior update (module docstring): M = 3's two-root likelihoods keep R
-            if meas is not None and spread is not None and ekf.fix_r_at == "posterior" and X.shape[0] >= 4:
-                post = posterior_moments(z, X, scenario.noise, scenario.ref, pred.position, pred.position_covariance)
+            post = None  # the threshold-region posterior update (module docstring)
+            if meas is not None and spread is not None and ekf.fix_r_at == "posterior":
+                post = _posterior(z, X, pred, scenario)
             if post is not None:
                 step = EKFStep(condition_on_position(pred, *post), UpdateStatus.APPLIED)
             elif meas is None:

@@ -1,4 +1,5 @@
-"""The tracker's threshold-region update: a Gaussian prior times one snapshot's full likelihood, moment-matched.
+"""The tracker's threshold-region update: a Gaussian prior times one snapshot's full likelihood, moment-matched
+(the polar grid of posterior_moments for M >= 4, the grid along the posterior's axes for M = 3).
 
 Checked three ways: the grid moments against a dense Cartesian integration; their Bayesian honesty by Monte Carlo
 (for the exact posterior, the NEES of the truth against the posterior's own mean and covariance averages exactly 2
@@ -15,7 +16,7 @@ import pytest
 from filterpy.kalman import update as kf_update
 
 from tdoa.estimators.ekf import EKFConfig, TrackState, condition_on_position, predict_state
-from tdoa.estimators.likelihood import neg_log_likelihood_grid, posterior_moments
+from tdoa.estimators.likelihood import neg_log_likelihood_grid, posterior_moments, posterior_moments_cartesian
 from tdoa.estimators.ml import ml_fix
 from tdoa.measurement import simulate_tdoa
 from tdoa.noise import paper_noise
@@ -26,9 +27,9 @@ NOISE = paper_noise()
 SQUARE = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 400.0], [0.0, 400.0]])  # Table 1's 400 m square
 
 
-def _dense(z, sensors, m, P, n=2001, span=8.0):
+def _dense(z, sensors, m, P, n=2001, span=8.0, exclude=True):
     """Oracle: the posterior's moments on an n x n Cartesian grid over +-span prior sds along its axes, leaving out
-    the nodes within one aperture of the centroid as posterior_moments does."""
+    (``exclude``) the nodes within one aperture of the centroid as posterior_moments does."""
     lam, V = np.linalg.eigh(P)
     A = V * np.sqrt(lam)
     u = np.linspace(-span, span, n)
@@ -36,7 +37,8 @@ def _dense(z, sensors, m, P, n=2001, span=8.0):
     x, y = m[0] + A[0, 0] * u1 + A[0, 1] * u2, m[1] + A[1, 0] * u1 + A[1, 1] * u2
     f = neg_log_likelihood_grid(z, sensors, NOISE, 0, x, y) + 0.5 * (u1**2 + u2**2)
     g = sensors.mean(axis=0)
-    f[np.hypot(x - g[0], y - g[1]) < np.ptp(sensors, axis=0).max()] = np.inf
+    if exclude:
+        f[np.hypot(x - g[0], y - g[1]) < np.ptp(sensors, axis=0).max()] = np.inf
     w = np.exp(-(f - f.min()))
     w /= w.sum()
     mu = np.array([(w * x).sum(), (w * y).sum()])
@@ -65,15 +67,108 @@ def test_posterior_moments_match_a_dense_grid(distance, prior_sd):
         np.testing.assert_allclose(np.sqrt(np.diag(got[1])), sd, rtol=0.02)
 
 
+def _three(kind, rng):
+    """An M = 3 geometry about an emitter at the origin and a prior sd [m] for it: ``"among"`` (sensors about the
+    emitter, 1-1.8 km out) or ``"side"`` (all on one side, 1.5-4 km out, spread ~800 m)."""
+    if kind == "among":
+        ang = rng.uniform(0.0, 2.0 * np.pi) + np.array([0.0, 2.1, 4.2]) + rng.normal(0.0, 0.3, 3)
+        r = rng.uniform(1000.0, 1800.0, 3)
+        return np.c_[r * np.cos(ang), r * np.sin(ang)], rng.uniform(30.0, 400.0)
+    a = rng.uniform(0.0, 2.0 * np.pi)
+    centre = rng.uniform(1500.0, 4000.0) * np.array([np.cos(a), np.sin(a)])
+    return centre + rng.normal(0.0, 800.0, (3, 2)), rng.uniform(50.0, 600.0)
+
+
+def _zoomed(z, sensors, m, P, n=601, zooms=2):
+    """Oracle for the Cartesian grid: the posterior's moments on an n x n grid over +-9 prior sds along the prior's
+    axes, then ``zooms`` times on an n x n grid along the posterior's axes over the box that holds every node above
+    1e-13 of the peak (padded by 3 old spacings): a narrow lobe the first grid shows is resolved by the next."""
+    Pi = np.linalg.inv(P)
+    lam, V = np.linalg.eigh(P)
+    A, c = V * np.sqrt(lam), np.asarray(m, float)
+    lo, hi = np.full(2, -9.0), np.full(2, 9.0)
+    for it in range(zooms + 1):
+        u1, u2 = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n), indexing="ij")
+        x, y = c[0] + A[0, 0] * u1 + A[0, 1] * u2, c[1] + A[1, 0] * u1 + A[1, 1] * u2
+        dx, dy = x - m[0], y - m[1]
+        f = neg_log_likelihood_grid(z, sensors, NOISE, 0, x, y)
+        f = f + 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+        w = np.exp(-(f - f.min()))
+        W = w / w.sum()
+        mu = np.array([(W * x).sum(), (W * y).sum()])
+        ex, ey = x - mu[0], y - mu[1]
+        C = np.array([[(W * ex * ex).sum(), (W * ex * ey).sum()], [(W * ex * ey).sum(), (W * ey * ey).sum()]])
+        if it == zooms:
+            return mu, C
+        lp, Vp = np.linalg.eigh(C)
+        Ap = Vp * np.sqrt(lp)
+        U = np.linalg.solve(Ap, np.stack([ex.ravel(), ey.ravel()]))[:, w.ravel() > 1e-13 * w.max()]
+        pad = 3.0 * np.abs(np.linalg.solve(Ap, A * (hi - lo) / (n - 1))).sum(axis=1)
+        lo, hi, c, A = U.min(axis=1) - pad, U.max(axis=1) + pad, mu, Ap
+
+
+@pytest.mark.parametrize("kind", ["among", "side"])
+def test_cartesian_posterior_moments_match_a_dense_grid(kind):
+    """M = 3 where the tracker takes this grid (40 draws each of sensors, prior and noise, emitter at the origin): at
+    least 36 of 40 within 0.1 of the posterior's smallest sd in the mean and 2% in each sd of the zoomed dense
+    oracle, no result off by more than 1 sd or 20%. Measured over 16 sets of 40 (seeds 0-7): 38-40 within, the
+    rest None (no grid accepted, the tracker then updates with the spread) or a narrow second lobe among the
+    sensors that fell between the nodes; never gross. Every accepted grid has a spacing of at most 1.5 conditional
+    sds along each line and agrees with the grid before it to 2%."""
+    rng = np.random.default_rng({"among": 31, "side": 32}[kind])
+    good = 0
+    for _ in range(40):
+        sensors, sd = _three(kind, rng)
+        z = simulate_tdoa(sensors, np.zeros(2), NOISE, rng=rng)
+        m = rng.normal(0.0, sd, 2)
+        rho, q = rng.uniform(-0.7, 0.7), rng.uniform(0.3, 1.0)
+        P = np.array([[sd**2, rho * q * sd**2], [rho * q * sd**2, (q * sd) ** 2]])
+        got = posterior_moments_cartesian(z, sensors, NOISE, 0, m, P)
+        if got is None:
+            continue
+        mu, C = _zoomed(z, sensors, m, P)
+        mean_err = np.abs(got[0] - mu).max() / np.sqrt(np.linalg.eigvalsh(C)[0])
+        sd_err = np.abs(np.sqrt(np.diag(got[1]) / np.diag(C)) - 1.0).max()
+        assert mean_err <= 1.0 and sd_err <= 0.2, (mean_err, sd_err)
+        good += mean_err <= 0.1 and sd_err <= 0.02
+    assert good >= 36, good
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cartesian_posterior_is_honest_by_monte_carlo(seed):
+    """M = 3 beside the swarm, where a snapshot's likelihood has a second peak by the sensors: emitter drawn from a
+    400 m x 250 m prior 2.5 km out, snapshot from the emitter, 400 draws; the mean NEES of the truth against the
+    posterior is 2 within 4 standard errors (exact for the exact posterior, two peaks or not), and the posterior is
+    informative: mean tr C at most half tr P (measured 0.35 at these seeds; the prior itself gives 1)."""
+    sensors = np.array([[0.0, 0.0], [1500.0, 0.0], [700.0, 1200.0]])
+    m = np.array([700.0, 3700.0])
+    P = np.array([[400.0**2, 0.0], [0.0, 250.0**2]])
+    rng = np.random.default_rng(seed)
+    vals, traces = [], []
+    for _ in range(400):
+        x = rng.multivariate_normal(m, P)
+        z = simulate_tdoa(sensors, x, NOISE, rng=rng)
+        mu, C = posterior_moments_cartesian(z, sensors, NOISE, 0, m, P)
+        e = x - mu
+        vals.append(e @ np.linalg.solve(C, e))
+        traces.append(np.trace(C))
+    vals = np.array(vals)
+    se = vals.std(ddof=1) / np.sqrt(vals.size)
+    assert abs(vals.mean() - 2.0) <= 4.0 * se, (vals.mean(), se)
+    assert np.mean(traces) <= 0.5 * np.trace(P)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_posterior_is_honest_by_monte_carlo(seed):
     """Emitter drawn from the prior, snapshot from the emitter: the NEES of the truth against the posterior averages
     2 (exactly, for the exact posterior, whatever its shape). 400 draws at 7 km with a 1.5 km prior: the mean is
-    within 4 standard errors of 2 (a 1.3 km-wide prior ~7 km out is where the tracker hands over)."""
+    within 4 standard errors of 2 (a 1.3 km-wide prior ~7 km out is where the tracker hands over). An update that
+    ignored the snapshot would pass that too, so the posterior must also be informative: mean tr C at most 0.9 tr P
+    (measured 0.82-0.83 at these seeds; the prior itself gives 1)."""
     sensors = SQUARE + [-7000.0, -200.0]
     P = np.diag([1500.0**2, 700.0**2])
     rng = np.random.default_rng(seed)
-    vals = []
+    vals, traces = [], []
     for _ in range(400):
         m = np.zeros(2)
         x = rng.multivariate_normal(m, P)
@@ -81,9 +176,11 @@ def test_posterior_is_honest_by_monte_carlo(seed):
         mu, C = posterior_moments(z, sensors, NOISE, 0, m, P)
         e = x - mu
         vals.append(e @ np.linalg.solve(C, e))
+        traces.append(np.trace(C))
     vals = np.array(vals)
     se = vals.std(ddof=1) / np.sqrt(vals.size)
     assert abs(vals.mean() - 2.0) <= 4.0 * se, (vals.mean(), se)
+    assert np.mean(traces) <= 0.9 * np.trace(P)
 
 
 @pytest.mark.parametrize("motion", ["static", "cv"])
@@ -142,3 +239,32 @@ def test_no_posterior_for_an_emitter_among_the_sensors():
     far = SQUARE + [-7000.0, -200.0]
     z = simulate_tdoa(far, np.zeros(2), NOISE, rng=np.random.default_rng(0))
     assert posterior_moments(z, far, NOISE, 0, np.zeros(2), np.diag([1e6, 2.5e5])) is not None
+
+
+def test_m3_tracker_takes_the_cartesian_grid_near_the_swarm_and_the_polar_grid_far():
+    """M = 3, a threshold-region fix (its spread replaces R) that passes the gate: with the prediction 2.1 apertures
+    from the sensors' centroid the track becomes the Cartesian grid's posterior, at 7.1 apertures the polar grid's
+    (tracker.FAR_APERTURES = 3)."""
+    from tdoa.estimators.ekf import TrackState
+    from tdoa.geometry import centroid_aperture
+    from tdoa.tracker import FAR_APERTURES, bound_r, fix_r
+
+    sc = paper_scenario(M=3)
+    X = np.array([[0.0, 0.0], [1500.0, 0.0], [700.0, 1200.0]])
+    cases = (
+        (np.array([700.0, 4000.0]), np.array([800.0, 3600.0]), np.diag([500.0**2, 700.0**2]), False),
+        (np.array([700.0, 12000.0]), np.array([900.0, 11000.0]), np.diag([800.0**2, 2500.0**2]), True),
+    )
+    (gx, gy), aperture = centroid_aperture(X)
+    for emitter, mean, P, far in cases:
+        assert bool(np.hypot(mean[0] - gx, mean[1] - gy) >= FAR_APERTURES * aperture) is far
+        z = simulate_tdoa(X, emitter, sc.noise, rng=np.random.default_rng(4))
+        pred = TrackState(mean, P)
+        fix = ml_fix(z, X, sc.noise, sc.ref, mean, start="local", checks=False)
+        assert fix_r(pred, bound_r(pred, fix.position, X.tolist(), sc), fix, z, X, sc) is not None
+        out = track_step(Tracker(pred, pred, mean, 0), fix, z, X, X.tolist(), sc)
+        assert out.status == "applied"
+        grid = posterior_moments if far else posterior_moments_cartesian
+        mu, C = grid(z, X, sc.noise, sc.ref, mean, P)
+        np.testing.assert_allclose(out.tracker.track.position, mu, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(out.tracker.track.position_covariance, C, rtol=1e-12)

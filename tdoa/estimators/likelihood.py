@@ -19,8 +19,9 @@ One compiled kernel (numba) evaluates these sums at a point: :func:`neg_log_like
 for ``l`` and the score at one point (the local refinement), :func:`neg_log_likelihood_grid` for
 ``l`` alone at many points (the global search and the threshold test), and :func:`polar_moments`
 for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread), and
-:func:`posterior_moments` for the moments of a Gaussian prior times the likelihood (the tracker's
-update in the threshold region).
+:func:`posterior_moments` (a polar grid, M >= 4) and :func:`posterior_moments_cartesian` (a grid along the
+posterior's axes, M = 3) for the moments of a Gaussian prior times the likelihood (the tracker's update in
+the threshold region).
 The noise law enters as the three numbers of :func:`~tdoa.noise.variance_law`.
 """
 
@@ -42,14 +43,18 @@ __all__ = [
     "observed_information",
     "polar_moments",
     "posterior_moments",
+    "posterior_moments_cartesian",
 ]
 
-#: :func:`posterior_moments`: nodes per polar axis, the grid's half-width in standard deviations, the most grids
-#: it tries, and the margin (posterior standard deviations) the grid must keep.
+#: :func:`posterior_moments` and :func:`posterior_moments_cartesian`: nodes per grid axis, the grid's half-width in
+#: standard deviations, the most grids it tries, and the margin (posterior standard deviations) the grid must keep.
 POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN = 25, 6.0, 6, 5.0
 #: The largest node spacing it accepts, in posterior standard deviations: for a Gaussian sampled at spacing h the
 #: relative error of a midpoint moment is ~exp(-2 pi^2 sd^2 / h^2), 1.6e-4 at h = 1.5 sd.
 POSTERIOR_SPACING = 1.5
+#: :func:`posterior_moments_cartesian`: nodes per grid axis, the most grids it tries, and how closely two successive
+#: grids' moments must agree (means in the posterior's smallest standard deviation, standard deviations relative).
+CARTESIAN_NODES, CARTESIAN_PASSES, CARTESIAN_AGREE = 41, 8, 0.02
 
 
 def neg_log_likelihood(
@@ -338,6 +343,100 @@ def _posterior_search(z, s, ref, var0, beta, r0, g, r_in, m, Pi, th_c, r_c, sd_t
     return False, nan, nan, nan, nan, nan
 
 
+@nb.njit(cache=True, nogil=True)
+def _frame_posterior(z, s, ref, var0, beta, r0, c, ex, ey, u, v, m, Pi):
+    """Moments of ``w = exp(-(l(x) + 1/2 (x - m)^T Pi (x - m)))`` on the grid ``x = c + u_i e + v_j e_perp``
+    (``e = (ex, ey)`` a unit vector, ``e_perp = (-ey, ex)``; :func:`posterior_moments_cartesian`):
+    ``(mean x, mean y, cxx, cxy, cyy, mean u, var u, mean v, var v)``, NaN if every node is on a sensor."""
+    nu, nv = u.shape[0], v.shape[0]
+    f = np.empty((nu, nv))
+    fmin = math.inf
+    for i in range(nu):
+        for j in range(nv):
+            x, y = c[0] + u[i] * ex - v[j] * ey, c[1] + u[i] * ey + v[j] * ex
+            dx, dy = x - m[0], y - m[1]
+            val = _nll_at(z, s, ref, var0, beta, r0, x, y, False)[0]
+            val += 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+            f[i, j] = val
+            fmin = min(fmin, val)
+    sw = su = sv = suu = suv = svv = 0.0
+    for i in range(nu):
+        for j in range(nv):
+            if f[i, j] == math.inf:
+                continue
+            w = math.exp(-(f[i, j] - fmin))
+            sw += w
+            su += w * u[i]
+            sv += w * v[j]
+            suu += w * u[i] * u[i]
+            suv += w * u[i] * v[j]
+            svv += w * v[j] * v[j]
+    if sw == 0.0:
+        nan = math.nan
+        return nan, nan, nan, nan, nan, nan, nan, nan, nan
+    mu, mv = su / sw, sv / sw
+    cuu, cuv, cvv = suu / sw - mu * mu, suv / sw - mu * mv, svv / sw - mv * mv
+    # back to x, y: [x y] = c + R [u v] with R = [[ex, -ey], [ey, ex]]
+    cxx = ex * ex * cuu - 2.0 * ex * ey * cuv + ey * ey * cvv
+    cxy = ex * ey * (cuu - cvv) + (ex * ex - ey * ey) * cuv
+    cyy = ey * ey * cuu + 2.0 * ex * ey * cuv + ex * ex * cvv
+    return c[0] + mu * ex - mv * ey, c[1] + mu * ey + mv * ex, cxx, cxy, cyy, mu, cuu, mv, cvv
+
+
+@nb.njit(cache=True, nogil=True)
+def _axes(c11, c12, c22):
+    """The principal axes of the covariance ``[[c11, c12], [c12, c22]]``: ``(ex, ey, var along e, var across)``."""
+    half = 0.5 * math.atan2(2.0 * c12, c11 - c22)
+    ex, ey = math.cos(half), math.sin(half)
+    along = ex * ex * c11 + 2.0 * ex * ey * c12 + ey * ey * c22
+    across = ey * ey * c11 - 2.0 * ex * ey * c12 + ex * ex * c22
+    return ex, ey, max(along, 0.0), max(across, 0.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _agrees(last, mx, my, p11, p12, p22, tol):
+    """Whether the previous grid's moments ``last`` (NaN on the first grid) agree with these: the means within
+    ``tol`` of the smallest posterior standard deviation, each coordinate's standard deviation within ``tol``."""
+    lam = 0.5 * (p11 + p22) - math.sqrt(0.25 * (p11 - p22) ** 2 + p12 * p12)
+    near = max(abs(mx - last[0]), abs(my - last[1])) <= tol * math.sqrt(max(lam, 0.0))
+    if not (near and last[2] > 0.0 and last[4] > 0.0):
+        return False
+    return abs(math.sqrt(p11 / last[2]) - 1.0) <= tol and abs(math.sqrt(p22 / last[4]) - 1.0) <= tol
+
+
+@nb.njit(cache=True, nogil=True)
+def _cartesian_search(z, s, ref, var0, beta, r0, m, Pi, c11, c12, c22, n, sigmas, passes, margin, spacing, agree):
+    """The adaptive grids of :func:`posterior_moments_cartesian`: ``(accepted, mean x, mean y, cxx, cxy, cyy)``."""
+    nan = math.nan
+    c = np.array([m[0], m[1]])
+    ex, ey, var_u, var_v = _axes(c11, c12, c22)
+    sd_u, sd_v = math.sqrt(var_u), math.sqrt(var_v)
+    last = np.full(5, nan)  # the previous grid's mean x, mean y, cxx, cxy, cyy
+    for _ in range(passes):
+        if not (sd_u > 0.0 and sd_v > 0.0):
+            return False, nan, nan, nan, nan, nan
+        u, v = np.linspace(-sigmas * sd_u, sigmas * sd_u, n), np.linspace(-sigmas * sd_v, sigmas * sd_v, n)
+        mx, my, p11, p12, p22, mu, vu, mv, vv = _frame_posterior(z, s, ref, var0, beta, r0, c, ex, ey, u, v, m, Pi)
+        if not math.isfinite(mx + my + p11 + p12 + p22 + mu + vu + mv + vv):
+            return False, nan, nan, nan, nan, nan
+        du, dv = u[1] - u[0], v[1] - v[0]
+        det = p11 * p22 - p12 * p12  # the same in the grid's frame: conditional variances det / vv along u, det / vu
+        if (  # along v; a grid line must resolve the posterior's width along it, its conditional sd
+            det > 0.0
+            and _covers(u[0], u[-1], 0.0, -math.inf, math.inf, mu, vu, margin, spacing)
+            and _covers(v[0], v[-1], 0.0, -math.inf, math.inf, mv, vv, margin, spacing)
+            and du * du * vv <= spacing * spacing * det
+            and dv * dv * vu <= spacing * spacing * det
+            and _agrees(last, mx, my, p11, p12, p22, agree)
+        ):
+            return True, mx, my, p11, p12, p22
+        last[0], last[1], last[2], last[3], last[4] = mx, my, p11, p12, p22
+        c[0], c[1] = mx, my
+        ex, ey, var_u, var_v = _axes(p11, p12, p22)
+        sd_u, sd_v = 1.5 * math.sqrt(var_u) + 0.5 * du, 1.5 * math.sqrt(var_v) + 0.5 * dv
+    return False, nan, nan, nan, nan, nan
+
+
 def posterior_moments(
     z: np.ndarray,
     sensors: np.ndarray,
@@ -392,6 +491,52 @@ def posterior_moments(
         z, sensors, int(ref), var0, beta, r0, np.array([gx, gy]), r_in, np.array([mx, my]), Pi,
         math.atan2(dy, dx), r_c, sd_t, sd_r, POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN,
         POSTERIOR_SPACING,
+    )  # fmt: skip
+    if not ok:
+        return None
+    ax, ay, c11, c12, c22 = out
+    return np.array([ax, ay]), np.array([[c11, c12], [c12, c22]])
+
+
+def posterior_moments_cartesian(
+    z: np.ndarray,
+    sensors: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    mean: np.ndarray,
+    cov: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Mean (2,) [m] and covariance (2, 2) [m^2] of the posterior ``N(x; mean, cov) exp(-l(x))``, or None.
+
+    The same Bayesian update as :func:`posterior_moments`, on grids that follow the posterior instead of
+    the bearing: ``CARTESIAN_NODES`` x ``CARTESIAN_NODES`` nodes along the principal axes of first the
+    prior's, then the posterior's covariance found so far, ``+-POSTERIOR_SIGMAS`` standard deviations
+    about its mean (widened 1.5 times plus half a spacing), until the posterior lies ``POSTERIOR_MARGIN``
+    of its standard deviations inside, each grid line's spacing is at most ``POSTERIOR_SPACING`` of the
+    posterior's conditional standard deviation along it, and the moments agree with the previous grid's
+    to ``CARTESIAN_AGREE`` (the check that a curved or skewed posterior, whose Gaussian moments
+    overstate its local width, is resolved). A lobe narrower than the spacing of every grid tried (a
+    second root among the sensors, where the noise is smallest) can fall between the nodes and be missed.
+
+    Why a second grid: with three sensors (M = 3) each snapshot is exactly determined, and its likelihood
+    has two peaks of equal height (the two roots) wherever the emitter is, one of them often among or
+    behind the sensors, where the polar grid does not reach. The prediction rules the wrong root out, and
+    a grid about the prediction covers whatever part of the plane the prior holds, near field or far.
+    Points on a sensor have no likelihood and carry no weight. None when ``cov`` is singular or no grid
+    of ``CARTESIAN_PASSES`` is accepted (a posterior that keeps widening).
+
+    ``z (M-1,)``, ``sensors (M, 2)``, ``noise`` and ``ref`` as for :func:`neg_log_likelihood`;
+    ``cov`` symmetric positive definite.
+    """
+    var0, beta, r0 = variance_law(noise)
+    (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
+    i11, i12, i22 = inverse_2x2(p11, p12, p22)
+    if i11 == math.inf:  # a singular prior: no Gaussian to multiply
+        return None
+    ok, *out = _cartesian_search(
+        np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
+        np.array([mx, my]), np.array([[i11, i12], [i12, i22]]), p11, p12, p22,
+        CARTESIAN_NODES, POSTERIOR_SIGMAS, CARTESIAN_PASSES, POSTERIOR_MARGIN, POSTERIOR_SPACING, CARTESIAN_AGREE,
     )  # fmt: skip
     if not ok:
         return None

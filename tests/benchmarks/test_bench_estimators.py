@@ -143,3 +143,26 @@ def test_posterior_moments(benchmark, distance, prior_sd):
         posterior_sd_m=np.sqrt(np.diag(C)).tolist(),
         error_m=float(np.linalg.norm(mu)),
     )
+
+
+@pytest.mark.parametrize("where", ["among", "beside"])
+def test_posterior_moments_cartesian(benchmark, where):
+    """The M = 3 tracker's update near the swarm: a Gaussian prior times one snapshot's likelihood on the adaptive
+    grid along the posterior's axes (three sensors 1-1.5 km about the emitter with a 300 m x 200 m prior, or a
+    1.5 km triangle with the emitter 2.8 km beyond it and a 500 m x 700 m prior); records the posterior it found."""
+    import tdoa.estimators.likelihood as lik
+
+    if where == "among":
+        s, e = np.array([[1500.0, 0.0], [-800.0, 1200.0], [-600.0, -1300.0]]), np.zeros(2)
+        m, P = np.array([60.0, -40.0]), np.diag([300.0**2, 200.0**2])
+    else:
+        s, e = np.array([[0.0, 0.0], [1500.0, 0.0], [700.0, 1200.0]]), np.array([700.0, 4000.0])
+        m, P = np.array([800.0, 3600.0]), np.diag([500.0**2, 700.0**2])
+    z = simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(0))
+    assert lik.posterior_moments_cartesian(z, s, NOISE, 0, m, P) is not None  # warm-up (loads the compiled kernel)
+    mu, C = benchmark(lik.posterior_moments_cartesian, z, s, NOISE, 0, m, P)
+    benchmark.extra_info.update(
+        median_s=benchmark.stats.stats.median,
+        posterior_sd_m=np.sqrt(np.diag(C)).tolist(),
+        error_m=float(np.linalg.norm(mu - e)),
+    )
