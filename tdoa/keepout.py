@@ -8,11 +8,18 @@ keeps R_l of the estimate. The fixes say where the data put the emitter, so the 
 the estimate, a short list of *hypotheses* (:attr:`~tdoa.planner.PlanningState.keep_out`):
 
 * a root of an AMBIGUOUS fix (``fix.candidates``: the two roots of an exactly determined M = 3
-  fix, which fit the data equally, so no residual test can choose) becomes a hypothesis when the
-  estimate does not explain it: its squared Mahalanobis distance from the estimate under
-  ``C_fix + P`` (the fix's covariance, the track's) exceeds the 99.9% point of chi-square with 2 dof.
-  An unambiguous fix adds none: the gate and the restart rule deal with it, and as a hypothesis
-  it would put the planner into recovery on fixes the filter is right to reject;
+  fix, which fit its snapshot equally, so no residual test of that snapshot can choose) becomes a
+  hypothesis when the estimate does not explain it (its squared Mahalanobis distance from the
+  estimate under ``C_fix + P``, the fix's covariance plus the track's, exceeds the 99.9% point of
+  chi-square with 2 dof) and the earlier snapshots do not rule it out against the estimate: the
+  sensors have moved since, so the wrong root of this snapshot fits them badly, and
+  ``2 sum_j (l_j(root) - l_j(x_hat))`` over the :data:`WINDOW` - 1 snapshots before it
+  (:func:`window_log_ratio`) must be at most the same 99.9% point. A root the track explains
+  adds nothing, nor one the recent data rule out: near an accurate track such a root can leave
+  the planner no plan that keeps R_l of both, and its recovery then trades the estimate's R_l
+  for the root's. An unambiguous fix adds none: the gate and the restart
+  rule deal with it, and as a hypothesis it would put the planner into recovery on fixes the
+  filter is right to reject;
 * with M >= 4 (each snapshot over-determines a fix, so a snapshot can test a point), a usable fix
   becomes a hypothesis when the recent data rule out the whole region the track puts the emitter
   in: the fix localises the emitter (its largest standard deviation below R_l), lies outside the
@@ -55,8 +62,9 @@ CHI2_2DOF_999 = chi2_999(2)
 WINDOW = 5
 
 
-def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> np.ndarray:
-    """The rows of ``points (K, 2)`` (the fix's roots) that the track's estimate does not explain (module docstring)."""
+def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker, recent, scenario, shift) -> np.ndarray:
+    """The rows of ``points (K, 2)`` (the fix's roots) that the track's estimate does not explain and the
+    ``recent`` snapshots do not rule out against it (module docstring)."""
     track = tracker.track
     if track is None or tracker.estimate is None or points.shape[0] == 0:
         return points[:0]
@@ -65,7 +73,10 @@ def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker) -> n
         return points[:0]
     finite = np.isfinite(points).all(axis=1)
     q = np.array([nees(p - tracker.estimate, S) if ok else np.nan for p, ok in zip(points, finite, strict=True)])
-    return points[finite & (q > CHI2_2DOF_999)]
+    new = points[finite & (q > CHI2_2DOF_999)]
+    estimate = np.asarray(tracker.estimate, dtype=float)
+    kept = [window_log_ratio(p, estimate, recent, scenario, shift) <= CHI2_2DOF_999 for p in new]
+    return new[np.asarray(kept, dtype=bool)] if new.shape[0] else new
 
 
 def window_log_ratio(
@@ -103,11 +114,11 @@ def window_log_ratio(
     return total
 
 
-def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker, history, scenario, shift) -> bool:
-    """Whether a usable M >= 4 fix becomes a hypothesis because the recent snapshots rule out the track
+def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker, recent, scenario, shift) -> bool:
+    """Whether a usable M >= 4 fix becomes a hypothesis because the ``recent`` snapshots rule out the track
     (module docstring)."""
     track = tracker.track
-    if sensors.shape[0] < 4 or fix.status.code not in USABLE_FIX or track is None or not len(history):
+    if sensors.shape[0] < 4 or fix.status.code not in USABLE_FIX or track is None or not len(recent):
         return False
     x, C = np.asarray(fix.position, dtype=float), np.asarray(fix.covariance, dtype=float)
     cfg = scenario.planner
@@ -122,7 +133,6 @@ def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker,
     if not q > cfg.range_sigma**2:  # the fix inside the track's region
         return False
     edge = estimate + (x - estimate) * (cfg.range_sigma / np.sqrt(q))  # the region's point nearest the fix
-    recent = list(history)[-(WINDOW - 1) :]
     return window_log_ratio(edge, x, recent, scenario, shift) > CHI2_2DOF_999
 
 
@@ -155,12 +165,13 @@ def update_keep_out(
     shift : ndarray (2,) or None
         The track's emitter displacement per step ``T v`` [m] (None: static).
     """
+    recent = list(history)[-(WINDOW - 1) :]
     if fix.status is Status.AMBIGUOUS:
         roots = np.asarray(fix.candidates, dtype=float).reshape(-1, 2)
-        pts = np.concatenate([previous, _unexplained(roots, fix, tracker)])
+        pts = np.concatenate([previous, _unexplained(roots, fix, tracker, recent, scenario, shift)])
     else:
         pts = previous
-    if _rules_out_track(fix, sensors, tracker, history, scenario, shift):
+    if _rules_out_track(fix, sensors, tracker, recent, scenario, shift):
         pts = np.concatenate([pts, np.asarray(fix.position, dtype=float)[None]])
     if pts.shape[0] == 0:
         return pts

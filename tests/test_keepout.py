@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -44,6 +46,35 @@ def test_only_the_unexplained_root_of_an_ambiguous_fix_becomes_a_hypothesis():
     assert keep.shape == (0, 2)
     keep = update_keep_out(np.zeros((0, 2)), _fix(wrong, [wrong, EMITTER]), z, SENSORS, Tracker(), SCEN)
     assert keep.shape == (0, 2)  # no track: nothing to explain the roots against
+
+
+def test_a_root_the_earlier_snapshots_rule_out_against_the_estimate_is_no_hypothesis():
+    """M = 3, an emitter 2.8 km beyond the sensors, whose snapshot has two likelihood peaks (the ML's AMBIGUOUS roots
+    ``far``, on the emitter's side, and ``near``, by the sensors). A track at ``far`` explains it; ``near`` is
+    unexplained, and without earlier snapshots it is kept. With four earlier snapshots of the emitter from sensors
+    that have moved since, which prefer ``far`` to ``near`` by far more than the chi2(2) 99.9% point, it is not.
+    A track at ``near`` keeps ``far`` whatever the history says: the earlier snapshots favour the hypothesis."""
+    from tdoa.estimators.ml import ml_fix
+    from tdoa.keepout import window_log_ratio
+    from tdoa.measurement import tdoa_mean
+
+    emitter = np.array([700.0, 4000.0])
+    z = tdoa_mean(SENSORS, emitter, ref=SCEN.ref)
+    fix = ml_fix(z, SENSORS, SCEN.noise, SCEN.ref, start="global", checks=False)
+    assert fix.status is Status.AMBIGUOUS
+    near, far = sorted(np.asarray(fix.candidates), key=lambda c: c[1])
+    assert near[1] < 1500.0 < 2500.0 < far[1]
+    rng = np.random.default_rng(8)
+    moved = [SENSORS + np.array([250.0 * (j - 4), 100.0 * (j - 4)]) for j in range(4)]
+    history = [(draw_tdoa(X, emitter, SCEN.noise, SCEN.ref, rng), X) for X in moved]
+    assert window_log_ratio(near, far, history, SCEN) > CHI2_2DOF_999
+    at_far, at_near = dataclasses.replace(fix, position=far), dataclasses.replace(fix, position=near)
+    keep = update_keep_out(np.zeros((0, 2)), at_far, z, SENSORS, _tracker(far), SCEN)
+    np.testing.assert_array_equal(keep, near[None])
+    keep = update_keep_out(np.zeros((0, 2)), at_far, z, SENSORS, _tracker(far), SCEN, history)
+    assert keep.shape == (0, 2)
+    keep = update_keep_out(np.zeros((0, 2)), at_near, z, SENSORS, _tracker(near), SCEN, history)
+    np.testing.assert_array_equal(keep, far[None])
 
 
 def test_a_hypothesis_stays_until_the_snapshot_rules_it_out():
