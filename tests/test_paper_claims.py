@@ -183,8 +183,12 @@ def test_5_2_planned_beats_straight(distance):
 
 
 def test_5_3_larger_swarm_lower_error(sizes):
-    """§5.3, Fig 6: steady-state error (median over runs and steps 100-150) falls with M: M = 5 < M = 4 < M = 3."""
-    late = sizes[sizes.step >= 100].groupby("M").err.median()
+    """§5.3, Fig 6: steady-state error (median over runs and steps 100-150) falls with M: M = 5 < M = 4 < M = 3, for
+    the paper's method (the ``planned`` arms, as the report's S53_M row judges it). This suite's arms are not part
+    of the claim: their late errors (~1-2 m) follow track bounds that differ across M by less than the spread of
+    4 runs."""
+    paper = sizes[sizes.policy == "planned"]
+    late = paper[paper.step >= 100].groupby("M").err.median()
     assert late[5] < late[4] < late[3], late
 
 
