@@ -3,11 +3,12 @@
 The paper gives initial positions for M = 4 only. This suite's choice
 (:func:`tdoa.scenario.initial_positions`): M = 3 keeps UAV1-UAV3 of the paper's 400 m
 square, M = 5 adds a fifth UAV at the square's centre (283 m from each corner, above
-c_l = 200 m). Every M runs the paper's planner (``planned``) and this suite's default method
-(``suite``: the trajectory planner with global-ML acquisition) on the same seeds (common random numbers).
+c_l = 200 m). Every M runs the paper's planner (``planned``), the straight-line baseline on the paper's
+estimation (``straight``) and this suite's default method (``suite``: the trajectory planner with
+global-ML acquisition) on the same seeds (common random numbers).
 
 Writes ``OUT/swarm_size/``: ``results.parquet`` (the ``M`` column tells the swarm sizes
-apart; series are named ``planned_M3``, ``suite_M3`` ... in the recording), ``config.json``,
+apart; series are named ``planned_M3``, ``straight_M3``, ``suite_M3`` ... in the recording), ``config.json``,
 ``manifest.json`` and ``swarm_size.rrd``.
 """
 
@@ -22,7 +23,7 @@ from ._cli import Arm, study_main
 
 STUDY = "swarm_size"
 SIZES = (3, 4, 5)
-POLICIES = ("planned", "suite")
+POLICIES = ("planned", "straight", "suite")
 RUNS = 50
 STEPS = 150
 
@@ -32,7 +33,8 @@ DESCRIPTION = """# Swarm size M = 3, 4, 5 (paper §5.3, Fig 6)
 constraints, static emitter at the origin) for M = 3, 4, 5 UAVs. Start layouts: the
 paper's 400 m square for M = 4; its first three corners for M = 3; the square plus its
 centre for M = 5 (this suite's choice; the paper gives only M = 4). Policies: the paper's
-one-step CRLB-driven planner (`planned`) and this suite's default method (`suite`, the multi-step
+one-step CRLB-driven planner (`planned`), the straight-line baseline (`straight`: pursuit, then loiter
+on R_l, with the paper's estimation) and this suite's default method (`suite`, the multi-step
 trajectory planner); {runs} Monte Carlo runs × {steps} steps, seed {seed}, the same seeds for every M.
 
 **What to look at.**
@@ -45,8 +47,8 @@ trajectory planner); {runs} Monte Carlo runs × {steps} steps, seed {seed}, the 
 
 
 def arms() -> list[Arm]:
-    """Per swarm size: the paper's planner, and this suite's default method saved as ``suite``."""
-    paper = [Arm(f"M{m}", paper_scenario(m, preset="paper"), ("planned",)) for m in SIZES]
+    """Per swarm size: the paper's planner and the straight line, and this suite's default method saved as ``suite``."""
+    paper = [Arm(f"M{m}", paper_scenario(m, preset="paper"), ("planned", "straight")) for m in SIZES]
     suite = [Arm(f"M{m}_suite", paper_scenario(m), ("planned",), rename={"planned": "suite"}) for m in SIZES]
     return paper + suite
 

@@ -275,7 +275,10 @@ def test_logged_track_bound_equals_saved_results(smoke_runs):
 
 
 def test_every_series_of_the_largest_study_has_its_own_colour():
-    """swarm_size records one series per (policy, M): 2 policies x 3 swarm sizes, so at least six distinct colours."""
+    """swarm_size records one series per (policy, M): 3 policies x 3 swarm sizes, so at least nine distinct colours."""
+    from studies import swarm_size
     from tdoa.rerun_log import POLICY_COLORS
 
-    assert len(set(POLICY_COLORS)) == len(POLICY_COLORS) >= 6
+    n_series = len(swarm_size.POLICIES) * len(swarm_size.SIZES)
+    assert n_series == 9
+    assert len(set(POLICY_COLORS)) == len(POLICY_COLORS) >= n_series

@@ -121,7 +121,7 @@ _LAYOUT = {
         "§5.3: number of UAVs (Figure 6)",
         "The §5.2 scenario for M = 3, 4, 5 (start layouts for M ≠ 4 chosen by this suite).", [
             (mc.rmse_figure, "swarm_size", "swarm_size_rmse", "Fig 6 — RMSE for M = 3, 4, 5",
-             _RMSE + " Solid: planned; dashed: other policies.", {"by_M": True}),
+             _RMSE + " Solid: planned; dotted: straight-line; dashed: this suite's default method.", {"by_M": True}),
             (mc.paths_figure, "swarm_size", "swarm_size_paths", "§5.3 — paths per M (planned)", _PATHS, {"by_M": True}),
             (mc.bearings_figure, "swarm_size", "swarm_size_bearings", "§5.3 — bearings per M (planned)", _BEARINGS,
              {"by_M": True}),

@@ -198,6 +198,10 @@ def bounds_figure(
     return FigureItem(key, title, caption, sd.name, "ok", save_png(fig, out, key))
 
 
+#: Line style per policy in the per-M RMSE figure (colour tells the swarm sizes apart).
+_BY_M_STYLE = {"planned": "-", "straight": ":"}
+
+
 @guarded
 def rmse_figure(
     sd: StudyData,
@@ -210,7 +214,7 @@ def rmse_figure(
     by_M: bool = False,
     track_bound: bool = False,
 ) -> FigureItem:
-    """RMSE per step (log scale) per policy, or per M (solid: planned, dashed: other policies).
+    """RMSE per step (log scale) per policy, or per M (solid: planned, dotted: straight, dashed: other policies).
 
     ``track_bound``: also draw, dotted in the policy's colour, ``sqrt(mean over runs of tr B_k)`` of the frame's
     ``crlb_trace_track`` (:mod:`tdoa.track_bound`), the RMSE an estimator at the track bound would have.
@@ -230,7 +234,7 @@ def rmse_figure(
         if by_M:
             M = grp_key[1]
             color = uav_color(Ms.index(M))
-            ls, label = ("-" if pol == "planned" else "--"), f"M = {M}" + ("" if pol == "planned" else f" ({pol})")
+            ls, label = _BY_M_STYLE.get(pol, "--"), f"M = {M}" + ("" if pol == "planned" else f" ({pol})")
         else:
             color, ls, label = policy_color(pol, j), "-", pol
         ax.semilogy(g["t"], g["rmse"], ls, color=color, lw=1.3, label=f"{label} ({int(g['n'].max())} runs)")
