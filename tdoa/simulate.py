@@ -107,7 +107,8 @@ def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
 def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracker, t0: float) -> EstimateResult:
     """The step's fix (result object with position, covariance, status).
 
-    While the tracker is acquiring (no track yet, or its latest fix was not taken) and
+    While the tracker is acquiring (no track yet, or its latest fix was not taken, except for M = 3
+    with ``ambiguous_fixes="track"``, whose track takes the root nearest its prediction) and
     ``scenario.acquire == "global_ml"``, the global ML search (``ml_fix(start="global")``);
     otherwise ``scenario.estimator``: ``"ml"`` refines the likelihood from the filter's
     prediction ``x_{k|k-1}`` (no SDP), and searches globally when that local optimum does not fit
@@ -118,13 +119,16 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     (innovation gate, ``max_fix_range``) and starts a track from the likelihood's own spread.
     """
     noise, ref = scenario.noise, scenario.ref
-    acquiring = tracker.track is None or tracker.rejected > 0
+    ambiguous = scenario.ambiguous_fixes == "track"
+    # M = 3 (ambiguous fixes taken): a track refines from its prediction even after a gated fix; the global search
+    # would choose between the two roots by 1/2 log det Sigma alone, and a restart would follow its choice.
+    acquiring = tracker.track is None or (tracker.rejected > 0 and not (ambiguous and sensors.shape[0] == 3))
     if (acquiring and scenario.acquire == "global_ml") or (scenario.estimator == "ml" and tracker.prediction is None):
         return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0, checks=False)
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
         res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
-        if _fits(res, sensors, scenario.max_fix_range, scenario.ambiguous_fixes == "track"):
+        if _fits(res, sensors, scenario.max_fix_range, ambiguous):
             return res
         return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
     hint = tracker.estimate

@@ -223,3 +223,28 @@ def test_policy_gets_the_cv_track_velocity(seed):
                 P = s.velocity_covariance  # the track's velocity block: symmetric, positive definite
                 assert P.shape == (2, 2) and P[0, 1] == P[1, 0] and np.linalg.eigvalsh(P).min() > 0
         assert len(states) >= 35 and (emitter == "static" or has_track.sum() >= 35)
+
+
+def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
+    """M = 3, default method: once a track exists, every step's fix is the local refinement from the prediction (the
+    root nearest it), also right after a gated fix, where an M >= 4 loop searches globally. The global search would
+    pick between the two roots by 1/2 log det Sigma alone; on this run (seed 0, run 46 of the 50-run cell) it
+    restarted the track at a root 1.8 km off at step 112. Checked against ml_fix recomputed from the tracker's
+    prediction at every such step; the run has gated fixes to check."""
+    import tdoa.simulate as sim
+    from tdoa.estimators.ml import ml_fix
+
+    sc = paper_scenario(3)
+    seen = []
+    track_step = sim.track_step
+
+    def spy(tracker, fix, z, X, pts, scenario):
+        if tracker.track is not None and tracker.rejected > 0:
+            local = ml_fix(z, X, scenario.noise, scenario.ref, tracker.prediction.position, start="local", checks=False)
+            seen.append(np.abs(fix.position - local.position).max())
+        return track_step(tracker, fix, z, X, pts, scenario)
+
+    monkeypatch.setattr(sim, "track_step", spy)
+    run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(0).spawn(47)[46]))
+    assert len(seen) >= 4
+    assert max(seen) <= 1e-9
