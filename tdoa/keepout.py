@@ -76,7 +76,7 @@ def _unexplained(points: np.ndarray, fix: EstimateResult, tracker: Tracker, rece
     new = points[finite & (q > CHI2_2DOF_999)]
     estimate = np.asarray(tracker.estimate, dtype=float)
     kept = [window_log_ratio(p, estimate, recent, scenario, shift) <= CHI2_2DOF_999 for p in new]
-    return new[np.asarray(kept, dtype=bool)] if new.shape[0] else new
+    return new[np.asarray(kept, dtype=bool)]
 
 
 def window_log_ratio(

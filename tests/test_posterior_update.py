@@ -112,9 +112,9 @@ def test_cartesian_posterior_moments_match_a_dense_grid(kind):
     """M = 3 where the tracker takes this grid (40 draws each of sensors, prior and noise, emitter at the origin): at
     least 36 of 40 within 0.1 of the posterior's smallest sd in the mean and 2% in each sd of the zoomed dense
     oracle, no result off by more than 1 sd or 20%. Measured over 16 sets of 40 (seeds 0-7): 38-40 within, the
-    rest None (no grid accepted, the tracker then updates with the spread) or a narrow second lobe among the
-    sensors that fell between the nodes; never gross. Every accepted grid has a spacing of at most 1.5 conditional
-    sds along each line and agrees with the grid before it to 2%."""
+    rest None (no grid accepted, the tracker then updates with the spread) or a sd up to 5.4% off; never gross.
+    Every accepted grid has a spacing of at most 1.5 conditional sds along each line and agrees with the grid before
+    it to 2%."""
     rng = np.random.default_rng({"among": 31, "side": 32}[kind])
     good = 0
     for _ in range(40):
@@ -134,6 +134,21 @@ def test_cartesian_posterior_moments_match_a_dense_grid(kind):
     assert good >= 36, good
 
 
+def _honesty(moments, sensors, m, P, seed, n=400):
+    """The NEES of the truth against ``moments``' posterior and its tr C, over ``n`` draws of the emitter from the
+    prior ``N(m, P)`` and of a snapshot from the emitter."""
+    rng = np.random.default_rng(seed)
+    vals, traces = [], []
+    for _ in range(n):
+        x = rng.multivariate_normal(m, P)
+        z = simulate_tdoa(sensors, x, NOISE, rng=rng)
+        mu, C = moments(z, sensors, NOISE, 0, m, P)
+        e = x - mu
+        vals.append(e @ np.linalg.solve(C, e))
+        traces.append(np.trace(C))
+    return np.array(vals), np.array(traces)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_cartesian_posterior_is_honest_by_monte_carlo(seed):
     """M = 3 beside the swarm, where a snapshot's likelihood has a second peak by the sensors: emitter drawn from a
@@ -141,21 +156,11 @@ def test_cartesian_posterior_is_honest_by_monte_carlo(seed):
     posterior is 2 within 4 standard errors (exact for the exact posterior, two peaks or not), and the posterior is
     informative: mean tr C at most half tr P (measured 0.35 at these seeds; the prior itself gives 1)."""
     sensors = np.array([[0.0, 0.0], [1500.0, 0.0], [700.0, 1200.0]])
-    m = np.array([700.0, 3700.0])
     P = np.array([[400.0**2, 0.0], [0.0, 250.0**2]])
-    rng = np.random.default_rng(seed)
-    vals, traces = [], []
-    for _ in range(400):
-        x = rng.multivariate_normal(m, P)
-        z = simulate_tdoa(sensors, x, NOISE, rng=rng)
-        mu, C = posterior_moments_cartesian(z, sensors, NOISE, 0, m, P)
-        e = x - mu
-        vals.append(e @ np.linalg.solve(C, e))
-        traces.append(np.trace(C))
-    vals = np.array(vals)
+    vals, traces = _honesty(posterior_moments_cartesian, sensors, np.array([700.0, 3700.0]), P, seed)
     se = vals.std(ddof=1) / np.sqrt(vals.size)
     assert abs(vals.mean() - 2.0) <= 4.0 * se, (vals.mean(), se)
-    assert np.mean(traces) <= 0.5 * np.trace(P)
+    assert traces.mean() <= 0.5 * np.trace(P)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -165,22 +170,11 @@ def test_posterior_is_honest_by_monte_carlo(seed):
     within 4 standard errors of 2 (a 1.3 km-wide prior ~7 km out is where the tracker hands over). An update that
     ignored the snapshot would pass that too, so the posterior must also be informative: mean tr C at most 0.9 tr P
     (measured 0.82-0.83 at these seeds; the prior itself gives 1)."""
-    sensors = SQUARE + [-7000.0, -200.0]
     P = np.diag([1500.0**2, 700.0**2])
-    rng = np.random.default_rng(seed)
-    vals, traces = [], []
-    for _ in range(400):
-        m = np.zeros(2)
-        x = rng.multivariate_normal(m, P)
-        z = simulate_tdoa(sensors, x, NOISE, rng=rng)
-        mu, C = posterior_moments(z, sensors, NOISE, 0, m, P)
-        e = x - mu
-        vals.append(e @ np.linalg.solve(C, e))
-        traces.append(np.trace(C))
-    vals = np.array(vals)
+    vals, traces = _honesty(posterior_moments, SQUARE + [-7000.0, -200.0], np.zeros(2), P, seed)
     se = vals.std(ddof=1) / np.sqrt(vals.size)
     assert abs(vals.mean() - 2.0) <= 4.0 * se, (vals.mean(), se)
-    assert np.mean(traces) <= 0.9 * np.trace(P)
+    assert traces.mean() <= 0.9 * np.trace(P)
 
 
 @pytest.mark.parametrize("motion", ["static", "cv"])

@@ -270,6 +270,15 @@ def observed_information(z, sensors, noise, ref, x, y, step, score):
 
 
 @nb.njit(cache=True, nogil=True)
+def _neg_log_posterior(z, s, ref, var0, beta, r0, x, y, m, Pi):
+    """``l(x) + 1/2 (x - m)^T Pi (x - m)`` at ``(x, y)``: the negative log of the posterior that
+    :func:`posterior_moments` and :func:`posterior_moments_cartesian` integrate (+inf on a sensor)."""
+    dx, dy = x - m[0], y - m[1]
+    v = _nll_at(z, s, ref, var0, beta, r0, x, y, False)[0]
+    return v + 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+
+
+@nb.njit(cache=True, nogil=True)
 def _polar_posterior(z, s, ref, var0, beta, r0, g, th, rad, m, Pi):
     """Moments of ``w = exp(-(l(x) + 1/2 (x - m)^T Pi (x - m))) r`` on the polar grid ``x = g + r (cos th, sin th)``
     (:func:`posterior_moments`): ``(mean x, mean y, cxx, cxy, cyy, mean th, var th, mean r, var r)``, NaN if
@@ -280,10 +289,7 @@ def _polar_posterior(z, s, ref, var0, beta, r0, g, th, rad, m, Pi):
     fmin = math.inf
     for i in range(nr):
         for j in range(na):
-            x, y = g[0] + rad[i] * ct[j], g[1] + rad[i] * st[j]
-            dx, dy = x - m[0], y - m[1]
-            v = _nll_at(z, s, ref, var0, beta, r0, x, y, False)[0]
-            v += 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+            v = _neg_log_posterior(z, s, ref, var0, beta, r0, g[0] + rad[i] * ct[j], g[1] + rad[i] * st[j], m, Pi)
             f[i, j] = v
             fmin = min(fmin, v)
     sw = sx = sy = sxx = sxy = syy = sth = stt = sr = srr = 0.0
@@ -354,9 +360,7 @@ def _frame_posterior(z, s, ref, var0, beta, r0, c, ex, ey, u, v, m, Pi):
     for i in range(nu):
         for j in range(nv):
             x, y = c[0] + u[i] * ex - v[j] * ey, c[1] + u[i] * ey + v[j] * ex
-            dx, dy = x - m[0], y - m[1]
-            val = _nll_at(z, s, ref, var0, beta, r0, x, y, False)[0]
-            val += 0.5 * (Pi[0, 0] * dx * dx + 2.0 * Pi[0, 1] * dx * dy + Pi[1, 1] * dy * dy)
+            val = _neg_log_posterior(z, s, ref, var0, beta, r0, x, y, m, Pi)
             f[i, j] = val
             fmin = min(fmin, val)
     sw = su = sv = suu = suv = svv = 0.0
@@ -437,6 +441,24 @@ def _cartesian_search(z, s, ref, var0, beta, r0, m, Pi, c11, c12, c22, n, sigmas
     return False, nan, nan, nan, nan, nan
 
 
+def _gaussian_prior(mean, cov):
+    """``((mx, my), (p11, p12, p22), Pi)`` of the prior ``N(mean, cov)`` (``Pi`` its inverse, 2 x 2), or None for a
+    singular ``cov`` (no Gaussian to multiply)."""
+    (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
+    i11, i12, i22 = inverse_2x2(p11, p12, p22)
+    if i11 == math.inf:
+        return None
+    return (mx, my), (p11, p12, p22), np.array([[i11, i12], [i12, i22]])
+
+
+def _moments(ok, out) -> tuple[np.ndarray, np.ndarray] | None:
+    """A search's ``(mean x, mean y, cxx, cxy, cyy)`` as ``(mean (2,), cov (2, 2))``, None if no grid was accepted."""
+    if not ok:
+        return None
+    ax, ay, c11, c12, c22 = out
+    return np.array([ax, ay]), np.array([[c11, c12], [c12, c22]])
+
+
 def posterior_moments(
     z: np.ndarray,
     sensors: np.ndarray,
@@ -471,13 +493,12 @@ def posterior_moments(
     ``cov`` symmetric positive definite.
     """
     var0, beta, r0 = variance_law(noise)
+    prior = _gaussian_prior(mean, cov)
+    if prior is None:
+        return None
+    (mx, my), (p11, p12, p22), Pi = prior
     z = np.asarray(z, dtype=np.float64)
     sensors = np.asarray(sensors, dtype=np.float64)
-    (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
-    i11, i12, i22 = inverse_2x2(p11, p12, p22)
-    if i11 == math.inf:  # a singular prior: no Gaussian to multiply
-        return None
-    Pi = np.array([[i11, i12], [i12, i22]])
     (gx, gy), r_in = centroid_aperture(sensors)
     dx, dy = mx - gx, my - gy
     d = math.hypot(dx, dy)
@@ -492,10 +513,7 @@ def posterior_moments(
         math.atan2(dy, dx), r_c, sd_t, sd_r, POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN,
         POSTERIOR_SPACING,
     )  # fmt: skip
-    if not ok:
-        return None
-    ax, ay, c11, c12, c22 = out
-    return np.array([ax, ay]), np.array([[c11, c12], [c12, c22]])
+    return _moments(ok, out)
 
 
 def posterior_moments_cartesian(
@@ -529,16 +547,13 @@ def posterior_moments_cartesian(
     ``cov`` symmetric positive definite.
     """
     var0, beta, r0 = variance_law(noise)
-    (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
-    i11, i12, i22 = inverse_2x2(p11, p12, p22)
-    if i11 == math.inf:  # a singular prior: no Gaussian to multiply
+    prior = _gaussian_prior(mean, cov)
+    if prior is None:
         return None
+    (mx, my), (p11, p12, p22), Pi = prior
     ok, *out = _cartesian_search(
         np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
-        np.array([mx, my]), np.array([[i11, i12], [i12, i22]]), p11, p12, p22,
+        np.array([mx, my]), Pi, p11, p12, p22,
         CARTESIAN_NODES, POSTERIOR_SIGMAS, CARTESIAN_PASSES, POSTERIOR_MARGIN, POSTERIOR_SPACING, CARTESIAN_AGREE,
     )  # fmt: skip
-    if not ok:
-        return None
-    ax, ay, c11, c12, c22 = out
-    return np.array([ax, ay]), np.array([[c11, c12], [c12, c22]])
+    return _moments(ok, out)
