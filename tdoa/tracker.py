@@ -22,6 +22,12 @@ One call of :func:`track_step` per step takes the step's fix (an
   the polar grid serves only beyond :data:`FAR_APERTURES` apertures from the sensors' centroid (the
   disc it leaves out then holds none of the posterior), and nearer (or where it declines) a grid along
   the posterior's axes (:func:`~tdoa.estimators.likelihood.posterior_moments_cartesian`);
+* with ``EKFConfig.accumulate`` (a static emitter) the tracker keeps the latest ``ACCUMULATE_WINDOW``
+  snapshots exact and older ones as their second-order expansion about the track, and the maximum of their
+  summed likelihood from the prediction, with the inverse observed information as its covariance
+  (:func:`accumulated_refinement`), replaces the update wherever that covariance passes the range test (in
+  the far field, where it does not, the update above stands); a restart keeps the snapshots, drops the
+  expansion and is judged against the snapshots (:func:`judged_restart`);
 * the state carries the prediction ``x_{k+1|k}``: the policy plans with its covariance at
   step k and the filter updates it at step k+1 (one prediction per step).
 
@@ -48,17 +54,38 @@ from .estimators.ekf import (
     predict_state,
     update_state,
 )
-from .estimators.likelihood import polar_moments, posterior_moments, posterior_moments_cartesian
+from .estimators.likelihood import (
+    accumulated_ml,
+    accumulated_nll,
+    polar_moments,
+    posterior_moments,
+    posterior_moments_cartesian,
+    snapshot_expansion,
+)
 from .estimators.result import EstimateResult, Status, range_test
 from .fim import fim_points, inverse_2x2
 from .geometry import centroid_aperture
 from .scenario import Scenario
 
-__all__ = ["USABLE_FIX", "Tracker", "TrackStep", "bound_r", "fix_nis", "fix_r", "likelihood_spread", "track_step"]
+__all__ = [
+    "USABLE_FIX",
+    "Tracker",
+    "TrackStep",
+    "accumulated_refinement",
+    "bound_r",
+    "fix_nis",
+    "fix_r",
+    "judged_restart",
+    "likelihood_spread",
+    "track_step",
+]
 
 #: M = 3: the prediction's distance from the sensors' centroid, in apertures, beyond which the posterior update takes
 #: the polar grid (the far field: the disc it leaves out holds none of the posterior); nearer, the Cartesian grid.
 FAR_APERTURES = 3.0
+#: ``EKFConfig.accumulate``: snapshots kept exact in the summed likelihood; older ones enter it expanded to second
+#: order about the estimate when they leave (:func:`~tdoa.estimators.likelihood.snapshot_expansion`).
+ACCUMULATE_WINDOW = 20
 #: Polar grid of :func:`likelihood_spread`: bearings and log-spaced ranges about the sensors' centroid.
 SPREAD_ANGLES, SPREAD_RANGES = 33, 81
 #: Half-width of its bearing span, in bearing standard deviations of the likelihood (full-circle first pass).
@@ -89,12 +116,20 @@ class Tracker:
         latest usable fix (None before any).
     rejected : int
         Consecutive usable fixes the filter could not take (gated, or a singular FIM).
+    snapshots : (ndarray (n, M-1), ndarray (n, M, 2)) or None
+        With ``EKFConfig.accumulate``: the range differences and sensor positions of the latest
+        ``ACCUMULATE_WINDOW`` snapshots since the first track began (None before it, or without ``accumulate``).
+    arrival : (float, float, float, float, float) or None
+        The older snapshots' second-order expansions, ``1/2 x^T Pi x - h^T x`` as ``(Pi11, Pi12, Pi22, h1, h2)``
+        (:func:`~tdoa.estimators.likelihood.snapshot_expansion`).
     """
 
     track: TrackState | None = None
     prediction: TrackState | None = None
     estimate: np.ndarray | None = None
     rejected: int = 0
+    snapshots: tuple[np.ndarray, np.ndarray] | None = None
+    arrival: tuple[float, float, float, float, float] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,8 +140,10 @@ class TrackStep:
     ----------
     tracker : Tracker
     status : str
-        ``no_track``, ``initialised``, ``reinitialised``, ``gated`` or the update's
-        :class:`~tdoa.estimators.ekf.UpdateStatus` in lower case (``applied``, ...).
+        ``no_track``, ``initialised``, ``reinitialised``, ``gated``, ``accumulated`` (the accumulated
+        refinement took the step), ``restart_declined`` (a restart the snapshots did not support, with
+        ``EKFConfig.accumulate``) or the update's :class:`~tdoa.estimators.ekf.UpdateStatus` in lower case
+        (``applied``, ...).
     nis : float
         NIS of the fix against the prediction (NaN where no innovation was formed: no track,
         an unusable fix, the tdoa update mode, or an infinite R).
@@ -248,6 +285,66 @@ def _posterior(z: np.ndarray, X: np.ndarray, pred: TrackState, scenario: Scenari
     return post if post is not None else posterior_moments_cartesian(*args)
 
 
+def accumulated_refinement(
+    start: TrackState,
+    snapshots: tuple[np.ndarray, np.ndarray],
+    arrival: tuple[float, float, float, float, float] | None,
+    X: np.ndarray,
+    scenario: Scenario,
+) -> TrackState | None:
+    """The track at the maximum of the summed likelihood of ``snapshots`` (``(Z (n, M-1), S (n, M, 2))``) and the
+    older snapshots' expansion ``arrival``, with the inverse observed information as covariance
+    (:func:`~tdoa.estimators.likelihood.accumulated_ml`, Newton's method from ``start``); None where that does not
+    converge, or its covariance fails the range test (:func:`~tdoa.estimators.result.range_test` against the
+    sensors ``X (M, 2)``).
+
+    Why: a static emitter without process noise has one position, and every snapshot's likelihood of it is exact;
+    the sum is the joint likelihood of all the data, so its maximum is the estimate the data support, where a
+    recursion that summarises the past by one Gaussian keeps only an approximation of it. Where the sum's own
+    curvature still leaves the range nearly unobservable (the far field) its inverse would not describe the error,
+    and the recursion's update is kept.
+    """
+    Z, S = snapshots
+    out = accumulated_ml(Z, S, scenario.noise, scenario.ref, start.position, arrival)
+    if out is None:
+        return None
+    position, cov, _ = out
+    if range_test(X, *position.tolist(), cov) is not None:
+        return None
+    return TrackState(position, cov, start.k)
+
+
+def judged_restart(
+    new: TrackState, old: TrackState, snapshots: tuple[np.ndarray, np.ndarray], X: np.ndarray, scenario: Scenario
+) -> tuple[TrackState, bool]:
+    """A restart checked against the data: of the restarted track ``new`` and the track it replaces ``old``, each
+    refined on the exact ``snapshots`` alone where :func:`accumulated_refinement` succeeds, the one whose summed
+    ``-log`` likelihood over them is lower (``new`` on a tie), and whether it came from ``new``.
+
+    Why: the gate restarts a track on a run of fixes that disagree with it, which a run of wrong fixes can do as
+    well; the snapshots say which position they support. The older snapshots' expansion is left out of the
+    comparison: it was taken about the old track, and far from it a quadratic says nothing about the likelihood
+    (the caller drops it when the restart stands, and keeps it, with the old track, when the restart is declined).
+    """
+    Z, S = snapshots
+    scored = []
+    for start in (new, old):
+        refined = accumulated_refinement(start, snapshots, None, X, scenario)
+        track = start if refined is None else refined
+        scored.append((accumulated_nll(Z, S, scenario.noise, scenario.ref, track.position), track))
+    (l_new, t_new), (l_old, _) = scored
+    return (t_new, True) if l_new <= l_old else (old, False)
+
+
+def _appended(
+    snapshots: tuple[np.ndarray, np.ndarray] | None, z: np.ndarray, X: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``snapshots`` (None: none yet) with the snapshot ``(z, X)`` appended."""
+    if snapshots is None:
+        return z[None, :].copy(), X[None, :, :].copy()
+    return np.concatenate([snapshots[0], z[None, :]]), np.concatenate([snapshots[1], X[None, :, :]])
+
+
 def _start(
     fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario, spread: np.ndarray | None = None
 ) -> TrackState:
@@ -277,11 +374,17 @@ def track_step(
     """
     ekf = scenario.ekf
     track, rejected, estimate = tracker.track, tracker.rejected, tracker.estimate
+    snapshots, arrival = tracker.snapshots, tracker.arrival
     fix_ok = _usable(fix, X, track is not None, scenario)
     nis = math.nan
+    if ekf.accumulate and track is not None:
+        snapshots = _appended(snapshots, z, X)
+    refined = None  # the accumulated refinement (module docstring), where it took the step
     if track is None:
         if fix_ok and _can_start(fix, scenario):
             track, status = _start(fix, z, X, scenario), "initialised"
+            if ekf.accumulate:
+                snapshots = _appended(snapshots, z, X)
         else:
             status = "no_track"
     else:
@@ -300,26 +403,50 @@ def track_step(
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
+            if ekf.accumulate:  # the summed likelihood, refined from the prediction, replaces the update
+                refined = accumulated_refinement(pred, snapshots, arrival, X, scenario)
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
             post = None  # the threshold-region posterior update (module docstring)
-            if meas is not None and spread is not None and ekf.fix_r_at == "posterior":
+            if refined is None and meas is not None and spread is not None and ekf.fix_r_at == "posterior":
                 post = _posterior(z, X, pred, scenario)
-            if post is not None:
+            if refined is not None:
+                step = EKFStep(refined, UpdateStatus.APPLIED)
+            elif post is not None:
                 step = EKFStep(condition_on_position(pred, *post), UpdateStatus.APPLIED)
             elif meas is None:
                 step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
             else:
                 step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts, R=R)
             track = step.state
-            status = "gated" if (fix_ok and not use) else step.status.name.lower()
-            if step.applied:
+            if fix_ok and not use:
+                status = "gated"
+            else:
+                status = "accumulated" if refined is not None else step.status.name.lower()
+            if refined is not None:  # the data were used; a gated fix still counts towards a restart
+                rejected = 0 if use else rejected
+            elif step.applied:
                 rejected = 0
             elif use:  # a usable fix the filter cannot take (singular FIM at the prediction)
                 rejected += 1
+    if ekf.accumulate and status == "initialised":
+        refined = accumulated_refinement(track, snapshots, arrival, X, scenario)
+        track = track if refined is None else refined
+    elif ekf.accumulate and status == "reinitialised":  # judged on the exact snapshots
+        track, restarted = judged_restart(track, tracker.track, snapshots, X, scenario)
+        if restarted:  # the expansion about the old track is dropped
+            arrival = None
+        else:  # the old track stands, refined as any step's
+            refined = accumulated_refinement(track, snapshots, arrival, X, scenario)
+            track, status = (track if refined is None else refined), "restart_declined"
+    if ekf.accumulate and track is not None and snapshots[0].shape[0] > ACCUMULATE_WINDOW:
+        # the oldest snapshot leaves the exact sum, expanded about the track
+        arrival = snapshot_expansion(arrival, snapshots[0][0], snapshots[1][0], scenario.noise, scenario.ref,
+                                     track.position)  # fmt: skip
+        snapshots = (snapshots[0][1:], snapshots[1][1:])
     if track is not None:
         estimate, prediction = track.position, predict_state(track, ekf)
     else:  # no track yet: plan against the latest usable fix (or keep the last estimate)
         prediction = None
         if fix_ok:
             estimate = np.asarray(fix.position, dtype=float)
-    return TrackStep(Tracker(track, prediction, estimate, rejected), status, nis)
+    return TrackStep(Tracker(track, prediction, estimate, rejected, snapshots, arrival), status, nis)

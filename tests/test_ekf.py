@@ -434,7 +434,7 @@ def test_same_seed_same_track():
 
 
 def test_config_is_recordable():
-    """EKFConfig is hashable and dataclasses.asdict gives exactly its nine settings (F, Q, H are derived)."""
+    """EKFConfig is hashable and dataclasses.asdict gives exactly its ten settings (F, Q, H are derived)."""
     cfg = EKFConfig(motion="cv", update="tdoa", accel_var=0.5)
     cfg.Q  # compute a derived matrix first: it must not leak into the record
     assert dataclasses.asdict(cfg) == {
@@ -447,6 +447,7 @@ def test_config_is_recordable():
         "init_inflation": 1.0,
         "variance_term": True,
         "fix_r_at": "prediction",
+        "accumulate": False,
     }
     assert cfg == EKFConfig(motion="cv", update="tdoa", accel_var=0.5) and len({cfg, dataclasses.replace(cfg)}) == 1
     np.testing.assert_array_equal(dataclasses.replace(cfg, accel_var=2.0).Q, 4.0 * cfg.Q)

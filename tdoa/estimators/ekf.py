@@ -120,6 +120,12 @@ class EKFConfig:
         ``"posterior"``: as ``"likelihood"``, but a threshold-region fix that passes the gate is not
         used as a point: the tracker updates with the moments of the prediction times the
         snapshot's likelihood (:func:`condition_on_position`).
+    accumulate : bool
+        Static emitter with ``position_var = 0`` only: after each step the closed loop's tracker moves the
+        track to the maximum of the summed likelihood of every snapshot since the track began, with the
+        inverse observed information as its covariance, wherever that covariance passes the range test
+        (:func:`tdoa.tracker.accumulated_refinement`). The recursion above carries the past as one Gaussian;
+        in the hand-over from the far field that loses what the Gaussian misstates of the curved likelihood.
     """
 
     motion: Literal["static", "cv"] = "static"
@@ -131,6 +137,7 @@ class EKFConfig:
     init_inflation: float = 1.0
     variance_term: bool = True
     fix_r_at: Literal["prediction", "fix", "likelihood", "posterior"] = "prediction"
+    accumulate: bool = False
 
     def __post_init__(self) -> None:
         if self.motion not in ("static", "cv"):
@@ -153,6 +160,15 @@ class EKFConfig:
         if self.fix_r_at not in ("prediction", "fix", "likelihood", "posterior"):
             raise ValueError(
                 f"fix_r_at must be 'prediction', 'fix', 'likelihood' or 'posterior'; got {self.fix_r_at!r}"
+            )
+        if not isinstance(self.accumulate, (bool, np.bool_)):
+            raise ValueError(f"accumulate must be True or False; got {self.accumulate!r}")
+        object.__setattr__(self, "accumulate", bool(self.accumulate))
+        if self.accumulate and (self.motion != "static" or self.position_var != 0.0):
+            raise ValueError(
+                "accumulate=True needs a static emitter without process noise (motion='static', position_var=0): "
+                f"the summed likelihood assumes one fixed position; got motion={self.motion!r}, "
+                f"position_var={self.position_var!r}"
             )
 
     @property

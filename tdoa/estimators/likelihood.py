@@ -21,7 +21,8 @@ for ``l`` and the score at one point (the local refinement), :func:`neg_log_like
 for the moments of the normalised likelihood on a polar grid (the tracker's likelihood spread), and
 :func:`posterior_moments` (a polar grid, M >= 4) and :func:`posterior_moments_cartesian` (a grid along the
 posterior's axes, M = 3) for the moments of a Gaussian prior times the likelihood (the tracker's update in
-the threshold region).
+the threshold region), and :func:`accumulated_ml` for the maximum of the summed likelihood of many snapshots of
+one static emitter (the tracker's accumulated refinement).
 The noise law enters as the three numbers of :func:`~tdoa.noise.variance_law`.
 """
 
@@ -37,6 +38,8 @@ from ..geometry import centroid_aperture
 from ..noise import NoiseModel, variance_law
 
 __all__ = [
+    "accumulated_ml",
+    "accumulated_nll",
     "likelihood_terms_grid",
     "neg_log_likelihood",
     "neg_log_likelihood_grid",
@@ -44,6 +47,7 @@ __all__ = [
     "polar_moments",
     "posterior_moments",
     "posterior_moments_cartesian",
+    "snapshot_expansion",
 ]
 
 #: :func:`posterior_moments` and :func:`posterior_moments_cartesian`: nodes per grid axis, the grid's half-width in
@@ -55,6 +59,11 @@ POSTERIOR_SPACING = 1.5
 #: :func:`posterior_moments_cartesian`: nodes per grid axis, the most grids it tries, and how closely two successive
 #: grids' moments must agree (means in the posterior's smallest standard deviation, standard deviations relative).
 CARTESIAN_NODES, CARTESIAN_PASSES, CARTESIAN_AGREE = 41, 8, 0.02
+#: :func:`accumulated_ml`: the most Newton steps, the Newton decrement ``g^T H^-1 g`` (the squared step in standard
+#: deviations) below which it takes the last step and stops (Newton's quadratic convergence leaves an error of the
+#: order of the decrement itself, 1e-6 standard deviations), and the forward-difference step [m] of its observed
+#: information (relative error ~ step / sigma, below 1e-3 for a standard deviation above 1 m).
+ACCUMULATED_STEPS, ACCUMULATED_DECREMENT, ACCUMULATED_H = 30, 1e-6, 1e-3
 
 
 def neg_log_likelihood(
@@ -557,3 +566,160 @@ def posterior_moments_cartesian(
         CARTESIAN_NODES, POSTERIOR_SIGMAS, CARTESIAN_PASSES, POSTERIOR_MARGIN, POSTERIOR_SPACING, CARTESIAN_AGREE,
     )  # fmt: skip
     return _moments(ok, out)
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulated_nll(Z, S, ref, var0, beta, r0, q, x, y):
+    """``(sum_j l_j + 1/2 x^T Pi x - h^T x, gradient)`` at ``(x, y)`` for the snapshots ``Z[j]`` taken by sensors
+    ``S[j]`` and the quadratic ``q = (Pi11, Pi12, Pi22, h1, h2)``; +inf on a sensor."""
+    p11, p12, p22, h1, h2 = q
+    f = 0.5 * (p11 * x * x + 2.0 * p12 * x * y + p22 * y * y) - h1 * x - h2 * y
+    gx = p11 * x + p12 * y - h1
+    gy = p12 * x + p22 * y - h2
+    for j in range(Z.shape[0]):
+        fj, ax, ay = _nll_at(Z[j], S[j], ref, var0, beta, r0, x, y, True)
+        if fj == math.inf:
+            return math.inf, 0.0, 0.0
+        f += fj
+        gx += ax
+        gy += ay
+    return f, gx, gy
+
+
+@nb.njit(cache=True, nogil=True)
+def _accumulated_newton(Z, S, ref, var0, beta, r0, q, x, y, steps, decrement, h):
+    """Newton's method on the summed likelihood from ``(x, y)``: ``(converged, x, y, l, h11, h12, h22)``, the last
+    three the observed information (forward differences of the score) at the returned point."""
+    nan = math.nan
+    f, gx, gy = _accumulated_nll(Z, S, ref, var0, beta, r0, q, x, y)
+    if f == math.inf:
+        return False, nan, nan, nan, nan, nan, nan
+    for _ in range(steps + 1):
+        f1, ax, ay = _accumulated_nll(Z, S, ref, var0, beta, r0, q, x + h, y)
+        f2, bx, by = _accumulated_nll(Z, S, ref, var0, beta, r0, q, x, y + h)
+        if f1 == math.inf or f2 == math.inf:
+            return False, nan, nan, nan, nan, nan, nan
+        h11, h22, h12 = (ax - gx) / h, (by - gy) / h, 0.5 * ((ay - gy) / h + (bx - gx) / h)
+        det = h11 * h22 - h12 * h12
+        if not (h11 > 0.0 and det > 0.0):  # not in a minimum's basin of convexity
+            return False, nan, nan, nan, nan, nan, nan
+        dx, dy = -(h22 * gx - h12 * gy) / det, -(h11 * gy - h12 * gx) / det
+        dec = -(gx * dx + gy * dy)
+        if dec < decrement:  # the last step is below sqrt(decrement) standard deviations: take it as it is
+            return True, x + dx, y + dy, f, h11, h12, h22
+        t = 1.0
+        while True:  # backtracking (Armijo) along the Newton direction
+            fn, gxn, gyn = _accumulated_nll(Z, S, ref, var0, beta, r0, q, x + t * dx, y + t * dy)
+            if fn <= f - 1e-4 * t * dec:
+                break
+            t *= 0.5
+            if t < 1e-8:
+                return False, nan, nan, nan, nan, nan, nan
+        x, y, f, gx, gy = x + t * dx, y + t * dy, fn, gxn, gyn
+    return False, nan, nan, nan, nan, nan, nan
+
+
+def accumulated_nll(
+    Z: np.ndarray,
+    S: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    x: np.ndarray,
+    arrival: tuple[float, float, float, float, float] | None = None,
+) -> float:
+    """The summed ``-log`` likelihood of the snapshots at ``x`` (2,) [m], as :func:`accumulated_ml` minimises it
+    (same arguments); +inf on a sensor."""
+    var0, beta, r0 = variance_law(noise)
+    px, py = np.asarray(x, dtype=np.float64).tolist()
+    q = (0.0, 0.0, 0.0, 0.0, 0.0) if arrival is None else tuple(map(float, arrival))
+    f, _, _ = _accumulated_nll(np.ascontiguousarray(Z, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64),
+                               int(ref), var0, beta, r0, q, px, py)  # fmt: skip
+    return f
+
+
+def accumulated_ml(
+    Z: np.ndarray,
+    S: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    start: np.ndarray,
+    arrival: tuple[float, float, float, float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Maximum-likelihood position (2,) [m] of a static emitter from many snapshots, the inverse (2, 2) [m^2] of the
+    observed information there, and the minimised ``-log`` likelihood (before the last Newton step: within half
+    ``ACCUMULATED_DECREMENT`` of it); None if Newton's method from ``start`` does not converge.
+
+    The snapshots are independent given the emitter, so their joint negative log-likelihood is ``sum_j l_j(x)``
+    (eq 3-4 for each, with its ``1/2 log det Sigma_j(x)``), and for a static emitter with no process noise its
+    minimum is the estimate that uses every snapshot without linearising any of them. A filter that carries the
+    past as one Gaussian (an EKF, or the posterior update of :func:`posterior_moments`) loses what the Gaussian
+    misstates of a curved far-field likelihood valley; the sum keeps it. Its curvature is the observed information
+    of all the data, whose inverse describes the estimate's error once the summed likelihood is near-Gaussian (in
+    the far field it is not, and the tracker keeps its posterior update there).
+
+    ``arrival = (Pi11, Pi12, Pi22, h1, h2)`` adds ``1/2 x^T Pi x - h^T x``: older snapshots, each replaced by
+    its second-order expansion (:func:`snapshot_expansion`; a moving-horizon estimate's arrival cost).
+
+    Newton's method (Armijo backtracking) on the observed information (forward differences of the analytic score,
+    step ``ACCUMULATED_H``) from ``start`` until the Newton decrement ``g^T H^-1 g`` is below
+    ``ACCUMULATED_DECREMENT`` (then that last step is taken, and the covariance is the information before it), at
+    most ``ACCUMULATED_STEPS`` steps; None where the information is not positive definite on the way (``start``
+    outside the basin of a minimum), or a point lands on a sensor.
+
+    ``Z (n, M-1)`` are range differences ``r_i - r_ref`` [m] and ``S (n, M, 2)`` the sensor positions [m] of each
+    snapshot; ``noise`` and ``ref`` as for :func:`neg_log_likelihood`.
+    """
+    var0, beta, r0 = variance_law(noise)
+    x0, y0 = np.asarray(start, dtype=np.float64).tolist()
+    q = (0.0, 0.0, 0.0, 0.0, 0.0) if arrival is None else tuple(map(float, arrival))
+    ok, x, y, f, h11, h12, h22 = _accumulated_newton(
+        np.ascontiguousarray(Z, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64), int(ref), var0, beta,
+        r0, q, x0, y0, ACCUMULATED_STEPS, ACCUMULATED_DECREMENT, ACCUMULATED_H,
+    )  # fmt: skip
+    if not ok:
+        return None
+    c11, c12, c22 = inverse_2x2(h11, h12, h22)
+    if c11 == math.inf:
+        return None
+    return np.array([x, y]), np.array([[c11, c12], [c12, c22]]), f
+
+
+@nb.njit(cache=True, nogil=True)
+def _expansion(z, s, ref, var0, beta, r0, x, y, h):
+    """``(gx, gy, h11, h12, h22)``: the score and the observed information (forward differences) of one snapshot's
+    ``l`` at ``(x, y)``; NaNs where a stencil point is on a sensor."""
+    f, gx, gy = _nll_at(z, s, ref, var0, beta, r0, x, y, True)
+    f1, ax, ay = _nll_at(z, s, ref, var0, beta, r0, x + h, y, True)
+    f2, bx, by = _nll_at(z, s, ref, var0, beta, r0, x, y + h, True)
+    if f == math.inf or f1 == math.inf or f2 == math.inf:
+        return math.nan, math.nan, math.nan, math.nan, math.nan
+    return gx, gy, (ax - gx) / h, 0.5 * ((ay - gy) / h + (bx - gx) / h), (by - gy) / h
+
+
+def snapshot_expansion(
+    quadratic: tuple[float, float, float, float, float] | None,
+    z: np.ndarray,
+    sensors: np.ndarray,
+    noise: NoiseModel,
+    ref: int,
+    at: np.ndarray,
+) -> tuple[float, float, float, float, float]:
+    """``quadratic`` ``(Pi11, Pi12, Pi22, h1, h2)`` (None: zero) plus the second-order expansion of the snapshot's
+    ``l`` about ``at`` (2,) [m]: ``l(x) ~ l(a) + g^T (x - a) + 1/2 (x - a)^T H (x - a)`` adds ``Pi += H``,
+    ``h += H a - g`` (the score ``g`` and the observed information ``H``, forward differences of step
+    ``ACCUMULATED_H``). Unchanged where ``at`` is on a sensor.
+
+    The arrival cost of :func:`accumulated_ml`: a snapshot that leaves the exact sum is replaced by its Taylor
+    expansion about the estimate of that time, which is much closer to the emitter than when the snapshot was
+    taken, so the expansion is accurate over where the estimate can still move.
+    """
+    var0, beta, r0 = variance_law(noise)
+    ax, ay = np.asarray(at, dtype=np.float64).tolist()
+    gx, gy, h11, h12, h22 = _expansion(
+        np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0, ax, ay,
+        ACCUMULATED_H,
+    )  # fmt: skip
+    p11, p12, p22, q1, q2 = (0.0, 0.0, 0.0, 0.0, 0.0) if quadratic is None else quadratic
+    if math.isnan(gx):
+        return p11, p12, p22, q1, q2
+    return (p11 + h11, p12 + h12, p22 + h22, q1 + h11 * ax + h12 * ay - gx, q2 + h12 * ax + h22 * ay - gy)

@@ -61,6 +61,11 @@ SOURCES: dict[str, tuple[str, str]] = {
         "(it assumes a/SNR0 known exactly); false = J1⁻¹, the paper preset",
     ),
     "ekf.fix_r_at": (_S, "where the fix covariance is evaluated"),
+    "ekf.accumulate": (
+        _S,
+        "static emitter: the track moves to the maximum of the summed likelihood of its snapshots (20 exact, "
+        "older ones expanded to second order) where its covariance passes the range test (not in the paper)",
+    ),
     "ekf.position_var": (_S, "EKF Q (static emitter)"),
     "ekf.accel_var": (_S, "EKF Q (constant velocity)"),
     "ekf.init_velocity_std": (_S, "EKF initial P (velocity)"),
