@@ -166,3 +166,27 @@ def test_posterior_moments_cartesian(benchmark, where):
         posterior_sd_m=np.sqrt(np.diag(C)).tolist(),
         error_m=float(np.linalg.norm(mu - e)),
     )
+
+
+@pytest.mark.parametrize("distance", [5000.0, 1500.0])
+def test_accumulated_ml(benchmark, distance):
+    """The tracker's accumulated refinement: Newton's method on the summed likelihood of a full window (20 snapshots
+    of Table 1's square flying past the emitter, 60 m per step, with an expansion of 20 older ones), started a tenth
+    of a bound standard deviation from the optimum as the prediction is; records the error and sqrt(tr C)."""
+    import tdoa.estimators.likelihood as lik
+    from tdoa.fim import fim
+
+    sq = np.array(TABLE1_UAV_START) - np.array(TABLE1_UAV_START).mean(axis=0)
+    S = np.array([sq + [-distance, -1200.0 + 60.0 * j] for j in range(40)])
+    rng = np.random.default_rng(0)
+    Z = np.array([simulate_tdoa(s, np.zeros(2), NOISE, rng=rng) for s in S])
+    x0 = lik.accumulated_ml(Z, S, NOISE, 0, np.zeros(2))[0]
+    q = None
+    for z, s in zip(Z[:20], S[:20], strict=True):
+        q = lik.snapshot_expansion(q, z, s, NOISE, 0, x0)
+    sd = math.sqrt(np.trace(np.linalg.inv(sum(fim(s, np.zeros(2), NOISE) for s in S))))
+    start = x0 + 0.1 * sd * np.array([0.6, 0.8])
+    pos, C, _ = benchmark(lik.accumulated_ml, Z[20:], S[20:], NOISE, 0, start, q)
+    benchmark.extra_info.update(
+        median_s=benchmark.stats.stats.median, error_m=float(np.linalg.norm(pos)), sqrt_tr_C_m=math.sqrt(np.trace(C))
+    )
