@@ -317,9 +317,10 @@ def accumulated_refinement(
 def judged_restart(
     new: TrackState, old: TrackState, snapshots: tuple[np.ndarray, np.ndarray], X: np.ndarray, scenario: Scenario
 ) -> tuple[TrackState, bool]:
-    """A restart checked against the data: of the restarted track ``new`` and the track it replaces ``old``, each
-    refined on the exact ``snapshots`` alone where :func:`accumulated_refinement` succeeds, the one whose summed
-    ``-log`` likelihood over them is lower (``new`` on a tie), and whether it came from ``new``.
+    """A restart checked against the data: of the restarted track ``new`` and the track it replaces ``old`` (its
+    prediction for this step), each refined on the exact ``snapshots`` alone where :func:`accumulated_refinement`
+    succeeds, compared by their summed ``-log`` likelihood over them: ``(new refined, True)`` if the new one's is
+    not higher, else ``(old, False)`` (as given: the caller refines it with the older snapshots' expansion).
 
     Why: the gate restarts a track on a run of fixes that disagree with it, which a run of wrong fixes can do as
     well; the snapshots say which position they support. The older snapshots' expansion is left out of the
@@ -432,7 +433,7 @@ def track_step(
         refined = accumulated_refinement(track, snapshots, arrival, X, scenario)
         track = track if refined is None else refined
     elif ekf.accumulate and status == "reinitialised":  # judged on the exact snapshots
-        track, restarted = judged_restart(track, tracker.track, snapshots, X, scenario)
+        track, restarted = judged_restart(track, tracker.prediction, snapshots, X, scenario)
         if restarted:  # the expansion about the old track is dropped
             arrival = None
         else:  # the old track stands, refined as any step's

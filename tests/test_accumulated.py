@@ -22,7 +22,7 @@ from tdoa.measurement import simulate_tdoa
 from tdoa.noise import paper_noise
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode
-from tdoa.tracker import ACCUMULATE_WINDOW, accumulated_refinement
+from tdoa.tracker import ACCUMULATE_WINDOW, accumulated_refinement, judged_restart
 
 NOISE = paper_noise()
 SQUARE = np.array([[0.0, 0.0], [400.0, 0.0], [400.0, 400.0], [0.0, 400.0]])
@@ -199,3 +199,23 @@ def test_tracker_keeps_the_window_and_its_track_is_the_summed_likelihood_maximum
         np.testing.assert_array_equal(out.tracker.track.P, cov)
         checked += 1
     assert checked >= 20
+
+
+def test_a_restart_is_judged_by_the_snapshots():
+    """20 snapshots of a pass 3 km out: a restart at a point 600 m off (a wrong fix) is declined in favour of the
+    track near the emitter (returned as given); a restart at the emitter from a track 600 m off stands, refined on
+    the snapshots."""
+    from tdoa.estimators.ekf import TrackState
+
+    rng = np.random.default_rng(2)
+    S = _pass(3000.0, 20)
+    Z = _snapshots(S, np.zeros(2), rng)
+    sc = paper_scenario()
+    good = TrackState(np.array([20.0, -10.0]), 400.0 * np.eye(2))
+    bad = TrackState(np.array([-450.0, 400.0]), 400.0 * np.eye(2))
+    best, restarted = judged_restart(bad, good, (Z, S), S[-1], sc)
+    assert not restarted and best is good
+    best, restarted = judged_restart(good, bad, (Z, S), S[-1], sc)
+    expected = accumulated_refinement(good, (Z, S), None, S[-1], sc)
+    assert restarted and expected is not None
+    np.testing.assert_array_equal(best.position, expected.position)
