@@ -213,9 +213,8 @@ def paper_scenario(
     constant-velocity EKF. ``preset="suite"`` (default) uses this suite's method (the default
     :class:`~tdoa.planner.PlannerConfig` and the SDP + ML fix); ``preset="paper"`` the paper's
     (:meth:`PlannerConfig.paper`, the one-step eq 51 planner, and the SDP fix alone). The suite's tracker
-    takes the far-field posterior update, and for a static emitter with M >= 4 the accumulated refinement
-    (``EKFConfig.accumulate``; with M = 3 it made the late track worse, docs/math.md §6.4, so it is off
-    there). Vary anything else with ``dataclasses.replace``.
+    takes the far-field posterior update, and for a static emitter the accumulated refinement
+    (``EKFConfig.accumulate``). Vary anything else with ``dataclasses.replace``.
     """
     if emitter not in ("static", "cv"):
         raise ValueError(f"emitter must be 'static' or 'cv'; got {emitter!r}")
@@ -239,7 +238,7 @@ def paper_scenario(
             motion="cv" if emitter == "cv" else "static",
             variance_term=preset != "paper",
             fix_r_at="prediction" if preset == "paper" else "posterior",
-            accumulate=preset != "paper" and emitter == "static" and M >= 4,
+            accumulate=preset != "paper" and emitter == "static",
         ),
         **method,
     )

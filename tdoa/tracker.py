@@ -404,7 +404,8 @@ def track_step(
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
-            if ekf.accumulate:  # the summed likelihood, refined from the prediction, replaces the update
+            if ekf.accumulate and range_test(X, *pred.position.tolist(), pred.position_covariance) is None:
+                # out of the threshold region: the summed likelihood, refined from the prediction, replaces the update
                 refined = accumulated_refinement(pred, snapshots, arrival, X, scenario)
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)
             post = None  # the threshold-region posterior update (module docstring)
@@ -429,10 +430,7 @@ def track_step(
                 rejected = 0
             elif use:  # a usable fix the filter cannot take (singular FIM at the prediction)
                 rejected += 1
-    if ekf.accumulate and status == "initialised":
-        refined = accumulated_refinement(track, snapshots, arrival, X, scenario)
-        track = track if refined is None else refined
-    elif ekf.accumulate and status == "reinitialised":  # judged on the exact snapshots
+    if ekf.accumulate and status == "reinitialised":  # judged on the exact snapshots
         track, restarted = judged_restart(track, tracker.prediction, snapshots, X, scenario)
         if restarted:  # the expansion about the old track is dropped
             arrival = None

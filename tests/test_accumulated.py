@@ -147,7 +147,7 @@ def test_accumulate_needs_a_static_emitter_without_process_noise():
     assert paper_scenario().ekf.accumulate
     assert not paper_scenario(emitter="cv").ekf.accumulate
     assert not paper_scenario(preset="paper").ekf.accumulate
-    assert not paper_scenario(3).ekf.accumulate and paper_scenario(5).ekf.accumulate
+    assert paper_scenario(3).ekf.accumulate and paper_scenario(5).ekf.accumulate
 
 
 def test_refinement_declines_in_the_far_field():

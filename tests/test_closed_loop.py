@@ -91,7 +91,7 @@ def test_planned_geometry_ends_near_the_physical_limit(table1):
 
 
 def test_no_track_is_lost_at_the_end(table1):
-    """Planned: every run's EKF is within 100 m of the emitter over steps 101-150 (measured RMSE there 1.65 m over
+    """Planned: every run's EKF is within 100 m of the emitter over steps 101-150 (measured RMSE there 1.59 m over
     150 runs); a track that locked onto a wrong point would stay kilometres off."""
     late = table1[(table1.policy == "planned") & (table1.step > 100)]
     assert late.err.max() < 100.0
@@ -99,7 +99,7 @@ def test_no_track_is_lost_at_the_end(table1):
 
 def test_early_filter_starts_honestly(table1):
     """Planned: the pooled median NEES over steps 2-30 lies inside the chi-square(2) 95% band [0.05, 7.38] (issue 13's
-    target). Measured 1.37 (95% interval 1.25-1.57) over 150 runs with the default's far-field posterior update and
+    target). Measured 1.36 (95% interval 1.22-1.54) over 150 runs with the default's far-field posterior update and
     accumulated refinement (1.39 with the posterior update alone); R = (J1 + J2)^-1 throughout gave 22.5, so the
     band separates the two by far more than the ~30% spread of a 48-run median."""
     early = table1[(table1.policy == "planned") & (table1.step >= 2) & (table1.step <= 30)]
@@ -116,7 +116,7 @@ def test_filter_converges(table1):
 def test_planned_swarm_forms_within_20_steps_of_the_formation_bound(table1):
     """Issue 14: the pooled median over runs of the first step with tr CRLB <= 1.2x the UAA bound (120 m^2) is at
     most 20 steps after the formation-time bound (step 1 + k_f = 79 from the Table 1 start, k_f = 78 steps flown).
-    Measured 93 / 92 / 94 at seeds 0-2 (50 runs each; docs/planner.md) with 9% of the 150 runs later than step
+    Measured 93 / 92 / 93 at seeds 0-2 (50 runs each; docs/planner.md) with 7% of the 150 runs later than step
     99; the 48-run pooled median passes step 99 only if 24 of 48 runs do (probability below 1e-9 at 10% per run).
     The law before its arrival phases (leads from bearings, orbits widened far out) gave 99 / 99 / 103.5, and 101
     on these 48 runs."""
@@ -131,9 +131,9 @@ def test_planned_swarm_forms_within_20_steps_of_the_formation_bound(table1):
 
 def test_the_filter_follows_the_track_bound_from_the_far_field(table1):
     """Planned: over steps 31-50 (the swarm 7-4 km out) the pooled RMSE is within 1.25x the track bound, sqrt(sum
-    err^2 / sum tr B_k) with B_k the CRB from every snapshot so far (frame column crlb_trace_track). Measured 1.06 on
-    these 48 runs (per seed 0.90-1.20 at 16 runs; 1.00 over 150 runs) with the accumulated refinement; 48 runs drawn
-    from those 150 give 1.005 +- 0.086, 99th percentile 1.22. The posterior update alone (accumulate=False) gave 1.33
+    err^2 / sum tr B_k) with B_k the CRB from every snapshot so far (frame column crlb_trace_track). Measured 1.02 on
+    these 48 runs (per seed 0.87-1.09 at 16 runs; 0.97 over 150 runs) with the accumulated refinement; 48 runs drawn
+    from those 150 give 0.97 +- 0.08, 99th percentile 1.15. The posterior update alone (accumulate=False) gave 1.33
     on the same runs (48 of its 150 runs: 1.28 +- 0.11), so the bound separates the two. A run without a track in
     the window counts as an infinite error."""
     w = table1[(table1.policy == "planned") & (table1.step >= 31) & (table1.step <= 50)]
