@@ -5,8 +5,10 @@
 * ``<study>.png``: each ``results/<study>/<study>.rrd`` as the Rerun web viewer opens it
   (default blueprint, window 1600 x 1000), served by ``rerun --web-viewer`` one at a time;
 * ``report-desktop.png`` (1500 px wide) and ``report-narrow.png`` (400 px wide): the whole
-  page ``reports/out/index.html`` (up to 16000 px tall), with a note on stdout when the page
-  is wider than the window or has no viewport meta tag for phones.
+  page ``reports/out/index.html`` (up to 48000 px tall), in tiles of at most 8000 px
+  (``report-desktop.png``, ``report-desktop-2.png``, ...: headless Chromium repeats the top of the
+  page below 8192 px in one capture), with a note on stdout when the page is wider than the
+  window, has no viewport meta tag for phones, or was cut.
 
 It needs Debian's ``chromium`` and ``chromedriver`` (``apt-get install chromium chromium-driver``)
 and selenium (``pip install "tdoa[screenshots]"``); without them it says what is missing and
@@ -47,8 +49,10 @@ __all__ = [
 VIEWER_WINDOW = (1600, 1000)
 #: Report screenshots: file suffix -> window width [px].
 REPORT_WIDTHS = {"desktop": 1500, "narrow": 400}
-#: Tallest full-page report screenshot [px].
-MAX_PAGE_HEIGHT = 16000
+#: Tallest report page captured [px]; below it the page is cut (a note says so).
+MAX_PAGE_HEIGHT = 48000
+#: Tallest single capture [px]: software-rendered Chromium repeats the page's top past 8192 px.
+TILE_HEIGHT = 8000
 
 
 @dataclass(frozen=True)
@@ -183,14 +187,16 @@ def shoot_recordings(
 
 
 def shoot_report(browser: Browser, html: Path, out_dir: Path, *, widths=REPORT_WIDTHS) -> list[Path]:
-    """The whole report page at each width of ``widths``: ``out_dir/report-<name>.png``.
+    """The whole report page at each width of ``widths``: ``out_dir/report-<name>.png``, and
+    ``report-<name>-2.png``, ... for the parts of a page taller than :data:`TILE_HEIGHT`.
 
     Prints a warning line when the page is wider than the window (horizontal scrolling).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for name, width in widths.items():
-        png = out_dir / f"report-{name}.png"
+        for old in out_dir.glob(f"report-{name}-*.png"):  # tiles of a longer page shot before
+            old.unlink()
         with _driver(browser, max(width, 800), 1000) as driver:
             # The viewport through DevTools: a headless window has a minimum width above 400 px.
             # Not mobile emulation: that lays out a page without a viewport meta tag 980 px wide.
@@ -202,17 +208,26 @@ def shoot_report(browser: Browser, html: Path, out_dir: Path, *, widths=REPORT_W
             scroll_width = int(driver.execute_script("return document.documentElement.scrollWidth"))
             inner = int(driver.execute_script("return document.documentElement.clientWidth"))
             viewport_meta = bool(driver.execute_script("return !!document.querySelector('meta[name=viewport]')"))
-            metrics["height"] = min(max(height, 600), MAX_PAGE_HEIGHT)
-            driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
-            driver.set_window_size(max(width, 800), metrics["height"])
-            time.sleep(0.5)
-            driver.save_screenshot(str(png))
+            shown = min(max(height, 600), MAX_PAGE_HEIGHT)
+            pngs = []
+            for k, top in enumerate(range(0, shown, TILE_HEIGHT)):
+                png = out_dir / (f"report-{name}.png" if k == 0 else f"report-{name}-{k + 1}.png")
+                metrics["height"] = min(TILE_HEIGHT, shown - top)
+                driver.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", metrics)
+                driver.set_window_size(max(width, 800), metrics["height"])
+                driver.execute_script(f"window.scrollTo(0, {top})")
+                time.sleep(0.5)
+                driver.save_screenshot(str(png))
+                pngs.append(png)
         wide = scroll_width > inner
         note = f"; page is {scroll_width} px wide in a {inner} px window (scrolls sideways)" if wide else ""
         if width < 800 and not viewport_meta:
             note += "; no <meta name=viewport>: phones lay it out 980 px wide and shrink it"
-        print(f"tdoa screenshots: {png} ({html} at {width} px{note})", flush=True)
-        written.append(png)
+        if height > shown:
+            note += f"; page is {height} px tall, cut at {shown} px"
+        parts = f" in {len(pngs)} tiles" if len(pngs) > 1 else ""
+        print(f"tdoa screenshots: {pngs[0]} ({html} at {width} px{parts}{note})", flush=True)
+        written.extend(pngs)
     return written
 
 

@@ -80,3 +80,20 @@ def test_report_screenshots_have_the_stated_widths_and_the_whole_page(tmp_path, 
         w, h = _png_size(png)
         assert w == width and h > 3000, (png.name, w, h)  # 200 paragraphs: the whole page, not one window
     assert "scrolls sideways" not in capsys.readouterr().out
+
+
+@pytest.mark.skipif(BROWSER is None, reason=f"headless Chromium unavailable: {MISSING}")
+def test_a_page_taller_than_one_capture_is_shot_in_distinct_tiles(tmp_path, capsys):
+    """Past 8192 px one software-rendered capture repeats the page's top; the page comes in tiles instead,
+    each at most TILE_HEIGHT, together as tall as the page, each showing its own part (the rows are numbered, so
+    a tile that repeats another is byte-identical to it)."""
+    html = tmp_path / "index.html"
+    html.write_text("<html><body style='margin:0'>" + "".join(f"<p>row {i}</p>" for i in range(600)) + "</body></html>")
+    pngs = screenshots.shoot_report(BROWSER, html, tmp_path / "png", widths={"desktop": 1500})
+    assert [p.name for p in pngs] == ["report-desktop.png", "report-desktop-2.png", "report-desktop-3.png"]
+    sizes = [_png_size(p) for p in pngs]
+    assert all(w == 1500 and h <= screenshots.TILE_HEIGHT for w, h in sizes), sizes
+    assert sizes[0][1] == sizes[1][1] == screenshots.TILE_HEIGHT
+    assert sum(h for _, h in sizes) > 2 * screenshots.TILE_HEIGHT
+    assert len({p.read_bytes() for p in pngs}) == 3
+    assert "in 3 tiles" in capsys.readouterr().out
