@@ -25,9 +25,11 @@ One call of :func:`track_step` per step takes the step's fix (an
 * with ``EKFConfig.accumulate`` (a static emitter) the tracker keeps the latest ``ACCUMULATE_WINDOW``
   snapshots exact and older ones as their second-order expansion about the track, and the maximum of their
   summed likelihood from the prediction, with the inverse observed information as its covariance
-  (:func:`accumulated_refinement`), replaces the update wherever that covariance passes the range test (in
-  the far field, where it does not, the update above stands); a restart keeps the snapshots, drops the
-  expansion and is judged against the snapshots (:func:`judged_restart`);
+  (:func:`accumulated_refinement`), replaces the update once the prediction's covariance passes the range
+  test and wherever the refined covariance passes it too (in the far field, and at a track's start, the
+  update above stands: one snapshot's local curvature misstates a fix collapsed among the sensors); a
+  restart keeps the snapshots, drops the expansion and is judged against the snapshots
+  (:func:`judged_restart`);
 * the state carries the prediction ``x_{k+1|k}``: the policy plans with its covariance at
   step k and the filter updates it at step k+1 (one prediction per step).
 

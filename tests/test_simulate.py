@@ -228,9 +228,9 @@ def test_policy_gets_the_cv_track_velocity(seed):
 def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
     """M = 3, default method: once a track exists, every step's fix is the local refinement from the prediction (the
     root nearest it), also right after a gated fix, where an M >= 4 loop searches globally. The global search would
-    pick between the two roots by 1/2 log det Sigma alone; on this run (seed 0, run 46 of the 50-run cell) it
-    restarted the track at a root 1.8 km off at step 112. Checked against ml_fix recomputed from the tracker's
-    prediction at every such step; the run has gated fixes to check."""
+    pick between the two roots by 1/2 log det Sigma alone, and a wrong root restarts an accurate track kilometres
+    off. Checked against ml_fix recomputed from the tracker's prediction at every such step, on a run with gated
+    fixes to check (seed 0, run 31 of the 50-run cell: five steps after a gated fix, in the far field and late)."""
     import tdoa.simulate as sim
     from tdoa.estimators.ml import ml_fix
 
@@ -245,6 +245,6 @@ def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
         return track_step(tracker, fix, z, X, pts, scenario)
 
     monkeypatch.setattr(sim, "track_step", spy)
-    run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(0).spawn(47)[46]))
+    run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(0).spawn(32)[31]))
     assert len(seen) >= 4
     assert max(seen) <= 1e-9

@@ -123,7 +123,8 @@ class EKFConfig:
     accumulate : bool
         Static emitter with ``position_var = 0`` only: after each step the closed loop's tracker moves the
         track to the maximum of the summed likelihood of every snapshot since the track began, with the
-        inverse observed information as its covariance, wherever that covariance passes the range test
+        inverse observed information as its covariance, once the prediction's covariance passes the range test
+        (never at a track's start) and wherever the refined covariance passes it too
         (:func:`tdoa.tracker.accumulated_refinement`). The recursion above carries the past as one Gaussian;
         in the hand-over from the far field that loses what the Gaussian misstates of the curved likelihood.
     """

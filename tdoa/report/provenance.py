@@ -64,7 +64,8 @@ SOURCES: dict[str, tuple[str, str]] = {
     "ekf.accumulate": (
         _S,
         "static emitter: the track moves to the maximum of the summed likelihood of its snapshots (20 exact, "
-        "older ones expanded to second order) where its covariance passes the range test (not in the paper)",
+        "older ones expanded to second order) once the prediction and the refined covariance pass the range test "
+        "(not in the paper)",
     ),
     "ekf.position_var": (_S, "EKF Q (static emitter)"),
     "ekf.accel_var": (_S, "EKF Q (constant velocity)"),
