@@ -70,7 +70,9 @@ _CONSISTENCY = (
     "axis, per policy. Each is χ²₂ (chi-square, 2 dof) when the filter's covariance describes its error; the grey "
     "band is the 95% band of the median of n χ²₂ values (n the runs at that step), the dotted lines the 95% "
     "interval of one χ²₂ value. A curve above the band: the covariance is too small for the error (over-confident); "
-    "below: too large."
+    "below: too large. The suite's NIS lies below the band in the far field by design: there the gate tests a fix "
+    "against its likelihood spread under a flat prior out to max_fix_range (the update itself is the posterior, "
+    "which does not use the fix's position), so the NEES, not the NIS, judges the filter there (docs/filter.md)."
 )
 _ABLATION = (
     f"Left: {_RMSE} Right: median tr CRLB at the truth (solid J1 + J2, dashed J1 only). Straight-line faded for "
