@@ -13,7 +13,9 @@
 It needs Debian's ``chromium`` and ``chromedriver`` (``apt-get install chromium chromium-driver``)
 and selenium (``pip install "tdoa[screenshots]"``); without them it says what is missing and
 exits 0 (skipped). The web viewer's WebAssembly takes tens of seconds to load in software
-rendering, hence ``--wait`` (seconds after opening a recording, default 30).
+rendering, hence ``--wait`` (seconds after opening a recording, default 30), plus
+:data:`WAIT_PER_MB` seconds per megabyte of the recording (the viewer streams it in after its
+layout: a 3.2 MB recording still showed empty views after 30 s).
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ __all__ = [
     "shoot_report",
 ]
 
+#: Extra seconds the web viewer gets per megabyte of a recording, on top of ``wait_s``.
+WAIT_PER_MB = 12.0
 #: Window of the viewer screenshots [px]: (width, height).
 VIEWER_WINDOW = (1600, 1000)
 #: Report screenshots: file suffix -> window width [px].
@@ -172,14 +176,15 @@ def _driver(browser: Browser, width: int, height: int):
 def shoot_recordings(
     browser: Browser, rrds: Sequence[Path], out_dir: Path, *, wait_s: float = 30.0, window=VIEWER_WINDOW
 ) -> list[Path]:
-    """One PNG per recording, ``out_dir/<stem>.png``, as the web viewer shows it ``wait_s`` after opening."""
+    """One PNG per recording, ``out_dir/<stem>.png``, as the web viewer shows it ``wait_s`` (plus
+    :data:`WAIT_PER_MB` per megabyte of the file) after opening."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for rrd in rrds:
         png = out_dir / f"{rrd.stem}.png"
         with serve_recording(rrd) as url, _driver(browser, *window) as driver:
             driver.get(url)
-            time.sleep(wait_s)
+            time.sleep(wait_s + WAIT_PER_MB * rrd.stat().st_size / 1e6)
             driver.save_screenshot(str(png))
         print(f"tdoa screenshots: {png} ({rrd})", flush=True)
         written.append(png)
@@ -237,7 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", type=Path, default=Path("results"), help="folder of <study>/<study>.rrd (results/)")
     p.add_argument("--report", type=Path, default=Path("reports/out/index.html"), help="the HTML report")
     p.add_argument("--out", type=Path, default=Path("reports/out/screenshots"), help="PNG folder")
-    p.add_argument("--wait", type=float, default=30.0, help="seconds the web viewer gets to load a recording (30)")
+    wait_help = f"seconds the web viewer gets to load a recording (30), plus {WAIT_PER_MB:g} per MB of it"
+    p.add_argument("--wait", type=float, default=30.0, help=wait_help)
     p.add_argument("--only", nargs="*", default=None, help="study names to shoot (default: every recording)")
     return p
 
