@@ -17,6 +17,7 @@ from scipy.optimize import minimize
 
 from tdoa.estimators.ekf import EKFConfig
 from tdoa.estimators.likelihood import ACCUMULATED_DECREMENT, accumulated_ml, neg_log_likelihood, snapshot_expansion
+from tdoa.estimators.result import range_test
 from tdoa.fim import fim
 from tdoa.measurement import simulate_tdoa
 from tdoa.noise import paper_noise
@@ -192,6 +193,9 @@ def test_tracker_keeps_the_window_and_its_track_is_the_summed_likelihood_maximum
         assert snaps is None or snaps[0].shape[0] <= ACCUMULATE_WINDOW
         if out.status != "accumulated":
             continue
+        # only out of the threshold region: the prediction's own covariance passes the range test
+        assert before.track is not None
+        assert range_test(X, *before.prediction.position.tolist(), before.prediction.position_covariance) is None
         Z = np.concatenate([before.snapshots[0], z[None]])
         S = np.concatenate([before.snapshots[1], X[None]])
         pos, cov, _ = accumulated_ml(Z, S, sc.noise, sc.ref, before.prediction.position, before.arrival)
@@ -219,3 +223,18 @@ def test_a_restart_is_judged_by_the_snapshots():
     expected = accumulated_refinement(good, (Z, S), None, S[-1], sc)
     assert restarted and expected is not None
     np.testing.assert_array_equal(best.position, expected.position)
+
+
+def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
+    """Seed 1, run 27 of the 50-run cell: the first global fix lies among the sensors, 10.9 km from the emitter.
+    Refined there to one snapshot's local curvature, whose range test passes for a point inside the aperture, the
+    track reported NEES 2.8e5 with status "accumulated". With the refinement waiting for the prediction's range
+    test, the far field is carried by the posterior update: no step of the run is refined before step 10, and no
+    refined step is off by more than 100 (measured: at most 41, while the track crosses from the far field; the
+    chi2_2 99.9% point is 13.8)."""
+    rng = np.random.default_rng(np.random.SeedSequence(1).spawn(28)[27])
+    ep = run_episode(paper_scenario(), "planned", rng=rng)
+    assert ep.ekf_status[0] == "initialised" and np.hypot(*(ep.fix[0] - ep.truth[0])) > 10_000.0
+    refined = ep.ekf_status == "accumulated"
+    assert refined.any() and not refined[:10].any()
+    assert np.nanmax(ep.nees[refined]) < 100.0
