@@ -262,19 +262,23 @@ def polar_moments(
     return (*out, wr)
 
 
+@nb.njit(cache=True, nogil=True)
+def _fd_information(gx, gy, ax, ay, bx, by, step):
+    """Observed information ``(h11, h12, h22)`` by forward differences of the score: ``(gx, gy)`` at ``(x, y)``,
+    ``(ax, ay)`` at ``(x + step, y)``, ``(bx, by)`` at ``(x, y + step)``; the cross term symmetrised."""
+    return (ax - gx) / step, 0.5 * ((ay - gy) / step + (bx - gx) / step), (by - gy) / step
+
+
 def observed_information(z, sensors, noise, ref, x, y, step, score):
     """Hessian ``(h11, h12, h22)`` of ``l`` at ``(x, y)`` by forward differences (``step`` [m]) of the
     analytic score, given ``score`` there; None where it is not positive definite or a stencil point
     is on a sensor. (Forward, not central: it only steers Newton steps; convergence is judged on the
     step length.)"""
-    cols = []
-    gx, gy = score
-    for hx, hy in ((step, 0.0), (0.0, step)):
-        plus = neg_log_likelihood(z, sensors, noise, ref, x + hx, y + hy)
-        if plus is None:
-            return None
-        cols.append(((plus[1][0] - gx) / step, (plus[1][1] - gy) / step))
-    h11, h22, h12 = cols[0][0], cols[1][1], 0.5 * (cols[0][1] + cols[1][0])
+    a = neg_log_likelihood(z, sensors, noise, ref, x + step, y)
+    b = neg_log_likelihood(z, sensors, noise, ref, x, y + step)
+    if a is None or b is None:
+        return None
+    h11, h12, h22 = _fd_information(*score, *a[1], *b[1], step)
     return (h11, h12, h22) if h11 > 0.0 and h11 * h22 - h12 * h12 > 0.0 else None
 
 
@@ -450,14 +454,14 @@ def _cartesian_search(z, s, ref, var0, beta, r0, m, Pi, c11, c12, c22, n, sigmas
     return False, nan, nan, nan, nan, nan
 
 
-def _gaussian_prior(mean, cov):
-    """``((mx, my), (p11, p12, p22), Pi)`` of the prior ``N(mean, cov)`` (``Pi`` its inverse, 2 x 2), or None for a
-    singular ``cov`` (no Gaussian to multiply)."""
+def _gaussian_prior(noise, mean, cov):
+    """``((var0, beta, r0), (mx, my), (p11, p12, p22), Pi)``: the noise law and the prior ``N(mean, cov)`` (``Pi`` its
+    inverse, 2 x 2) as the posterior grids take them, or None for a singular ``cov`` (no Gaussian to multiply)."""
     (mx, my), ((p11, p12), (_, p22)) = np.asarray(mean, dtype=np.float64).tolist(), np.asarray(cov).tolist()
     i11, i12, i22 = inverse_2x2(p11, p12, p22)
     if i11 == math.inf:
         return None
-    return (mx, my), (p11, p12, p22), np.array([[i11, i12], [i12, i22]])
+    return variance_law(noise), (mx, my), (p11, p12, p22), np.array([[i11, i12], [i12, i22]])
 
 
 def _moments(ok, out) -> tuple[np.ndarray, np.ndarray] | None:
@@ -501,11 +505,10 @@ def posterior_moments(
     ``z (M-1,)``, ``sensors (M, 2)``, ``noise`` and ``ref`` as for :func:`neg_log_likelihood`;
     ``cov`` symmetric positive definite.
     """
-    var0, beta, r0 = variance_law(noise)
-    prior = _gaussian_prior(mean, cov)
+    prior = _gaussian_prior(noise, mean, cov)
     if prior is None:
         return None
-    (mx, my), (p11, p12, p22), Pi = prior
+    (var0, beta, r0), (mx, my), (p11, p12, p22), Pi = prior
     z = np.asarray(z, dtype=np.float64)
     sensors = np.asarray(sensors, dtype=np.float64)
     (gx, gy), r_in = centroid_aperture(sensors)
@@ -555,11 +558,10 @@ def posterior_moments_cartesian(
     ``z (M-1,)``, ``sensors (M, 2)``, ``noise`` and ``ref`` as for :func:`neg_log_likelihood`;
     ``cov`` symmetric positive definite.
     """
-    var0, beta, r0 = variance_law(noise)
-    prior = _gaussian_prior(mean, cov)
+    prior = _gaussian_prior(noise, mean, cov)
     if prior is None:
         return None
-    (mx, my), (p11, p12, p22), Pi = prior
+    (var0, beta, r0), (mx, my), (p11, p12, p22), Pi = prior
     ok, *out = _cartesian_search(
         np.asarray(z, dtype=np.float64), np.asarray(sensors, dtype=np.float64), int(ref), var0, beta, r0,
         np.array([mx, my]), Pi, p11, p12, p22,
@@ -599,7 +601,7 @@ def _accumulated_newton(Z, S, ref, var0, beta, r0, q, x, y, steps, decrement, h)
         f2, bx, by = _accumulated_nll(Z, S, ref, var0, beta, r0, q, x, y + h)
         if f1 == math.inf or f2 == math.inf:
             return False, nan, nan, nan, nan, nan, nan
-        h11, h22, h12 = (ax - gx) / h, (by - gy) / h, 0.5 * ((ay - gy) / h + (bx - gx) / h)
+        h11, h12, h22 = _fd_information(gx, gy, ax, ay, bx, by, h)
         det = h11 * h22 - h12 * h12
         if not (h11 > 0.0 and det > 0.0):  # not in a minimum's basin of convexity
             return False, nan, nan, nan, nan, nan, nan
@@ -619,6 +621,15 @@ def _accumulated_newton(Z, S, ref, var0, beta, r0, q, x, y, steps, decrement, h)
     return False, nan, nan, nan, nan, nan, nan
 
 
+def _accumulated_args(Z, S, noise, ref, arrival):
+    """The summed likelihood's kernel arguments ``(Z, S, ref, var0, beta, r0, q)``, ``q`` the arrival quadratic
+    (zero for None)."""
+    var0, beta, r0 = variance_law(noise)
+    q = (0.0, 0.0, 0.0, 0.0, 0.0) if arrival is None else tuple(map(float, arrival))
+    Z, S = np.ascontiguousarray(Z, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64)
+    return Z, S, int(ref), var0, beta, r0, q
+
+
 def accumulated_nll(
     Z: np.ndarray,
     S: np.ndarray,
@@ -629,11 +640,8 @@ def accumulated_nll(
 ) -> float:
     """The summed ``-log`` likelihood of the snapshots at ``x`` (2,) [m], as :func:`accumulated_ml` minimises it
     (same arguments); +inf on a sensor."""
-    var0, beta, r0 = variance_law(noise)
     px, py = np.asarray(x, dtype=np.float64).tolist()
-    q = (0.0, 0.0, 0.0, 0.0, 0.0) if arrival is None else tuple(map(float, arrival))
-    f, _, _ = _accumulated_nll(np.ascontiguousarray(Z, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64),
-                               int(ref), var0, beta, r0, q, px, py)  # fmt: skip
+    f, _, _ = _accumulated_nll(*_accumulated_args(Z, S, noise, ref, arrival), px, py)
     return f
 
 
@@ -669,13 +677,10 @@ def accumulated_ml(
     ``Z (n, M-1)`` are range differences ``r_i - r_ref`` [m] and ``S (n, M, 2)`` the sensor positions [m] of each
     snapshot; ``noise`` and ``ref`` as for :func:`neg_log_likelihood`.
     """
-    var0, beta, r0 = variance_law(noise)
     x0, y0 = np.asarray(start, dtype=np.float64).tolist()
-    q = (0.0, 0.0, 0.0, 0.0, 0.0) if arrival is None else tuple(map(float, arrival))
     ok, x, y, f, h11, h12, h22 = _accumulated_newton(
-        np.ascontiguousarray(Z, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64), int(ref), var0, beta,
-        r0, q, x0, y0, ACCUMULATED_STEPS, ACCUMULATED_DECREMENT, ACCUMULATED_H,
-    )  # fmt: skip
+        *_accumulated_args(Z, S, noise, ref, arrival), x0, y0, ACCUMULATED_STEPS, ACCUMULATED_DECREMENT, ACCUMULATED_H
+    )
     if not ok:
         return None
     c11, c12, c22 = inverse_2x2(h11, h12, h22)
@@ -693,7 +698,8 @@ def _expansion(z, s, ref, var0, beta, r0, x, y, h):
     f2, bx, by = _nll_at(z, s, ref, var0, beta, r0, x, y + h, True)
     if f == math.inf or f1 == math.inf or f2 == math.inf:
         return math.nan, math.nan, math.nan, math.nan, math.nan
-    return gx, gy, (ax - gx) / h, 0.5 * ((ay - gy) / h + (bx - gx) / h), (by - gy) / h
+    h11, h12, h22 = _fd_information(gx, gy, ax, ay, bx, by, h)
+    return gx, gy, h11, h12, h22
 
 
 def snapshot_expansion(
