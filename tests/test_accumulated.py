@@ -16,7 +16,13 @@ import pytest
 from scipy.optimize import minimize
 
 from tdoa.estimators.ekf import EKFConfig
-from tdoa.estimators.likelihood import ACCUMULATED_DECREMENT, accumulated_ml, neg_log_likelihood, snapshot_expansion
+from tdoa.estimators.likelihood import (
+    ACCUMULATED_DECREMENT,
+    accumulated_ml,
+    neg_log_likelihood,
+    neg_log_likelihood_grid,
+    snapshot_expansion,
+)
 from tdoa.estimators.result import range_test
 from tdoa.fim import fim
 from tdoa.measurement import simulate_tdoa
@@ -238,3 +244,142 @@ def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
     refined = ep.ekf_status == "accumulated"
     assert refined.any() and not refined[:10].any()
     assert np.nanmax(ep.nees[refined]) < 100.0
+
+
+def _summed_likelihood_optimum(Z, S, centre, radius):
+    """Independent global optimum of ``sum_j l_j``: the sum on a polar grid about ``centre`` (360 bearings x 300 ranges
+    log-spaced from 200 m to ``radius``), then BFGS on the per-snapshot public likelihood from its lowest point."""
+    th = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    rad = np.geomspace(200.0, radius, 300)
+    x, y = centre[0] + rad[:, None] * np.cos(th), centre[1] + rad[:, None] * np.sin(th)
+    L = sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+    i = np.unravel_index(np.argmin(L), L.shape)
+    res = minimize(_total, np.array([x[i], y[i]]), args=(Z, S), jac=True, method="BFGS", options={"gtol": 1e-9})
+    return res.x, float(res.fun)
+
+
+#: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. Measured over
+#: the refined steps 20, 30, 40, 50 of runs 0-24 at seeds 0, 1, 2 (297 steps): at most 0.025 (seed 2, run 15,
+#: step 30), a Mahalanobis distance of 0.21 in the track's own covariance; 0.1 nats allows 0.45.
+EXPANSION_NATS = 0.1
+
+
+def _episode_with_snapshots(sc, seed, run):
+    """Run ``run`` of ``run_monte_carlo(sc, ["planned"], seed=seed)`` (its spawned stream) and the snapshots it drew:
+    ``(episode, Z (n, M-1), S (n, M, 2))``."""
+    import tdoa.simulate as sim
+
+    snaps = []
+    draw = sim.draw_tdoa
+
+    def spy(X, x, noise, ref, rng):
+        z = draw(X, x, noise, ref, rng)
+        snaps.append((z, X.copy()))
+        return z
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(sim, "draw_tdoa", spy)
+    try:
+        ep = run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(seed).spawn(run + 1)[run]))
+    finally:
+        mp.undo()
+    return ep, np.array([z for z, _ in snaps]), np.array([s for _, s in snaps])
+
+
+@pytest.mark.parametrize(("seed", "run"), [(1, 27), (2, 15), (0, 19)])
+def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, run):
+    """Default-method episodes (the first 50 steps), against an independent global search of the exact summed
+    likelihood of all the snapshots so far (:func:`_summed_likelihood_optimum`). While every snapshot is in the
+    window (steps <= ACCUMULATE_WINDOW) a refined track is that optimum to 1e-4 of its smallest standard deviation
+    (measured: at most 8e-7): Newton's method from the prediction does not stop in a local optimum. Later, with the
+    older snapshots as their expansion, the track's summed likelihood is within EXPANSION_NATS of the optimum's.
+    Seed 1 run 27 is the run whose track is over-confident in the far field (NEES 25 at step 20): the track is the
+    batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md)."""
+    sc = dataclasses.replace(paper_scenario(), n_steps=50)
+    ep, Z, S = _episode_with_snapshots(sc, seed, run)
+    refined = np.flatnonzero(ep.ekf_status == "accumulated")
+    steps = [k for k in refined if k < ACCUMULATE_WINDOW or (k + 1) % 10 == 0]
+    assert len(steps) >= 3
+    for k in steps:
+        best, l_best = _summed_likelihood_optimum(Z[: k + 1], S[: k + 1], S[k].mean(axis=0), sc.max_fix_range)
+        l_track = _total(ep.ekf_mean[k], Z[: k + 1], S[: k + 1])[0]
+        assert l_track >= l_best - 1e-9, (k, l_track, l_best)  # the oracle finds the optimum
+        if k < ACCUMULATE_WINDOW:
+            sd_min = np.sqrt(np.linalg.eigvalsh(ep.ekf_cov[k]).min())
+            assert np.linalg.norm(ep.ekf_mean[k] - best) <= 1e-4 * sd_min, k
+        else:
+            assert l_track - l_best <= EXPANSION_NATS, (k, l_track - l_best)
+
+
+def _batch_posterior(Z, S, truth, centre, radius):
+    """The exact posterior of a static emitter from the snapshots ``Z, S`` under a flat prior on the disc of
+    ``radius`` about ``centre``: ``(level, mean, cov)``, ``level`` the truth's highest-density level (the posterior
+    mass where the density exceeds the truth's; uniform on [0, 1] if the posterior is honest). A polar grid (720
+    bearings x 700 ranges log-spaced from 200 m, area element ``r^2 d(log r) d theta``) for the level and the
+    extent, then the moments on a 401 x 401 grid over +-6 standard deviations of the first pass."""
+    th = np.linspace(-np.pi, np.pi, 720, endpoint=False)
+    rad = np.geomspace(200.0, radius, 700)
+    x, y = centre[0] + rad[:, None] * np.cos(th), centre[1] + rad[:, None] * np.sin(th)
+    L = sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+    l_truth = _total(truth, Z, S)[0]
+    w = np.exp(-(L - L.min())) * rad[:, None] ** 2
+    w /= w.sum()
+    level = float(w[L < l_truth].sum())
+    m = np.array([(w * x).sum(), (w * y).sum()])
+    sd = np.sqrt((w * ((x - m[0]) ** 2 + (y - m[1]) ** 2)).sum())
+    g = np.linspace(-6.0 * sd, 6.0 * sd, 401)
+    x, y = np.meshgrid(m[0] + g, m[1] + g)
+    L = sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+    w = np.exp(-(L - L.min()))
+    w /= w.sum()
+    m = np.array([(w * x).sum(), (w * y).sum()])
+    dx, dy = x - m[0], y - m[1]
+    cov = np.array([[(w * dx * dx).sum(), (w * dx * dy).sum()], [(w * dx * dy).sum(), (w * dy * dy).sum()]])
+    return level, m, cov
+
+
+def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
+    """Print the default method's honesty against the exact batch posterior (docs/filter.md): over runs
+    ``0..n_runs-1`` of each seed at ``steps``, the truth's highest-density level under the batch posterior (shares
+    above 0.95 / 0.99 / 0.999, a Kolmogorov-Smirnov test of uniformity) beside the track's NEES (shares above the
+    chi2_2 95 / 99 / 99.9% points) and the NEES of the truth against the posterior's own mean and covariance; at
+    refined steps the track's standard deviation over the posterior's and its distance from the posterior mean in
+    posterior standard deviations. Run it as ``python -m tests.test_accumulated SEEDS N_RUNS``."""
+    from scipy.stats import chi2, kstest
+
+    sc = paper_scenario()
+    levels, nees, nees_post, ratio, offset = [], [], [], [], []
+    for seed in seeds:
+        for run in range(n_runs):
+            ep, Z, S = _episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), seed, run)
+            for k in steps:
+                level, m, cov = _batch_posterior(Z[:k], S[:k], ep.truth[0], S[k - 1].mean(axis=0), sc.max_fix_range)
+                levels.append(level)
+                nees.append(ep.nees[k - 1])
+                e = ep.truth[0] - m
+                nees_post.append(float(e @ np.linalg.solve(cov, e)))
+                if ep.ekf_status[k - 1] == "accumulated":
+                    sd = np.sqrt(np.trace(cov))
+                    ratio.append(np.sqrt(np.trace(ep.ekf_cov[k - 1])) / sd)
+                    offset.append(np.linalg.norm(ep.ekf_mean[k - 1] - m) / sd)
+    h, p, q_post = np.array(levels), chi2.cdf(np.array(nees), 2), chi2.cdf(np.array(nees_post), 2)
+    print(f"{h.size} steps (seeds {seeds}, runs 0-{n_runs - 1}, steps {list(steps)})")
+    print("batch posterior level of the truth above 0.95 / 0.99 / 0.999: "
+          + " / ".join(f"{100 * (h > q).mean():.1f}%" for q in (0.95, 0.99, 0.999))
+          + f"; Kolmogorov-Smirnov p = {kstest(h, 'uniform').pvalue:.3f}")  # fmt: skip
+    print(
+        "track NEES above the chi2_2 95 / 99 / 99.9% points: "
+        + " / ".join(f"{100 * (p > q).mean():.1f}%" for q in (0.95, 0.99, 0.999))
+    )
+    shares = " / ".join(f"{100 * (q_post > q).mean():.1f}%" for q in (0.95, 0.99, 0.999))
+    print(f"NEES of the truth against the batch posterior's own mean and covariance, same points: {shares}")
+    r, o = np.array(ratio), np.array(offset)
+    print(f"refined steps ({r.size}): track sd / posterior sd median {np.median(r):.3f} "
+          f"(IQR {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}, range {r.min():.3f}-{r.max():.3f}); "
+          f"track - posterior mean median {np.median(o):.2f} posterior sd")  # fmt: skip
+
+
+if __name__ == "__main__":  # python -m tests.test_accumulated SEEDS N_RUNS, e.g. 0,1,2 50
+    import sys
+
+    measure([int(v) for v in sys.argv[1].split(",")], int(sys.argv[2]))
