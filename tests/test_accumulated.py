@@ -341,10 +341,10 @@ def _batch_posterior(Z, S, truth, centre, radius):
 def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     """Print the default method's honesty against the exact batch posterior (docs/filter.md): over runs
     ``0..n_runs-1`` of each seed at ``steps``, the truth's highest-density level under the batch posterior (shares
-    above 0.95 / 0.99 / 0.999, a Kolmogorov-Smirnov test of uniformity) beside the track's NEES (shares above the
-    chi2_2 95 / 99 / 99.9% points) and the NEES of the truth against the posterior's own mean and covariance; at
-    refined steps the track's standard deviation over the posterior's and its distance from the posterior mean in
-    posterior standard deviations. Run it as ``python -m tests.test_accumulated SEEDS N_RUNS``."""
+    above 0.95 / 0.99 / 0.999, a Kolmogorov-Smirnov test of uniformity at each step) beside the track's NEES
+    (shares above the chi2_2 95 / 99 / 99.9% points) and the NEES of the truth against the posterior's own mean and
+    covariance; at refined steps the track's standard deviation over the posterior's and its distance from the
+    posterior mean in posterior standard deviations. Run it as ``python -m tests.test_accumulated SEEDS N_RUNS``."""
     from scipy.stats import chi2, kstest
 
     sc = paper_scenario()
@@ -366,7 +366,8 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     print(f"{h.size} steps (seeds {seeds}, runs 0-{n_runs - 1}, steps {list(steps)})")
     print("batch posterior level of the truth above 0.95 / 0.99 / 0.999: "
           + " / ".join(f"{100 * (h > q).mean():.1f}%" for q in (0.95, 0.99, 0.999))
-          + f"; Kolmogorov-Smirnov p = {kstest(h, 'uniform').pvalue:.3f}")  # fmt: skip
+          + "; Kolmogorov-Smirnov p per step (independent runs) "
+          + " / ".join(f"{kstest(h[i :: len(steps)], 'uniform').pvalue:.3f}" for i in range(len(steps))))  # fmt: skip
     print(
         "track NEES above the chi2_2 95 / 99 / 99.9% points: "
         + " / ".join(f"{100 * (p > q).mean():.1f}%" for q in (0.95, 0.99, 0.999))
