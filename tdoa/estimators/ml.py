@@ -45,6 +45,7 @@ import numpy as np
 import scipy.optimize
 
 from ..fim import fim_one
+from ..geometry import centroid_aperture
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution
 from .collinear import line_solution
@@ -58,7 +59,7 @@ __all__ = ["MAX_RANGE", "localize_ml", "ml_fix", "solve_ml"]
 
 
 def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
-    """Damped Newton / Fisher scoring from ``(x, y)``: (x, y, l, iterations, converged).
+    """Damped Newton / Fisher scoring from ``(x, y)``: (x, y, l, iterations, converged, score at (x, y)).
 
     Curvature: with ``newton`` the observed information where it is positive definite, else (and
     always without ``newton``) the Fisher information ``J = J1 + J2``. Levenberg-Marquardt damping
@@ -67,7 +68,7 @@ def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
     """
     out = neg_log_likelihood(z, s, noise, ref, x, y)
     if out is None:
-        return x, y, math.nan, 0, False
+        return x, y, math.nan, 0, False, None
     f, (gx, gy) = out
     mu, last = 0.0, math.inf
     for k in range(max_iter):
@@ -79,24 +80,24 @@ def _scoring(z, s, noise, ref, x, y, max_iter, xtol, *, newton=True):
             a11, a22 = j11 * (1.0 + mu), j22 * (1.0 + mu)
             det = a11 * a22 - j12 * j12
             if not det > 0.0:
-                return x, y, f, k, False
+                return x, y, f, k, False, (gx, gy)
             dx, dy = -(a22 * gx - j12 * gy) / det, -(a11 * gy - j12 * gx) / det
             new = neg_log_likelihood(z, s, noise, ref, x + dx, y + dy)
             if new is not None and new[0] <= f + 1e-12 * abs(f):
                 break
             mu = max(10.0 * mu, 1e-3)
             if mu > 1e12:
-                return x, y, f, k, math.hypot(dx, dy) <= xtol
+                return x, y, f, k, math.hypot(dx, dy) <= xtol, (gx, gy)
         x, y, mu = x + dx, y + dy, 0.1 * mu if mu > 1e-6 else 0.0
         f, (gx, gy) = new
         last = math.hypot(dx, dy)
         if last <= xtol:
-            return x, y, f, k + 1, True
-    return x, y, f, max_iter, False
+            return x, y, f, k + 1, True, (gx, gy)
+    return x, y, f, max_iter, False, (gx, gy)
 
 
 def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
-    """The same problem through ``scipy.optimize.minimize(method="trust-exact")``."""
+    """The same problem through ``scipy.optimize.minimize(method="trust-exact")``; the score is left to the caller."""
     c = s.mean(axis=0)
     j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
     lmin = 0.5 * (j11 + j22 - math.hypot(j11 - j22, 2.0 * j12))
@@ -122,7 +123,7 @@ def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
     det = j11 * j22 - j12 * j12
     newton = math.hypot(j22 * g[0] - j12 * g[1], j11 * g[1] - j12 * g[0]) / det if det > 0.0 else math.inf
     x, y = (res.x + c).tolist()
-    return x, y, float(res.fun), int(res.nit), bool(res.success) or newton <= 1e4 * xtol
+    return x, y, float(res.fun), int(res.nit), bool(res.success) or newton <= 1e4 * xtol, None
 
 
 #: Newton decrement ``g^T J^-1 g`` [nats] above which a converged refinement sits on a kink of
@@ -130,13 +131,15 @@ def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
 KINK_DECREMENT = 1e-8
 
 
-def _kink_polish(z, s, noise, ref, x, y, f, xtol):
-    """Nelder-Mead on ``l`` from ``(x, y)`` when the score there is not ~0 (a minimum on a kink of sigma(r),
-    where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
-    out = neg_log_likelihood(z, s, noise, ref, x, y)
-    if out is None:
-        return x, y, f, False
-    gx, gy = out[1]
+def _kink_polish(z, s, noise, ref, x, y, f, xtol, score=None):
+    """Nelder-Mead on ``l`` from ``(x, y)`` when the score there (``score``, or computed) is not ~0 (a minimum on a
+    kink of sigma(r), where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
+    if score is None:
+        out = neg_log_likelihood(z, s, noise, ref, x, y)
+        if out is None:
+            return x, y, f, False
+        score = out[1]
+    gx, gy = score
     j11, j12, j22 = fim_one(s, np.array([x, y]), noise, True)
     det = j11 * j22 - j12 * j12
     if not det > 0.0 or (j22 * gx * gx - 2.0 * j12 * gx * gy + j11 * gy * gy) / det <= KINK_DECREMENT:
@@ -264,11 +267,10 @@ def solve_ml(
     if p.kind == "coincident":
         return Solution(None, Status.ILL_CONDITIONED, detail=COINCIDENT)
     s, noise, ref, z, zl, pts = p.sensors, p.noise, p.ref, p.z, p.zl, p.pts
-    centroid = s.mean(axis=0)
-    aperture = float(np.ptp(s, axis=0).max())
+    (cx, cy), aperture = centroid_aperture(s)
 
     def refine(x, y):
-        tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
+        tol = xtol * (aperture + math.hypot(x - cx, y - cy))
         if method == "trust-exact":
             return _trust_exact(z, s, noise, ref, x, y, max_iter, tol)
         return _scoring(z, s, noise, ref, x, y, max_iter, tol, newton=method == "scoring")
@@ -277,7 +279,7 @@ def solve_ml(
         pos, status, cands, detail = line_solution(z, s, noise, ref, x0)
         if status is not Status.AMBIGUOUS:  # on the line: J is singular there, nothing to refine
             return Solution(pos, status, candidates=cands, detail=detail)
-        x, y, f, iters, converged = refine(*(pos if x0 is None else x0).tolist())
+        x, y, f, iters, converged, _ = refine(*(pos if x0 is None else x0).tolist())
         pos = np.array([x, y])
         status = Status.AMBIGUOUS if converged else Status.NOT_CONVERGED
         cands = np.stack([pos, mirror(pos, s)]) if converged else None
@@ -317,19 +319,19 @@ def solve_ml(
         found.append(res)
     if not found:
         return Solution(None, Status.SOLVER_FAILED, detail="likelihood not finite at any start")
-    x, y, f, _, converged = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
+    x, y, f, _, converged, score = min(found, key=lambda r: r[2] if math.isfinite(r[2]) else math.inf)
     if start == "local" and len(roots) == 2:  # M = 3: the refined root nearest the start (module docstring)
         near = [r for r in found if r[4] and math.isfinite(r[2])]
         if near:
-            x, y, f, _, converged = min(near, key=lambda r: math.hypot(r[0] - x0[0], r[1] - x0[1]))
+            x, y, f, _, converged, score = min(near, key=lambda r: math.hypot(r[0] - x0[0], r[1] - x0[1]))
     cands, detail = None, ""
     if converged and math.isfinite(f):
-        tol = xtol * (aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1])))
-        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol)
+        tol = xtol * (aperture + math.hypot(x - cx, y - cy))
+        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol, score)
         detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
     status = Status.OK if converged else Status.NOT_CONVERGED
     if len(roots) == 2 and converged:  # M = 3: the chosen root and the best other minimum
-        scale = aperture + math.hypot(x - float(centroid[0]), y - float(centroid[1]))
+        scale = aperture + math.hypot(x - cx, y - cy)
         other = [r for r in found if r[4] and math.hypot(r[0] - x, r[1] - y) > 1e-6 * scale]
         if other:
             o = min(other, key=lambda r: r[2])
