@@ -246,21 +246,27 @@ def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
     assert np.nanmax(ep.nees[refined]) < 100.0
 
 
+def _polar_sum(Z, S, centre, radius, n_bearings, n_ranges):
+    """``(x, y, rad, L)``: ``sum_j l_j`` of the snapshots ``Z, S`` on a polar grid about ``centre``, ``n_bearings``
+    bearings by ``n_ranges`` ranges ``rad`` log-spaced from 200 m to ``radius``."""
+    th = np.linspace(-np.pi, np.pi, n_bearings, endpoint=False)
+    rad = np.geomspace(200.0, radius, n_ranges)
+    x, y = centre[0] + rad[:, None] * np.cos(th), centre[1] + rad[:, None] * np.sin(th)
+    return x, y, rad, sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+
+
 def _summed_likelihood_optimum(Z, S, centre, radius):
     """Independent global optimum of ``sum_j l_j``: the sum on a polar grid about ``centre`` (360 bearings x 300 ranges
-    log-spaced from 200 m to ``radius``), then BFGS on the per-snapshot public likelihood from its lowest point."""
-    th = np.linspace(-np.pi, np.pi, 360, endpoint=False)
-    rad = np.geomspace(200.0, radius, 300)
-    x, y = centre[0] + rad[:, None] * np.cos(th), centre[1] + rad[:, None] * np.sin(th)
-    L = sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+    out to ``radius``), then BFGS on the per-snapshot public likelihood from its lowest point."""
+    x, y, _, L = _polar_sum(Z, S, centre, radius, 360, 300)
     i = np.unravel_index(np.argmin(L), L.shape)
     res = minimize(_total, np.array([x[i], y[i]]), args=(Z, S), jac=True, method="BFGS", options={"gtol": 1e-9})
     return res.x, float(res.fun)
 
 
-#: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. Measured over
-#: the refined steps 20, 30, 40, 50 of runs 0-24 at seeds 0, 1, 2 (297 steps): at most 0.025 (seed 2, run 15,
-#: step 30), a Mahalanobis distance of 0.21 in the track's own covariance; 0.1 nats allows 0.45.
+#: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. Measured by
+#: ``python -m tests.test_accumulated 0,1,2 50`` over the 298 refined steps 30 and 40 of those runs: at most 0.025
+#: (seed 2, run 15, step 30), a Mahalanobis distance of 0.21 in the track's own covariance; 0.1 nats allows 0.45.
 EXPANSION_NATS = 0.1
 
 
@@ -291,8 +297,9 @@ def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, ru
     """Default-method episodes (the first 50 steps), against an independent global search of the exact summed
     likelihood of all the snapshots so far (:func:`_summed_likelihood_optimum`). While every snapshot is in the
     window (steps <= ACCUMULATE_WINDOW) a refined track is that optimum to 1e-4 of its smallest standard deviation
-    (measured: at most 8e-7): Newton's method from the prediction does not stop in a local optimum. Later, with the
-    older snapshots as their expansion, the track's summed likelihood is within EXPANSION_NATS of the optimum's.
+    (measured: at most 1.3e-6 over 105 steps): Newton's method from the prediction does not stop in a local
+    optimum. Later, with the older snapshots as their expansion, the track's summed likelihood is within
+    EXPANSION_NATS of the optimum's.
     Seed 1 run 27 is the run whose track is over-confident in the far field (NEES 25 at step 20): the track is the
     batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
@@ -317,10 +324,7 @@ def _batch_posterior(Z, S, truth, centre, radius):
     mass where the density exceeds the truth's; uniform on [0, 1] if the posterior is honest). A polar grid (720
     bearings x 700 ranges log-spaced from 200 m, area element ``r^2 d(log r) d theta``) for the level and the
     extent, then the moments on a 401 x 401 grid over +-6 standard deviations of the first pass."""
-    th = np.linspace(-np.pi, np.pi, 720, endpoint=False)
-    rad = np.geomspace(200.0, radius, 700)
-    x, y = centre[0] + rad[:, None] * np.cos(th), centre[1] + rad[:, None] * np.sin(th)
-    L = sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
+    x, y, rad, L = _polar_sum(Z, S, centre, radius, 720, 700)
     l_truth = _total(truth, Z, S)[0]
     w = np.exp(-(L - L.min())) * rad[:, None] ** 2
     w /= w.sum()
@@ -344,11 +348,13 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     above 0.95 / 0.99 / 0.999, a Kolmogorov-Smirnov test of uniformity at each step) beside the track's NEES
     (shares above the chi2_2 95 / 99 / 99.9% points) and the NEES of the truth against the posterior's own mean and
     covariance; at refined steps the track's standard deviation over the posterior's and its distance from the
-    posterior mean in posterior standard deviations. Run it as ``python -m tests.test_accumulated SEEDS N_RUNS``."""
+    posterior mean in posterior standard deviations, and how far the track is from the global optimum of the exact
+    summed likelihood (:func:`_summed_likelihood_optimum`; EXPANSION_NATS). Run it as
+    ``python -m tests.test_accumulated SEEDS N_RUNS``."""
     from scipy.stats import chi2, kstest
 
     sc = paper_scenario()
-    levels, nees, nees_post, ratio, offset = [], [], [], [], []
+    levels, nees, nees_post, ratio, offset, exact, expanded = [], [], [], [], [], [], []
     for seed in seeds:
         for run in range(n_runs):
             ep, Z, S = _episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), seed, run)
@@ -362,6 +368,12 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
                     sd = np.sqrt(np.trace(cov))
                     ratio.append(np.sqrt(np.trace(ep.ekf_cov[k - 1])) / sd)
                     offset.append(np.linalg.norm(ep.ekf_mean[k - 1] - m) / sd)
+                    best, l_best = _summed_likelihood_optimum(Z[:k], S[:k], S[k - 1].mean(axis=0), sc.max_fix_range)
+                    if k <= ACCUMULATE_WINDOW:
+                        sd_min = np.sqrt(np.linalg.eigvalsh(ep.ekf_cov[k - 1]).min())
+                        exact.append(np.linalg.norm(ep.ekf_mean[k - 1] - best) / sd_min)
+                    else:
+                        expanded.append(_total(ep.ekf_mean[k - 1], Z[:k], S[:k])[0] - l_best)
     h, p, q_post = np.array(levels), chi2.cdf(np.array(nees), 2), chi2.cdf(np.array(nees_post), 2)
     print(f"{h.size} steps (seeds {seeds}, runs 0-{n_runs - 1}, steps {list(steps)})")
     print("batch posterior level of the truth above 0.95 / 0.99 / 0.999: "
@@ -378,6 +390,9 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     print(f"refined steps ({r.size}): track sd / posterior sd median {np.median(r):.3f} "
           f"(IQR {np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}, range {r.min():.3f}-{r.max():.3f}); "
           f"track - posterior mean median {np.median(o):.2f} posterior sd")  # fmt: skip
+    print(f"against the global optimum of the exact sum: {len(exact)} steps in the window, track off by at most "
+          f"{max(exact, default=np.nan):.1e} of its smallest sd; {len(expanded)} steps with the expansion, at most "
+          f"{max(expanded, default=np.nan):.3g} nats below it")  # fmt: skip
 
 
 if __name__ == "__main__":  # python -m tests.test_accumulated SEEDS N_RUNS, e.g. 0,1,2 50
