@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import filterpy.kalman
 import numpy as np
 import pytest
 from filterpy.common import Q_discrete_white_noise
@@ -251,6 +252,10 @@ def test_static_predict_adds_random_walk_variance():
     still = ekf_predict(state, EKFConfig())
     np.testing.assert_array_equal(still.P, state.P)
     assert still.k == state.k + 1
+    # the exactly static emitter skips the products: bit for bit filterpy's predict, symmetrised as every state
+    x, P = filterpy.kalman.predict(state.x, state.P, EKFConfig().F, EKFConfig().Q)
+    np.testing.assert_array_equal(still.x, x)
+    np.testing.assert_array_equal(still.P, 0.5 * (P + P.T))
 
 
 @pytest.mark.parametrize("motion", ["static", "cv"])

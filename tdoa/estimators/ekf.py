@@ -332,7 +332,13 @@ def ekf_predict(state: TrackState, config: EKFConfig) -> TrackState:
 
 
 def predict_state(state: TrackState, config: EKFConfig) -> TrackState:
-    """:func:`ekf_predict` for a state and config already checked (the closed loop)."""
+    """:func:`ekf_predict` for a state and config already checked (the closed loop).
+
+    An exactly static emitter (``motion="static"``, ``position_var=0``: ``F = I``, ``Q = 0``) keeps its
+    arrays: ``I x`` and ``I P I^T + 0`` equal ``x`` and ``P`` bit for bit, so the products are skipped.
+    """
+    if config.motion == "static" and config.position_var == 0.0:
+        return _new_state(state.x, state.P, state.k + 1)
     x, P = _kf_predict(state.x, state.P, config.F, config.Q)
     return _new_state(x, P, state.k + 1)
 
