@@ -51,6 +51,12 @@ timeline `sigma0_mm`, σ0 in millimetres, gives the linear axis).
   status says the data admit an emitter far from the fix), and at σ0 = 100 m neither do the UAA's:
   the noise then grows to 3 km per range at 30 km, enough to explain its TDOAs from far away.
 - *RMSE and sqrt(tr CRLB)* (J1 + J2) in metres, over every finite fix.
+- *log10 RMSE and both bounds*: the same RMSEs with sqrt(tr CRLB) of J1 + J2 (black) and of J1 alone
+  (grey), as log10 of metres (3 is 1 km, 5 is 100 km). In the far field the two bounds are {far_lo:.0f} to
+  {far_hi:.0f} times apart. The ML's RMSE stays near J1 + J2 (below it at large σ0, where the search's
+  range limit R_h = 30 km truncates the error and the unbiased bound does not apply); the SDP and
+  closed-form fixes, far below the J1 bound, are not efficient estimates but fixes that collapse
+  into the swarm: their error is about the emitter's distance (11 km) at small σ0.
 """
 
 
@@ -68,7 +74,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     folder = args.out / STUDY
     meta = manifest(seed=args.seed, wall_time_s=wall, study=STUDY, runs=trials, steps=1, smoke=args.smoke)
     save_results(folder, df, config, meta)
-    text = DESCRIPTION.format(trials=trials, seed=args.seed)
+    far = df[df["geometry"] == "table1_start"]
+    ratio = (far["crlb_rmse_j1"] / far["crlb_rmse"]).to_numpy(dtype=float)
+    text = DESCRIPTION.format(trials=trials, seed=args.seed, far_lo=ratio.min(), far_hi=ratio.max())
     geometries = list(dict.fromkeys(df["geometry"].tolist()))
     blueprint = efficiency_blueprint(geometries, sorted(set(df["sigma0"])))
     record(STUDY, args, blueprint, lambda rec: log_efficiency(rec, df, description_md=text))

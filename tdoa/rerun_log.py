@@ -97,6 +97,8 @@ POLICY_COLORS = (
 #: One colour per UAV (RGB).
 UAV_COLORS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240))
 EMITTER_COLOR = (0, 0, 0)
+#: The J1-only bound of the efficiency recording (EMITTER_COLOR draws the J1 + J2 bound).
+BOUND_J1_COLOR = (150, 150, 150)
 #: Points per covariance ellipse outline.
 ELLIPSE_POINTS = 48
 EKF_COLOR = (255, 0, 255)
@@ -508,9 +510,11 @@ def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md:
     ``efficiency/{geometry}/{estimator}`` (RMSE / sqrt(tr CRLB) of the bound the estimator targets: J1 for
     the closed form and the SDP, J1 + J2 for ML) and ``efficiency_j1/{geometry}/{estimator}`` (against
     the J1-only bound), ``rmse/{geometry}/{estimator}`` and ``rmse/{geometry}/crlb`` [m] (J1 + J2);
-    ``description`` (markdown).
+    ``rmse_log10/{geometry}/{estimator}``, ``rmse_log10/{geometry}/crlb`` (J1 + J2) and
+    ``rmse_log10/{geometry}/crlb_j1`` (J1 alone), log10 of metres: both bounds on one axis (in the far field
+    J1 alone bounds them far above J1 + J2, which a linear axis cannot show); ``description`` (markdown).
     """
-    required = {"geometry", "sigma0", "estimator", "crlb_rmse", *(c for _, c in _EFFICIENCY_SERIES)}
+    required = {"geometry", "sigma0", "estimator", "crlb_rmse", "crlb_rmse_j1", *(c for _, c in _EFFICIENCY_SERIES)}
     missing = sorted(required - set(df.columns))
     if missing:
         raise ValueError(f"df must be an estimator_efficiency frame; missing columns {missing}")
@@ -523,16 +527,35 @@ def log_efficiency(rec: rr.RecordingStream, df: pd.DataFrame, *, description_md:
             for root, column in _EFFICIENCY_SERIES:
                 path = f"{root}/{geometry}/{estimator}"
                 rec.log(path, rr.SeriesLines(names=estimator, colors=color), static=True)
-                values = e[column].to_numpy(dtype=float)
-                ok = np.isfinite(values)
-                if ok.any():
-                    idx = _sigma0_index(sigma0[ok])
-                    rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=values[ok]))
+                _sigma0_series(rec, path, sigma0, e[column].to_numpy(dtype=float))
+            path = f"rmse_log10/{geometry}/{estimator}"
+            rec.log(path, rr.SeriesLines(names=f"log10 {estimator}", colors=color), static=True)
+            _sigma0_series(rec, path, sigma0, _log10_positive(e["rmse_all"].to_numpy(dtype=float)))
         c = g.drop_duplicates("sigma0").sort_values("sigma0")
-        path = f"rmse/{geometry}/crlb"
-        rec.log(path, rr.SeriesLines(names="sqrt tr CRLB", colors=EMITTER_COLOR), static=True)
-        idx = _sigma0_index(c["sigma0"].to_numpy(dtype=float))
-        rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=c["crlb_rmse"].to_numpy(dtype=float)))
+        sigma0 = c["sigma0"].to_numpy(dtype=float)
+        full, j1 = c["crlb_rmse"].to_numpy(dtype=float), c["crlb_rmse_j1"].to_numpy(dtype=float)
+        rec.log(f"rmse/{geometry}/crlb", rr.SeriesLines(names="sqrt tr CRLB", colors=EMITTER_COLOR), static=True)
+        _sigma0_series(rec, f"rmse/{geometry}/crlb", sigma0, full)
+        for name, values, color in (("crlb", full, EMITTER_COLOR), ("crlb_j1", j1, BOUND_J1_COLOR)):
+            path = f"rmse_log10/{geometry}/{name}"
+            label = "log10 sqrt tr CRLB (J1 + J2)" if name == "crlb" else "log10 sqrt tr CRLB (J1 alone)"
+            rec.log(path, rr.SeriesLines(names=label, colors=color), static=True)
+            _sigma0_series(rec, path, sigma0, _log10_positive(values))
+
+
+def _log10_positive(values: np.ndarray) -> np.ndarray:
+    """log10 of ``values``, NaN where a value is not finite and positive (left out of the plot)."""
+    out = np.full(values.shape, np.nan)
+    ok = np.isfinite(values) & (values > 0.0)
+    out[ok] = np.log10(values[ok])
+    return out
+
+
+def _sigma0_series(rec: rr.RecordingStream, path: str, sigma0: np.ndarray, values: np.ndarray) -> None:
+    """Send the finite ``values`` against both sigma0 timelines (:func:`_sigma0_index`)."""
+    ok = np.isfinite(values)
+    if ok.any():
+        rec.send_columns(path, indexes=_sigma0_index(sigma0[ok]), columns=rr.Scalars.columns(scalars=values[ok]))
 
 
 def efficiency_blueprint(geometries: Sequence[str], sigma0: Sequence[float] | None = None) -> rrb.Blueprint:
@@ -553,6 +576,8 @@ def efficiency_blueprint(geometries: Sequence[str], sigma0: Sequence[float] | No
     for g in geometries:
         views.append(rrb.TimeSeriesView(origin=f"efficiency/{g}", name=f"{g}: RMSE / sqrt(tr CRLB)", axis_x=axis))
         views.append(rrb.TimeSeriesView(origin=f"rmse/{g}", name=f"{g}: RMSE and sqrt(tr CRLB) [m]", axis_x=axis))
+        views.append(rrb.TimeSeriesView(origin=f"rmse_log10/{g}", name=f"{g}: log10 RMSE and both bounds [m]",
+                                        axis_x=axis, plot_legend=rrb.Corner2D.LeftTop))  # fmt: skip
     grid = rrb.Grid(*views)
     return rrb.Blueprint(
         rrb.Horizontal(grid, rrb.TextDocumentView(origin="description", name="description"), column_shares=[3, 1]),

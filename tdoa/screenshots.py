@@ -35,6 +35,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 __all__ = [
+    "REPORT_NAME",
     "REPORT_WIDTHS",
     "VIEWER_WINDOW",
     "Browser",
@@ -53,6 +54,8 @@ WAIT_PER_MB = 12.0
 VIEWER_WINDOW = (1600, 1000)
 #: Report screenshots: file suffix -> window width [px].
 REPORT_WIDTHS = {"desktop": 1500, "narrow": 400}
+#: The ``--only`` name of the report.
+REPORT_NAME = "report"
 #: Tallest report page captured [px]; below it the page is cut (a note says so).
 MAX_PAGE_HEIGHT = 48000
 #: Tallest single capture [px]: software-rendered Chromium repeats the page's top past 8192 px.
@@ -244,7 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("reports/out/screenshots"), help="PNG folder")
     wait_help = f"seconds the web viewer gets to load a recording (30), plus {WAIT_PER_MB:g} per MB of it"
     p.add_argument("--wait", type=float, default=30.0, help=wait_help)
-    p.add_argument("--only", nargs="*", default=None, help="study names to shoot (default: every recording)")
+    only_help = "what to shoot: study names and/or 'report' (default: every recording and the report)"
+    p.add_argument("--only", nargs="+", default=None, metavar="NAME", help=only_help)
     return p
 
 
@@ -256,15 +260,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"tdoa screenshots: skipped: {missing}", flush=True)
         return 0
     rrds = sorted(args.results.glob("*/*.rrd"))
+    report = args.only is None or REPORT_NAME in args.only
     if args.only is not None:
+        unknown = sorted(set(args.only) - {r.stem for r in rrds} - {REPORT_NAME})
+        if unknown:
+            known = ", ".join([*(r.stem for r in rrds), REPORT_NAME])
+            print(f"tdoa screenshots: --only {' '.join(unknown)}: no such recording in {args.results} "
+                  f"(expected some of: {known})", file=sys.stderr)  # fmt: skip
+            return 1
         rrds = [r for r in rrds if r.stem in args.only]
-    if not rrds and not args.report.is_file():
+    if not rrds and not (report and args.report.is_file()):
         print(f"tdoa screenshots: nothing to shoot: no {args.results}/*/*.rrd and no {args.report}", file=sys.stderr)
         return 1
     shoot_recordings(browser, rrds, args.out, wait_s=args.wait)
-    if args.report.is_file():
+    if report and args.report.is_file():
         shoot_report(browser, args.report, args.out)
-    else:
+    elif report:
         print(f"tdoa screenshots: no report at {args.report} (tdoa report builds it); report not shot", flush=True)
     return 0
 

@@ -30,6 +30,30 @@ def test_without_chromium_it_skips_with_a_message_and_exit_0(monkeypatch, capsys
     assert not (tmp_path / "png").exists()
 
 
+def test_only_shoots_what_it_names_and_rejects_unknown_names(monkeypatch, capsys, tmp_path):
+    """--only takes study names and 'report': a study alone leaves the report unshot, and a name that is
+    neither is an error naming it and the valid names, before anything is shot."""
+    results, report = tmp_path / "results", tmp_path / "index.html"
+    for study in ("angle_rule", "swarm_size"):
+        (results / study).mkdir(parents=True)
+        (results / study / f"{study}.rrd").write_bytes(b"")
+    report.write_text("<html></html>")
+    shot = []
+    monkeypatch.setattr(screenshots, "find_browser", lambda: (object(), None))
+    monkeypatch.setattr(screenshots, "shoot_recordings", lambda b, rrds, out, wait_s: shot.extend(r.stem for r in rrds))
+    monkeypatch.setattr(screenshots, "shoot_report", lambda b, html, out: shot.append("report"))
+    common = ["--results", str(results), "--report", str(report), "--out", str(tmp_path / "png")]
+    assert screenshots.main([*common, "--only", "swarm_size"]) == 0 and shot == ["swarm_size"]
+    shot.clear()
+    assert screenshots.main([*common, "--only", "report"]) == 0 and shot == ["report"]
+    shot.clear()
+    assert screenshots.main(common) == 0 and shot == ["angle_rule", "swarm_size", "report"]
+    shot.clear()
+    assert screenshots.main([*common, "--only", "swarm_size", "swarmsize"]) == 1 and shot == []
+    err = capsys.readouterr().err
+    assert "--only swarmsize: no such recording" in err and "angle_rule, swarm_size, report" in err
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

@@ -139,6 +139,22 @@ def test_efficiency_study(smoke):
     assert sorted(rows) == [round(s * 1000) for s in sel["sigma0"]]
     assert [log_x[k] for k in sorted(rows)] == [round(1000 * np.log10(s * 1000)) for s in sel["sigma0"]]  # log axis
     np.testing.assert_allclose([rows[k][0] for k in sorted(rows)], sel["efficiency_ratio_all_target"], rtol=1e-12)
+    # the log10 panel carries both bounds of the far field, one to two decades apart, and each estimator's RMSE
+    far = df[df.geometry == "table1_start"]
+    cells = far.drop_duplicates("sigma0").sort_values("sigma0")
+    for path, want in (
+        ("/rmse_log10/table1_start/crlb", np.log10(cells["crlb_rmse"])),
+        ("/rmse_log10/table1_start/crlb_j1", np.log10(cells["crlb_rmse_j1"])),
+        ("/rmse_log10/table1_start/ml", np.log10(far[far.estimator == "ml"].sort_values("sigma0")["rmse_all"])),
+    ):
+        got = {}
+        for c in chunks:
+            if c.entity_path == path and not c.is_static:
+                b = c.to_record_batch()
+                got.update(zip(b.column("sigma0_mm").to_pylist(), b.column("Scalars:scalars").to_pylist(), strict=True))
+        assert sorted(got) == [round(s * 1000) for s in cells["sigma0"]], path
+        np.testing.assert_allclose([got[k][0] for k in sorted(got)], want, rtol=1e-12, err_msg=path)
+    assert (cells["crlb_rmse_j1"] > 5.0 * cells["crlb_rmse"]).all()  # why the panel is logarithmic (9x to 130x)
 
 
 @pytest.mark.parametrize("name", (*MONTE_CARLO, "estimator_efficiency"))
