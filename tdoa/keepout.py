@@ -43,6 +43,8 @@ planner nothing.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .consistency import nees
@@ -50,7 +52,7 @@ from .estimators.likelihood import neg_log_likelihood_grid
 from .estimators.result import EstimateResult, Status, chi2_999
 from .planner.constraints import largest_variance
 from .scenario import Scenario
-from .tracker import USABLE_FIX, Tracker
+from .tracker import USABLE_STATUS, Tracker
 
 __all__ = ["MAX_HYPOTHESES", "CHI2_2DOF_999", "WINDOW", "window_log_ratio", "update_keep_out"]
 
@@ -118,15 +120,16 @@ def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker,
     """Whether a usable M >= 4 fix becomes a hypothesis because the ``recent`` snapshots rule out the track
     (module docstring)."""
     track = tracker.track
-    if sensors.shape[0] < 4 or fix.status.code not in USABLE_FIX or track is None or not len(recent):
+    if sensors.shape[0] < 4 or fix.status not in USABLE_STATUS or track is None or not len(recent):
         return False
     x, C = np.asarray(fix.position, dtype=float), np.asarray(fix.covariance, dtype=float)
     cfg = scenario.planner
-    if not (np.isfinite(x).all() and np.isfinite(C).all() and largest_variance(C) < cfg.R_l * cfg.R_l):
+    finite = all(map(math.isfinite, x.tolist())) and all(map(math.isfinite, C.ravel().tolist()))
+    if not (finite and largest_variance(C) < cfg.R_l * cfg.R_l):
         return False
     estimate = np.asarray(tracker.estimate, dtype=float)
     d2, q = nees(estimate - x, C), nees(x - estimate, track.position_covariance)
-    if not (np.isfinite(d2) and np.isfinite(q)):  # a singular covariance: no region to test against
+    if not (math.isfinite(d2) and math.isfinite(q)):  # a singular covariance: no region to test against
         return False
     if not d2 > CHI2_2DOF_999:  # the estimate inside the fix's own region
         return False

@@ -51,7 +51,7 @@ from .measurement import draw_tdoa
 from .planner import GridPlanner, PlanningState, Policy, StraightLinePolicy, make_planner, margins
 from .scenario import Scenario
 from .track_bound import scenario_track_bound
-from .tracker import USABLE_FIX, Tracker, TrackStep, track_step
+from .tracker import USABLE_FIX, USABLE_STATUS, Tracker, TrackStep, track_step
 
 __all__ = ["Episode", "run_episode", "episode_frame", "run_monte_carlo", "make_policy", "COLUMNS", "USABLE_FIX"]
 
@@ -147,11 +147,11 @@ def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float, ambiguous:
     noise level lets it fit, and the tracker would then never see a usable fix). M = 3 fits exactly, and with
     ``ambiguous`` (the tracker takes AMBIGUOUS fixes) its local fix, the root nearest the prediction, is the one
     the track wants: a global search would return the likelier root, which ``1/2 log det Sigma`` decides."""
-    usable = res.status.code in USABLE_FIX or (ambiguous and res.status is Status.AMBIGUOUS)
-    if not usable or not np.isfinite(res.position).all():
+    usable = res.status in USABLE_STATUS or (ambiguous and res.status is Status.AMBIGUOUS)
+    fx, fy = res.position.tolist()
+    if not (usable and math.isfinite(fx) and math.isfinite(fy)):
         return False
     (cx, cy), _ = centroid_aperture(sensors)
-    fx, fy = res.position.tolist()
     if math.hypot(fx - cx, fy - cy) > max_range:
         return False
     M = sensors.shape[0]

@@ -71,6 +71,7 @@ from .scenario import Scenario
 
 __all__ = [
     "USABLE_FIX",
+    "USABLE_STATUS",
     "Tracker",
     "TrackStep",
     "accumulated_refinement",
@@ -101,6 +102,8 @@ SPREAD_TAIL = 1e-9
 
 #: Fix statuses whose position feeds the EKF (INACCURATE: the solver met only reduced tolerances).
 USABLE_FIX = ("ok", "inaccurate")
+#: The same statuses as members (a set test, where the per-step loop would otherwise build each code string).
+USABLE_STATUS = frozenset(s for s in Status if s.code in USABLE_FIX)
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,7 +241,7 @@ def fix_r(
 def _usable(fix: EstimateResult, X: np.ndarray, has_track: bool, scenario: Scenario) -> bool:
     fx, fy = fix.position.tolist()
     (cx, cy), _ = centroid_aperture(X)
-    usable = fix.status.code in USABLE_FIX or (
+    usable = fix.status in USABLE_STATUS or (
         fix.status is Status.AMBIGUOUS and has_track and scenario.ambiguous_fixes == "track"
     )
     return usable and math.isfinite(fx) and math.isfinite(fy) and math.hypot(fx - cx, fy - cy) <= scenario.max_fix_range
