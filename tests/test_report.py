@@ -419,8 +419,32 @@ def test_bench_table_absent_and_targets(tmp_path):
          "extra_info": {"geometries_per_s_median": 2.5e6}},
         {"fullname": "x::test_sdp_resolve[clarabel]", "stats": {"median": 2e-3}, "extra_info": {"target_s": 1.5e-3}},
     ]}))  # fmt: skip
-    table, _ = bench_table(path)
+    table, note = bench_table(path)
     assert [r[3:] for r in table.rows] == [("≥ 2 M geometries/s", "yes"), ("≤ 1.5 ms", "no")]
+    assert "Calibration at the start" not in note  # no calibration rows: nothing said
+
+
+@pytest.mark.parametrize(
+    ("end", "said"),
+    [
+        ((11.0e-3, 2.0e-3), "held within 1.2x"),  # 1.10x and 1.11x
+        ((20.0e-3, 2.1e-3), "up to 2.00x slower at the end"),  # the python loop 2x, numpy 1.17x
+        ((8.0e-3, 1.2e-3), "up to 1.50x faster at the end"),  # numpy 1.8 / 1.2 = 1.5x, the python loop 1.25x
+    ],
+)
+def test_bench_note_compares_the_calibration_at_the_start_and_end_of_the_run(tmp_path, end, said):
+    rows = [
+        ("test_calibration_python_loop", 10.0e-3),
+        ("test_calibration_numpy_small_ops", 1.8e-3),
+        ("test_closed_loop_step", 0.2),
+        ("test_calibration_end_python_loop", end[0]),
+        ("test_calibration_end_numpy_small_ops", end[1]),
+    ]
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps({"benchmarks": [{"fullname": f"x::{n}", "stats": {"median": m}} for n, m in rows]}))
+    _, note = bench_table(path)
+    assert "Calibration at the start / end of this run: python loop 10 ms / " in note
+    assert said in note, note
 
 
 def _with_last_crlb(sd, values):

@@ -237,6 +237,35 @@ def _seconds(s: float) -> str:
     return f"{s:g} s"  # pragma: no cover
 
 
+#: Calibration workloads timed at the start and at the end of a benchmark run (tests/benchmarks).
+_CALIBRATION = (
+    ("python loop", "test_calibration_python_loop", "test_calibration_end_python_loop"),
+    ("numpy small ops", "test_calibration_numpy_small_ops", "test_calibration_end_numpy_small_ops"),
+)
+#: End / start calibration ratio beyond which the report says the machine changed speed during the run.
+DRIFT_RATIO = 1.2
+
+
+def calibration_drift(medians: dict[str, float]) -> str:
+    """What the calibration at the start and at the end of a run says about the machine's speed during it
+    (``medians``: benchmark name -> median [s]); "" without both."""
+    parts, ratios = [], []
+    for label, start, end in _CALIBRATION:
+        a, b = medians.get(start, math.nan), medians.get(end, math.nan)
+        if math.isfinite(a) and math.isfinite(b) and a > 0.0:
+            parts.append(f"{label} {_seconds(a)} / {_seconds(b)}")
+            ratios.append(b / a)
+    if not parts:
+        return ""
+    worst = max(ratios, key=lambda r: max(r, 1.0 / r))
+    text = f"Calibration at the start / end of this run: {', '.join(parts)}. "
+    if max(worst, 1.0 / worst) > DRIFT_RATIO:
+        how = "slower" if worst > 1.0 else "faster"
+        return text + (f"The machine ran up to {max(worst, 1.0 / worst):.2f}x {how} at the end: benchmarks late in "
+                       "the run read that much off those early in it (the files run in name order).")  # fmt: skip
+    return text + f"The machine's speed held within {DRIFT_RATIO:g}x during the run."
+
+
 def bench_table(path: Path | None) -> tuple[Table | None, str]:
     """The benchmark table from a pytest-benchmark JSON, or None and how to produce one."""
     how = "No benchmark results: run `nox -s bench` (writes reports/bench/latest.json), then rebuild the report."
@@ -247,9 +276,10 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
         benches = data["benchmarks"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         return None, f"{path} unreadable ({type(exc).__name__}). {how}"
-    rows = []
+    rows, medians = [], {}
     for b in benches:
         name = str(b.get("fullname") or b.get("name", "?")).split("::")[-1]
+        medians[name] = float(b.get("stats", {}).get("median", math.nan))
         median = float(b.get("stats", {}).get("median", math.nan))
         extra = b.get("extra_info") or {}
         base = name.split("[")[0]
@@ -270,5 +300,7 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
         "Targets: the benchmarks' extra_info, else the README's performance table. The calibration rows "
         "(fixed workloads) say how fast the machine was: this VM's speed drifts ~2x between runs."
     )
+    drift = calibration_drift(medians)
+    note = f"{note} {drift}" if drift else note
     table = Table(("benchmark", "median", "measured", "target", "meets"), tuple(rows), note)
     return table, note
