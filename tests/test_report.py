@@ -421,6 +421,13 @@ def test_bench_table_absent_and_targets(tmp_path):
     ]}))  # fmt: skip
     table, note = bench_table(path)
     assert [r[3:] for r in table.rows] == [("≥ 2 M geometries/s", "yes"), ("≤ 1.5 ms", "no")]
+    # a benchmark whose round is an episode compares its per-step figure (measured_s), not the round's median
+    path.write_text(json.dumps({"benchmarks": [
+        {"fullname": "x::test_closed_loop_fix_cost[ml]", "stats": {"median": 0.3},
+         "extra_info": {"measured_s": 4.2e-4, "target_s": 5e-4}},
+    ]}))  # fmt: skip
+    table, _ = bench_table(path)
+    assert table.rows == (("test_closed_loop_fix_cost[ml]", "300 ms", "420 µs", "≤ 500 µs", "yes"),)
     assert "Calibration at the start" not in note  # no calibration rows: nothing said
 
 

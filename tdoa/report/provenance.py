@@ -225,7 +225,7 @@ _TARGETS = {
     "test_fim_single_geometry": (None, "≤ 30 µs", 30e-6, False),
     "test_crlb_trace_single_geometry": (None, "≤ 30 µs", 30e-6, False),
     "test_planner_step": (None, "≤ 2 ms", 2e-3, False),
-    "test_closed_loop_step": ("per_step_s_median", "≤ 4 ms per step", 4e-3, False),
+    "test_closed_loop_step": ("per_step_s_median", "≤ 2 ms per step", 2e-3, False),
     "test_monte_carlo_50x150x2": (None, "≤ 60 s", 60.0, False),
 }
 
@@ -288,7 +288,10 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
             target, goal, bigger = f"≤ {_seconds(float(extra['target_s']))}", float(extra["target_s"]), False
         elif "target_us" in extra:
             target, goal, bigger = f"≤ {extra['target_us']:g} µs", float(extra["target_us"]) * 1e-6, False
-        value = float(extra[field_]) if field_ and field_ in extra else median
+        if "measured_s" in extra:  # what the benchmark compares with its target, when not the round's median
+            field_, value = None, float(extra["measured_s"])
+        else:
+            value = float(extra[field_]) if field_ and field_ in extra else median
         shown = f"{value / 1e6:.3g} M/s" if field_ == "geometries_per_s_median" else _seconds(value)
         meets = "" if goal is None else ("yes" if (value >= goal if bigger else value <= goal) else "no")
         rows.append((name, _seconds(median), shown, target, meets))

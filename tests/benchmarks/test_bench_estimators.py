@@ -1,10 +1,13 @@
 """Single-snapshot estimator latency, M = 4, at the Table 1 start and at a near-field UAA (run with `nox -s bench`;
 skipped in the normal test run).
 
-Targets (pytest-benchmark medians): SDP re-solve <= 1.5 ms; closed form <= 50 us (issue 3, near field; the
-public call now includes the threshold checks' likelihood grid); global ML <= 1 ms at the Table 1 start
-(issue 13). Timings are recorded, never asserted; each benchmark stores its accuracy over a batch of snapshots
-(RMSE against the bound the estimator targets, status counts) and the target in ``extra_info``.
+Targets (pytest-benchmark medians): SDP re-solve <= 1.5 ms; the closed-form solver (Chan-Ho's two steps on
+validated inputs, ``closed_form_solution``) <= 50 us (issue 3, near field); global ML <= 1 ms at the Table 1
+start (issue 13). The public calls (``test_estimator``) also validate, score and run the status checks (a
+likelihood grid for the threshold test; for the closed form, the fix again with every other reference sensor);
+only the global ML's has a target. Timings are recorded, never asserted; each benchmark stores its accuracy
+over a batch of snapshots (RMSE against the bound the estimator targets, status counts) and the target in
+``extra_info``.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 import pytest
 
 from tdoa import crlb_trace, paper_noise, simulate_tdoa, uaa
-from tdoa.estimators.closed_form import localize_closed_form
+from tdoa.estimators.closed_form import closed_form_solution, localize_closed_form
 from tdoa.estimators.ml import localize_ml, ml_fix
 from tdoa.estimators.problem import weights_at
 from tdoa.estimators.sdp import SOLVER_DEFAULTS, localize_sdp, sdp_model
@@ -35,7 +38,7 @@ def _ml_local(z, s, noise):
 
 
 ESTIMATORS = {
-    "closed_form": (localize_closed_form, False, {"uaa_3km": 50e-6}),
+    "closed_form": (localize_closed_form, False, {}),
     "sdp": (localize_sdp, False, {}),
     "ml_local": (_ml_local, True, {}),
     "ml_global": (localize_ml, True, {"table1_start": 1e-3}),
@@ -73,6 +76,21 @@ def test_estimator(benchmark, name, geometry):
     if geometry in targets:
         benchmark.extra_info.update(target_s=targets[geometry], meets_target=median <= targets[geometry])
     assert np.isfinite(res.position).all()
+
+
+@pytest.mark.parametrize("geometry", list(GEOMETRIES))
+def test_closed_form_solver(benchmark, geometry):
+    """Chan-Ho's two steps alone (``closed_form_solution`` on the plain lists a validated call hands it), the
+    fast initialiser issue 3 timed; extra_info: the fix's error and its status."""
+    s, e = GEOMETRIES[geometry]
+    z = simulate_tdoa(s, e, NOISE, rng=np.random.default_rng(0))
+    zl, pts = z.tolist(), s.tolist()
+    pos, status, *_ = benchmark(closed_form_solution, zl, pts, NOISE, 0, None)
+    median = benchmark.stats.stats.median
+    benchmark.extra_info.update(status=status.code, error_m=float(np.linalg.norm(np.asarray(pos) - e)), median_s=median)
+    if geometry == "uaa_3km":
+        benchmark.extra_info.update(target_s=50e-6, meets_target=median <= 50e-6)
+    assert np.isfinite(pos).all()
 
 
 def _resolve_inputs():
