@@ -95,6 +95,9 @@ def neg_log_likelihood(
 
 #: The product of variances in ``log det Sigma`` is folded into a logarithm once it leaves [1/BIG, BIG].
 _BIG = 1e150
+#: ``exp(-d)`` rounds to exactly 0 in float64 for ``d`` above about 745.13: a grid node that far below the
+#: likelihood's peak contributes nothing to a moment, so the kernels skip it.
+_EXP_ZERO = 746.0
 
 
 @nb.njit(cache=True, nogil=True)
@@ -216,7 +219,7 @@ def _polar_moments(z, s, ref, var0, beta, r0, cx, cy, th, th0, rad, ax, ay, wr):
         area = rad[i] * rad[i]
         wr[i] = 0.0
         for j in range(na):
-            if f[i, j] == math.inf:
+            if f[i, j] == math.inf or f[i, j] - lmin > _EXP_ZERO:  # on a sensor, or exp(-d) is exactly 0 there
                 continue
             w = math.exp(-(f[i, j] - lmin)) * area
             dt = th[j] - th0
