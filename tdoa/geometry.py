@@ -141,7 +141,6 @@ def centroid_aperture(sensors: np.ndarray) -> tuple[tuple[float, float], float]:
     (M, 2)``), as ``sensors.mean(axis=0)`` and ``np.ptp(sensors, axis=0).max()`` give them (the same sums in the
     same order), in plain floats: the closed loop asks for them several times a step, where numpy's per-call cost
     dominates."""
-    pts = sensors.tolist()
-    xs, ys = [p[0] for p in pts], [p[1] for p in pts]
-    n = len(pts)
+    xs, ys = sensors.T.tolist()
+    n = len(xs)
     return (sum(xs) / n, sum(ys) / n), max(max(xs) - min(xs), max(ys) - min(ys))
