@@ -82,7 +82,8 @@ def screenshots(session: nox.Session) -> None:
 
     Writes reports/out/screenshots/. Needs Debian's chromium and chromedriver on PATH
     (``apt-get install chromium chromium-driver``); skipped with a message without them.
-    ``nox -s screenshots -- --wait 60`` gives the viewer longer to load (default 30 s, plus 12 s per MB).
+    ``nox -s screenshots -- --wait 60`` gives the viewer longer to load (default 30 s, plus 12 s per MB);
+    ``nox -s screenshots -- --only distance_rule report`` shoots just those (study names and ``report``).
     """
     missing = [name for name in ("chromium", "chromedriver") if shutil.which(name) is None]
     if "chromium" in missing and shutil.which("chromium-browser"):
