@@ -190,13 +190,7 @@ def fix_nis(pred: TrackState, fix_position: np.ndarray, R: np.ndarray) -> float:
 
 
 def fix_r(
-    pred: TrackState,
-    R: np.ndarray,
-    fix: EstimateResult,
-    z: np.ndarray,
-    X: np.ndarray,
-    scenario: Scenario,
-    pred_wide: bool | None = None,
+    pred: TrackState, R: np.ndarray, fix: EstimateResult, z: np.ndarray, X: np.ndarray, scenario: Scenario
 ) -> np.ndarray | None:
     """The likelihood spread that replaces eq (40)'s ``R`` for a fix while the filter is in the threshold region.
 
@@ -220,15 +214,12 @@ def fix_r(
     says little about where the emitter is; then a fix in the threshold region at its own position
     keeps the spread too, or the bound at the wrong near point would make the filter trust a
     far-field fix as if it were near (measured: a track locked 5.5 km off with tr P = 247 m^2).
-    ``pred_wide``: whether the prediction's covariance fails the range test, if the caller knows (else computed).
     """
     if scenario.ekf.fix_r_at not in ("likelihood", "posterior"):
         return None
     px, py = pred.position.tolist()
     if range_test(X, px, py, R) is None:
-        if pred_wide is None:
-            pred_wide = range_test(X, px, py, pred.position_covariance) is not None
-        if not pred_wide:
+        if range_test(X, px, py, pred.position_covariance) is None:
             return None
         fx, fy = fix.position.tolist()
         if range_test(X, fx, fy, fix.crlb_full if scenario.ekf.variance_term else fix.crlb_j1) is None:
@@ -404,12 +395,11 @@ def track_step(
             status = "no_track"
     else:
         pred = tracker.prediction
-        pred_wide = range_test(X, *pred.position.tolist(), pred.position_covariance) is not None
         use = fix_ok
         R = spread = None
         if fix_ok and ekf.update == "fix":
             R = bound_r(pred, fix.position, pts, scenario)
-            spread = None if R is None else fix_r(pred, R, fix, z, X, scenario, pred_wide)
+            spread = None if R is None else fix_r(pred, R, fix, z, X, scenario)
             R = R if spread is None else spread
             if R is not None:  # None: no information, the update skips the fix, so the gate passes it
                 nis = fix_nis(pred, fix.position, R)
@@ -419,7 +409,7 @@ def track_step(
         if rejected >= scenario.reinit_after and _can_start(fix, scenario):  # the track lost the emitter: restart
             track, status, rejected = _start(fix, z, X, scenario, spread), "reinitialised", 0
         else:
-            if ekf.accumulate and not pred_wide:
+            if ekf.accumulate and range_test(X, *pred.position.tolist(), pred.position_covariance) is None:
                 # out of the threshold region: the summed likelihood, refined from the prediction, replaces the update
                 refined = accumulated_refinement(pred, snapshots, arrival, X, scenario)
             meas = z if ekf.update == "tdoa" else (fix.position if use else None)

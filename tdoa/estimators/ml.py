@@ -131,17 +131,16 @@ def _trust_exact(z, s, noise, ref, x, y, max_iter, xtol):
 KINK_DECREMENT = 1e-8
 
 
-def _kink_polish(z, s, noise, ref, x, y, f, xtol, score=None, pts=None):
+def _kink_polish(z, s, noise, ref, x, y, f, xtol, score=None):
     """Nelder-Mead on ``l`` from ``(x, y)`` when the score there (``score``, or computed) is not ~0 (a minimum on a
-    kink of sigma(r), where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``.
-    ``pts``: ``s.tolist()`` if the caller has it."""
+    kink of sigma(r), where the Newton steps stall): ``(x, y, l, polished?)``; kept only if it lowers ``l``."""
     if score is None:
         out = neg_log_likelihood(z, s, noise, ref, x, y)
         if out is None:
             return x, y, f, False
         score = out[1]
     gx, gy = score
-    j11, j12, j22 = fim_points(s.tolist() if pts is None else pts, x, y, noise, True)
+    j11, j12, j22 = fim_points(s.tolist(), x, y, noise, True)
     det = j11 * j22 - j12 * j12
     if not det > 0.0 or (j22 * gx * gx - 2.0 * j12 * gx * gy + j11 * gy * gy) / det <= KINK_DECREMENT:
         return x, y, f, False
@@ -328,7 +327,7 @@ def solve_ml(
     cands, detail = None, ""
     if converged and math.isfinite(f):
         tol = xtol * (aperture + math.hypot(x - cx, y - cy))
-        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol, score, pts)
+        x, y, f, kinked = _kink_polish(z, s, noise, ref, x, y, f, tol, score)
         detail = "minimum on a kink of sigma(r): polished by Nelder-Mead" if kinked else ""
     status = Status.OK if converged else Status.NOT_CONVERGED
     if len(roots) == 2 and converged:  # M = 3: the chosen root and the best other minimum
