@@ -40,7 +40,7 @@ def test_closed_loop_fix_cost(benchmark, estimator):
             "fix_s_mean_per_step_median_over_episodes": fix_mean,
             "measured_s": fix_mean,
             "fix_s_mean_per_step_each_episode": means,
-            "target_s": TARGET_S,
-            "meets_target": fix_mean <= TARGET_S,
         }
     )
+    if estimator == "ml":  # the default method's target; the SDP-every-step arm is the comparison
+        benchmark.extra_info.update({"target_s": TARGET_S, "meets_target": fix_mean <= TARGET_S})
