@@ -43,6 +43,8 @@ __all__ = [
     "make_executor",
     "require_dask",
     "EXECUTORS",
+    "CLUSTER_LOGGERS",
+    "quiet_cluster_logs",
 ]
 
 T = TypeVar("T")
@@ -260,9 +262,20 @@ def _ignore_sigint_plugin(dist):
     return IgnoreSigint()
 
 
-def _quiet_distributed_logs() -> None:
-    """Only CRITICAL records from the ``distributed`` loggers of this process (a cluster's shutdown)."""
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+#: The loggers a local cluster's shutdown writes to: distributed's own, and tornado's, whose event loop logs a
+#: callback that fails while the cluster stops ("Exception in callback ...", with a traceback).
+CLUSTER_LOGGERS = ("distributed", "tornado.application")
+
+
+def quiet_cluster_logs() -> None:
+    """Only CRITICAL records from :data:`CLUSTER_LOGGERS` in this process from now on.
+
+    For a cluster's shutdown, and for a program that stops its cluster and exits (the sweep's command line
+    after Ctrl-C): a callback still pending on the event loop must not print a traceback after the
+    program's last line, the resume command.
+    """
+    for name in CLUSTER_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 class DaskExecutor(_Base):
@@ -339,25 +352,27 @@ class DaskExecutor(_Base):
         """Close the client, and the local cluster if this executor started one.
 
         A local cluster's shutdown is silenced first (its workers and this process log at
-        CRITICAL only from then on): a worker stopped in the middle of a heartbeat would
-        otherwise log an ERROR with a traceback (``Failed to communicate with scheduler
-        during heartbeat``), which after Ctrl-C buries the resume command.
+        CRITICAL only from then on, :func:`quiet_cluster_logs`; this process's levels are restored
+        after it): a worker stopped in the middle of a heartbeat would otherwise log an ERROR with
+        a traceback (``Failed to communicate with scheduler during heartbeat``), which after Ctrl-C
+        buries the resume command.
         """
         client, cluster = self._client, self._cluster
         self._client = self._cluster = None
         if cluster is not None and client is not None:
             with contextlib.suppress(Exception):  # a broken cluster is closed all the same
-                client.run(_quiet_distributed_logs, on_error="ignore")
+                client.run(quiet_cluster_logs, on_error="ignore")
         if client is not None:
             client.close()
         if cluster is not None:
-            logger = logging.getLogger("distributed")  # the scheduler and nannies run in this process
-            level = logger.level
-            _quiet_distributed_logs()
+            loggers = [logging.getLogger(name) for name in CLUSTER_LOGGERS]  # the scheduler and nannies run here
+            levels = [logger.level for logger in loggers]
+            quiet_cluster_logs()
             try:
                 cluster.close()
             finally:
-                logger.setLevel(level)
+                for logger, level in zip(loggers, levels, strict=True):
+                    logger.setLevel(level)
 
     def __repr__(self) -> str:
         where = self.scheduler or f"LocalCluster({self.workers} workers)"

@@ -59,7 +59,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import simulate
-from .executors import EXECUTORS, make_executor, require_dask
+from .executors import EXECUTORS, make_executor, quiet_cluster_logs, require_dask
 from .io import atomic_write_bytes, manifest, save_results
 from .scenario import Scenario, scenario_to_dict
 from .sweep_config import (
@@ -542,6 +542,7 @@ def sweep_from_args(args: argparse.Namespace) -> int:
 
     def fail(code: int, lines: list[str]) -> int:
         executor.close()  # first: a cluster's shutdown messages come before ours, the resume hint last
+        quiet_cluster_logs()  # and nothing after it: the process exits, a late event-loop callback stays silent
         for line in lines:
             print(line, file=sys.stderr)
         return code

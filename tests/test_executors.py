@@ -5,11 +5,20 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import importlib.util
+import logging
 
 import pandas as pd
 import pytest
 
-from tdoa.executors import DaskExecutor, Executor, ProcessExecutor, SerialExecutor, make_executor
+from tdoa.executors import (
+    CLUSTER_LOGGERS,
+    DaskExecutor,
+    Executor,
+    ProcessExecutor,
+    SerialExecutor,
+    make_executor,
+    quiet_cluster_logs,
+)
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_monte_carlo
 from tdoa.sweep import TIMING_COLUMNS, SweepSpec, run_sweep
@@ -111,9 +120,28 @@ def test_processes_match_serial(tmp_path, serial_result, procs):
 
 @needs_dask
 def test_dask_local_cluster_matches_serial(tmp_path, serial_result):
-    """A 2-worker Dask LocalCluster on loopback gives the serial sweep's DataFrame exactly."""
+    """A 2-worker Dask LocalCluster on loopback gives the serial sweep's DataFrame exactly; closing it leaves
+    this process's cluster loggers at the levels they had."""
+    loggers = [logging.getLogger(name) for name in CLUSTER_LOGGERS]
     with DaskExecutor(workers=2) as ex:
         df, faults = _sweep(tmp_path, "d", ex)
         assert ex.workers == 2
+        levels = [logger.level for logger in loggers]
+    assert [logger.level for logger in loggers] == levels
     pd.testing.assert_frame_equal(df, serial_result[0])
     pd.testing.assert_frame_equal(faults, serial_result[1])
+
+
+def test_quiet_cluster_logs_silences_the_shutdown_loggers():
+    """After quiet_cluster_logs, distributed's and tornado's event-loop loggers pass CRITICAL records only (the
+    traceback of a callback that fails while a cluster stops is an ERROR of tornado.application)."""
+    loggers = [logging.getLogger(name) for name in CLUSTER_LOGGERS]
+    levels = [logger.level for logger in loggers]
+    try:
+        quiet_cluster_logs()
+        assert "tornado.application" in CLUSTER_LOGGERS
+        assert not any(logger.isEnabledFor(logging.ERROR) for logger in loggers)
+        assert all(logger.isEnabledFor(logging.CRITICAL) for logger in loggers)
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
