@@ -428,6 +428,14 @@ def test_bench_table_absent_and_targets(tmp_path):
     ]}))  # fmt: skip
     table, _ = bench_table(path)
     assert table.rows == (("test_closed_loop_fix_cost[ml]", "300 ms", "420 µs", "≤ 500 µs", "yes"),)
+    # a rate target without its rate recorded is not judged on the round's time
+    path.write_text(json.dumps({"benchmarks": [
+        {"fullname": "x::test_fim_batched_1e6_geometries", "stats": {"median": 0.5}, "extra_info": {}},
+        {"fullname": "x::test_closed_loop_step", "stats": {"median": 0.3},
+         "extra_info": {"measured_s": 2.5e-3, "target_s": 2e-3}},
+    ]}))  # fmt: skip
+    table, _ = bench_table(path)
+    assert [r[2:] for r in table.rows] == [("not recorded", "≥ 2 M geometries/s", ""), ("2.5 ms", "≤ 2 ms", "no")]
     assert "Calibration at the start" not in note  # no calibration rows: nothing said
 
 

@@ -96,7 +96,7 @@ def neg_log_likelihood(
 #: The product of variances in ``log det Sigma`` is folded into a logarithm once it leaves [1/BIG, BIG].
 _BIG = 1e150
 #: ``exp(-d)`` rounds to exactly 0 in float64 for ``d`` above about 745.13: a grid node that far below the
-#: likelihood's peak contributes nothing to a moment, so the kernels skip it.
+#: likelihood's peak contributes nothing to a moment, so the polar-moment kernel skips it.
 _EXP_ZERO = 746.0
 
 

@@ -218,14 +218,15 @@ def versions_table(studies: dict[str, StudyData]) -> Table:
     return Table(("package", "version"), tuple(rows), "Versions at the time each study ran.")
 
 
-# benchmark name prefix -> (value from extra_info or the median, target text, target value, larger is better)
+# benchmark name prefix -> (a rate from extra_info, else None for the time measured, target text, target value,
+# larger is better). The time measured is extra_info["measured_s"] where a benchmark's round is not the unit its
+# target counts (an episode for a per-step target), else the round's median.
 _TARGETS = {
     "test_fim_batched_1e6_geometries": ("geometries_per_s_median", "≥ 2 M geometries/s", 2e6, True),
     "test_crlb_trace_batched_1e6_geometries": ("geometries_per_s_median", "≥ 2 M geometries/s", 2e6, True),
     "test_fim_single_geometry": (None, "≤ 30 µs", 30e-6, False),
     "test_crlb_trace_single_geometry": (None, "≤ 30 µs", 30e-6, False),
     "test_planner_step": (None, "≤ 2 ms", 2e-3, False),
-    "test_closed_loop_step": ("per_step_s_median", "≤ 2 ms per step", 2e-3, False),
     "test_monte_carlo_50x150x2": (None, "≤ 60 s", 60.0, False),
 }
 
@@ -279,8 +280,7 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
     rows, medians = [], {}
     for b in benches:
         name = str(b.get("fullname") or b.get("name", "?")).split("::")[-1]
-        medians[name] = float(b.get("stats", {}).get("median", math.nan))
-        median = float(b.get("stats", {}).get("median", math.nan))
+        median = medians[name] = float(b.get("stats", {}).get("median", math.nan))
         extra = b.get("extra_info") or {}
         base = name.split("[")[0]
         field_, target, goal, bigger = _TARGETS.get(base, (None, "", None, False))
@@ -288,11 +288,13 @@ def bench_table(path: Path | None) -> tuple[Table | None, str]:
             target, goal, bigger = f"≤ {_seconds(float(extra['target_s']))}", float(extra["target_s"]), False
         elif "target_us" in extra:
             target, goal, bigger = f"≤ {extra['target_us']:g} µs", float(extra["target_us"]) * 1e-6, False
-        if "measured_s" in extra:  # what the benchmark compares with its target, when not the round's median
-            field_, value = None, float(extra["measured_s"])
+        if field_ is not None:  # a rate: compared only if the benchmark recorded it
+            value = float(extra.get(field_, math.nan))
+            shown = f"{value / 1e6:.3g} M/s" if math.isfinite(value) else "not recorded"
+            goal = goal if math.isfinite(value) else None
         else:
-            value = float(extra[field_]) if field_ and field_ in extra else median
-        shown = f"{value / 1e6:.3g} M/s" if field_ == "geometries_per_s_median" else _seconds(value)
+            value = float(extra.get("measured_s", median))
+            shown = _seconds(value)
         meets = "" if goal is None else ("yes" if (value >= goal if bigger else value <= goal) else "no")
         rows.append((name, _seconds(median), shown, target, meets))
     commit = data.get("commit_info") or {}

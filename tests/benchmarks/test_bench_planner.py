@@ -105,6 +105,7 @@ def test_closed_loop_step(benchmark):
     )
     per_step = benchmark.stats.stats.median / sc.n_steps
     benchmark.extra_info["per_step_s_median"] = per_step
+    benchmark.extra_info["measured_s"] = per_step  # what the report compares with the target
     benchmark.extra_info["estimate_s_median"] = float(np.median(ep.t_estimate))
     benchmark.extra_info["estimate_s_mean"] = float(np.mean(ep.t_estimate))
     benchmark.extra_info["plan_s_median"] = float(np.median(ep.t_plan))
