@@ -473,11 +473,11 @@ def test_bad_planner_config(kwargs, match):
 
 
 def test_config_parts_group_every_field_once():
-    """PlannerConfig's fields are exactly those of its four parts (platform, safety, scoring, search), each
-    part reading the config's values; the paper preset differs from the default in the documented fields."""
-    from tdoa.planner import Platform, Safety, Scoring, Search
+    """PlannerConfig's fields are exactly those of its five parts (platform, safety, scoring, search, transit),
+    each part reading the config's values; the paper preset differs from the default in the documented fields."""
+    from tdoa.planner import Platform, Safety, Scoring, Search, Transit
 
-    parts = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": Search}
+    parts = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": Search, "transit_rule": Transit}
     names = [f.name for cls in parts.values() for f in dataclasses.fields(cls)]
     assert sorted(names) == sorted(f.name for f in dataclasses.fields(PlannerConfig))
     for attr, cls in parts.items():

@@ -4,13 +4,13 @@ Modules by role: :mod:`.config` (settings by kind, the ``paper()`` preset), :mod
 state, result, the Policy protocol), :mod:`.horizon` (the waypoints a plan is scored on),
 :mod:`.objective` (eq 51), :mod:`.constraints` (eq 53-59 and the walls), :mod:`.scoring` (batches of
 candidates at one state), :mod:`.search` (grid, recovery, coordinate refinement, polish),
-:mod:`.barrier` and :mod:`.baselines` (the policies), :mod:`.strategy` (the planner a config selects),
-:mod:`.formation` (the formation-time bound).
+:mod:`.barrier` and :mod:`.baselines` (the policies), :mod:`.transit` (the far-field fan in front of a
+planner), :mod:`.strategy` (the planner a config selects), :mod:`.formation` (the formation-time bound).
 """
 
 from .barrier import BarrierPlanner
 from .baselines import GridPlanner, StraightLinePolicy
-from .config import CONSTRAINTS, STRATEGIES, PlannerConfig, Platform, Safety, Scoring, Search
+from .config import CONSTRAINTS, STRATEGIES, TRANSITS, PlannerConfig, Platform, Safety, Scoring, Search, Transit
 from .constraints import corotation_ok, margins, range_buffer, viability_margin
 from .formation import FormationBound, formation_time
 from .horizon import horizon_waypoints, next_positions
@@ -19,11 +19,14 @@ from .policy import PlanningState, PlanResult, PlanStatus, Policy
 from .scoring import barrier_objective
 from .strategy import make_planner
 from .trajectory import TrajectoryPlanner, TrajectorySettings
+from .transit import FanTransit
 
 __all__ = [
     "CONSTRAINTS",
     "STRATEGIES",
+    "TRANSITS",
     "BarrierPlanner",
+    "FanTransit",
     "FormationBound",
     "GridPlanner",
     "PlanResult",
@@ -38,6 +41,7 @@ __all__ = [
     "StraightLinePolicy",
     "TrajectoryPlanner",
     "TrajectorySettings",
+    "Transit",
     "barrier_objective",
     "corotation_ok",
     "formation_time",

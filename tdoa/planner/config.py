@@ -1,9 +1,9 @@
-"""Planner configuration, by kind: platform and Table 1 limits, safety rules, objective, search.
+"""Planner configuration, by kind: platform and Table 1 limits, safety rules, objective, search, transit.
 
 :class:`PlannerConfig` holds every setting as a flat field (the form saved with a scenario and swept
-as ``planner.<field>``); its fields come in four kinds, each a small frozen part that validates its
-own fields and is read as ``config.platform``, ``config.safety``, ``config.scoring`` and
-``config.search``. :meth:`PlannerConfig.paper` is the paper's planner (eq 49-59).
+as ``planner.<field>``); its fields come in five kinds, each a small frozen part that validates its
+own fields and is read as ``config.platform``, ``config.safety``, ``config.scoring``,
+``config.search`` and ``config.transit_rule``. :meth:`PlannerConfig.paper` is the paper's planner (eq 49-59).
 """
 
 from __future__ import annotations
@@ -13,13 +13,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CONSTRAINTS", "STRATEGIES", "Platform", "Safety", "Scoring", "Search", "PlannerConfig"]
+__all__ = ["CONSTRAINTS", "STRATEGIES", "TRANSITS", "Platform", "Safety", "Scoring", "Search", "Transit",
+           "PlannerConfig"]  # fmt: skip
 
 #: Names of the barrier constraints of eq (53)-(56).
 CONSTRAINTS = ("range_high", "range_low", "comm", "collision")
 
 #: Names of the search strategies a configuration can select (:func:`~tdoa.planner.strategy.make_planner`).
 STRATEGIES = ("trajectory", "barrier", "grid")
+
+#: Far-field transit rules a configuration can select (None: the planner from the first step).
+TRANSITS = (None, "fan")
 
 
 def _positive(part: object, name: str) -> None:
@@ -181,8 +185,33 @@ class Search:
         _integer(self, "max_iter", 0)
 
 
+@dataclass(frozen=True)
+class Transit:
+    """How the swarm crosses the far field before the planner takes over (:mod:`~tdoa.planner.transit`).
+
+    transit: None (the planner from the first step) or "fan": while the range of the predicted estimate is
+    unresolved, the two UAVs outermost across the estimated bearing fly transit_angle [rad] off it, outwards,
+    and the others down it; transit_rtol: the hand-over, once the predicted standard deviation along the range
+    falls below this fraction of the estimate's distance from the swarm's centroid.
+    """
+
+    transit: str | None
+    transit_angle: float
+    transit_rtol: float
+
+    def __post_init__(self) -> None:
+        _choice(self, "transit", TRANSITS)
+        _positive(self, "transit_angle")
+        if not self.transit_angle < np.pi / 2:
+            raise ValueError(f"PlannerConfig.transit_angle must be < pi/2 rad (the fan flies towards the emitter); "
+                             f"got {self.transit_angle!r}")  # fmt: skip
+        _positive(self, "transit_rtol")
+        if not self.transit_rtol < 1.0:
+            raise ValueError(f"PlannerConfig.transit_rtol must be < 1; got {self.transit_rtol!r}")
+
+
 #: The parts of a PlannerConfig, by attribute name.
-PARTS = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": Search}
+PARTS = {"platform": Platform, "safety": Safety, "scoring": Scoring, "search": Search, "transit_rule": Transit}
 
 
 @dataclass(frozen=True)
@@ -193,8 +222,8 @@ class PlannerConfig:
     (:class:`~tdoa.planner.trajectory.TrajectoryPlanner`; the scoring and search fields below serve its
     one-step recovery); ``strategy="barrier"`` with the other defaults is the 20-step horizon barrier planner.
 
-    The fields are those of :class:`Platform`, :class:`Safety`, :class:`Scoring` and :class:`Search`
-    (documented there), each validated by its part. :meth:`paper` is the paper's planner.
+    The fields are those of :class:`Platform`, :class:`Safety`, :class:`Scoring`, :class:`Search` and
+    :class:`Transit` (documented there), each validated by its part. :meth:`paper` is the paper's planner.
     """
 
     # platform and Table 1 limits
@@ -228,6 +257,10 @@ class PlannerConfig:
     refine_levels: int = 11
     refine_sweeps: int = 2
     max_iter: int = 0
+    # far-field transit
+    transit: str | None = None
+    transit_angle: float = float(np.deg2rad(50.0))
+    transit_rtol: float = 0.03
 
     def __post_init__(self) -> None:
         parts = {}
@@ -268,6 +301,11 @@ class PlannerConfig:
     def search(self) -> Search:
         """The search settings."""
         return self._parts["search"]
+
+    @property
+    def transit_rule(self) -> Transit:
+        """The far-field transit settings."""
+        return self._parts["transit_rule"]
 
     @property
     def orbit_sign(self) -> float:

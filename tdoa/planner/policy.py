@@ -67,6 +67,10 @@ class PlanStatus(enum.Enum):
         "clipped_infeasible: the paper's Step 4 clipped the optimal headings to the turn limit and the "
         "clipped headings violate a constraint; use turn_handling='bounds' to optimise within the limit"
     )
+    TRANSIT = (
+        "transit: the far-field fan (PlannerConfig.transit) flew these headings; the planner takes over once "
+        "the range is resolved"
+    )
     REFINEMENT_FAILED = (
         "refinement_failed: the local quasi-Newton refinement did not improve on the initial search; "
         "the best searched candidate is returned"

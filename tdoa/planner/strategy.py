@@ -2,7 +2,8 @@
 
 Each entry of :data:`PLANNERS` builds a :class:`~tdoa.planner.policy.Policy` from a
 :class:`~tdoa.planner.config.PlannerConfig`; a new strategy adds its name to
-``config.STRATEGIES`` and a builder here.
+``config.STRATEGIES`` and a builder here. ``config.transit`` puts the far-field transit
+(:mod:`~tdoa.planner.transit`) in front of it.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from .baselines import GridPlanner
 from .config import STRATEGIES, PlannerConfig
 from .policy import Policy
 from .trajectory import TrajectoryPlanner
+from .transit import FanTransit
 
 __all__ = ["PLANNERS", "make_planner"]
 
@@ -27,6 +29,8 @@ assert set(PLANNERS) == set(STRATEGIES)
 
 
 def make_planner(config: PlannerConfig | None = None) -> Policy:
-    """The planner ``config.strategy`` names, built from ``config`` (default: ``PlannerConfig()``)."""
+    """The planner ``config.strategy`` names, built from ``config`` (default: ``PlannerConfig()``), behind the
+    far-field transit when ``config.transit`` names one."""
     config = PlannerConfig() if config is None else config
-    return PLANNERS[config.strategy](config)
+    planner = PLANNERS[config.strategy](config)
+    return FanTransit(config, planner) if config.transit == "fan" else planner

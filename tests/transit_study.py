@@ -1,0 +1,123 @@
+"""Measurements behind docs/planner.md's far-field transit section (not collected by pytest).
+
+``python -m tests.transit_study bound``: the best fan path found with the emitter known. Each UAV turns at u_max
+from the Table 1 start onto a constant heading and holds it; the four headings minimise the mean log tr of the
+track bound over steps 31-50 (Nelder-Mead from 40 random starts, pair limits and R_l kept by a penalty over the
+60 steps the path is flown). Prints sqrt tr B at steps 31 / 41 / 51 and the share of 4000 error records of an
+estimator at that bound that issue 13's literal rule counts lost within steps 31-60 (two draw seeds).
+
+``python -m tests.transit_study arms RUNS SEEDS``: the default method with and without the fan, and the fan's
+angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r of seed s
+draws from ``default_rng([s, r])``, both arms the same). Prints per arm and seed the runs lost by the literal rule,
+the median first step with tr CRLB <= 120 m^2, sqrt tr B at steps 31 / 41 / 51 and the steps inside R_l.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import minimize
+
+from tdoa.dynamics import wrap_angle
+from tdoa.fim import fim
+from tdoa.planner import margins
+from tdoa.report.claims_track import LOST_AFTER, is_lost
+from tdoa.scenario import paper_scenario
+from tdoa.simulate import run_episode
+from tdoa.track_bound import TrackModel, efficient_track_errors, scenario_track_bound
+
+SC = paper_scenario()
+STEPS = (31, 41, 51)
+
+
+def fan_path(headings: np.ndarray, n: int) -> np.ndarray:
+    """UAV waypoints (n, M, 2): from the start, each UAV turns at u_max onto ``headings[i]`` and holds it."""
+    cfg = SC.planner
+    X, H = np.array(SC.start_positions, dtype=float), np.full(SC.M, SC.heading_start)
+    out = []
+    for _ in range(n):
+        out.append(X.copy())
+        H = H + np.clip(wrap_angle(headings - H), -cfg.u_max, cfg.u_max)
+        X = X + cfg.step_length * np.stack([np.cos(H), np.sin(H)], axis=-1)
+    return np.array(out)
+
+
+def _penalty(P: np.ndarray) -> float:
+    g = margins(P, np.zeros(2), SC.planner)
+    return float(sum(np.sum(np.minimum(g[k], 0.0) ** 2) for k in ("range_low", "comm", "collision")))
+
+
+def _objective(headings: np.ndarray) -> float:
+    P = fan_path(headings, 60)
+    b = scenario_track_bound(SC, P, np.zeros((60, 2)))
+    return float(np.mean(np.log(b[30:50])) + 1e-3 * _penalty(P))
+
+
+def lost_share(P: np.ndarray, seed: int, draws: int = 4000) -> float:
+    """Share of ``draws`` error records at the track bound along ``P`` (static emitter at the origin) lost after
+    step 30 (within ``P``'s steps)."""
+    J = fim(P, np.zeros((P.shape[0], 2)), SC.noise)
+    e = efficient_track_errors(J, TrackModel.of(SC), rng=np.random.default_rng(seed), n_draws=draws)
+    err = np.hypot(e[..., 0], e[..., 1])
+    err = np.where(np.isnan(err), np.inf, err)[:, LOST_AFTER:]
+    return float(np.mean([is_lost(d) for d in err]))
+
+
+def bound() -> None:
+    bearing = math.atan2(-SC.start_positions[:, 1].mean(), -SC.start_positions[:, 0].mean())
+    rng = np.random.default_rng(0)
+    best = None
+    for _ in range(40):
+        r = minimize(_objective, bearing + rng.uniform(-1.5, 1.5, SC.M), method="Nelder-Mead",
+                     options={"maxiter": 2000, "xatol": 1e-4, "fatol": 1e-6})  # fmt: skip
+        best = r if best is None or r.fun < best.fun else best
+    P = fan_path(best.x, 60)  # held beyond step 60 the headings would take the UAVs through R_l
+    b = scenario_track_bound(SC, P, np.zeros((60, 2)))
+    print("headings off the bearing [deg]:", np.round(np.rad2deg(wrap_angle(best.x - bearing)), 1))
+    print("sqrt tr B at steps", STEPS, ":", [round(math.sqrt(b[k - 1])) for k in STEPS], "m; penalty", _penalty(P))
+    print("lost share at the bound, steps 31-60 (4000 records, seeds 0, 1):", lost_share(P, 0), lost_share(P, 1))
+
+
+def _arm(name: str):
+    if name == "suite":
+        return SC
+    angle, rtol = (float(v) for v in name.split("/"))
+    planner = dataclasses.replace(SC.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
+    return dataclasses.replace(SC, planner=planner)
+
+
+def _one(job: tuple[str, int, int]) -> dict:
+    name, seed, run = job
+    sc = _arm(name)
+    ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
+    err = np.hypot(*(ep.ekf_mean - ep.truth).T)
+    b = scenario_track_bound(sc, ep.uav, ep.truth)
+    below = np.flatnonzero(ep.crlb_true <= 120.0)
+    lost = is_lost(np.where(np.isfinite(err), err, np.inf)[LOST_AFTER:])
+    return {"arm": name, "seed": seed, "run": run, "lost": lost,
+            "first_120": int(below[0]) + 1 if below.size else np.nan,
+            **{f"b{k}": math.sqrt(b[k - 1]) for k in STEPS},
+            "inside_R_l": int((margins(ep.uav, ep.truth, sc.planner)["range_low"] < 0).any(axis=-1).sum())}  # fmt: skip
+
+
+def arms(runs: int, seeds: list[int]) -> None:
+    names = ["suite", "50/0.03", "40/0.03", "60/0.03", "50/0.02", "50/0.1"]
+    jobs = [(a, s, r) for s in seeds for a in names for r in range(runs)]
+    with ProcessPoolExecutor(2) as ex:
+        df = pd.DataFrame(list(ex.map(_one, jobs, chunksize=4)))
+    agg = {"lost": "sum", "first_120": "median", **{f"b{k}": "median" for k in STEPS}, "inside_R_l": "sum"}
+    print(df.groupby(["arm", "seed"], sort=False).agg(agg).round(1).to_string())
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["bound"]:
+        bound()
+    elif sys.argv[1:2] == ["arms"] and len(sys.argv) == 4:
+        arms(int(sys.argv[2]), [int(s) for s in sys.argv[3].split(",")])
+    else:
+        sys.exit(__doc__)
