@@ -8,9 +8,10 @@ numbers: the paper's method, the one-step CRLB-driven planner with the objective
 range information carried by the noise level, docs/math.md); the straight-line baseline
 (``straight``); this suite's default method (``suite``, ``paper_scenario()``: the multi-step trajectory
 planner of :class:`tdoa.planner.TrajectoryPlanner`, global-ML acquisition and the filter of the default
-scenario), which reaches the physical limit (a UAA on R_l); and the 20-step horizon barrier planner with the
-same estimation (``horizon``: ``strategy="barrier"``), the one-heading-per-UAV look-ahead that cannot plan
-arrival phases.
+scenario), which reaches the physical limit (a UAA on R_l); the same method behind the far-field fan transit
+(``fan``: ``PlannerConfig(transit="fan")``, :mod:`tdoa.planner.transit`), which spreads the swarm across the
+bearing until the range is resolved; and the 20-step horizon barrier planner with the same estimation
+(``horizon``: ``strategy="barrier"``), the one-heading-per-UAV look-ahead that cannot plan arrival phases.
 
 Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``distance_rule.rrd``.
@@ -28,7 +29,7 @@ from tdoa.scenario import Scenario, paper_scenario
 from ._cli import Arm, study_main
 
 STUDY = "distance_rule"
-POLICIES = ("planned", "straight", "planned_j1", "suite", "horizon")
+POLICIES = ("planned", "straight", "planned_j1", "suite", "fan", "horizon")
 RUNS = 50
 STEPS = 150
 
@@ -40,11 +41,13 @@ constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
 `planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
 `suite` (this suite's default method: multi-step trajectory planner to a UAA on R_l, global-ML
-acquisition), `horizon` (the 20-step horizon barrier planner with the suite's estimation);
+acquisition), `fan` (the suite's method behind the far-field fan transit: the two outer UAVs fly 50° either
+side of the estimated bearing until the range is resolved), `horizon` (the 20-step horizon barrier planner
+with the suite's estimation);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
-- *map* (north up, one scale for all four): run 0 of each policy — UAV trails (U0..U3 =
+- *map* (north up, one scale for all): run 0 of each policy — UAV trails (U0..U3 =
   the paper's UAV1..UAV4), the true emitter (black) inside the grey circle R_l, the EKF
   estimate (magenta) with its 95% covariance ellipse, the SDP fix (grey). The paper: UAVs
   first spread in angle, then close in; UAV1 starts to orbit the emitter on R_l at about t = 63 s.
@@ -64,15 +67,18 @@ def scenario() -> Scenario:
 
 def arms() -> list[Arm]:
     """The paper's planner (planned, straight), its J1-only ablation (planned_j1), this suite's default
-    method (suite: the trajectory planner) and the horizon barrier planner on the suite's estimation (horizon)."""
+    method (suite: the trajectory planner), the same behind the far-field fan (fan) and the horizon barrier
+    planner on the suite's estimation (horizon)."""
     base = scenario()
     j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
     suite = paper_scenario()
+    fan = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, transit="fan"))
     horizon = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, strategy="barrier"))
     return [
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
         Arm("suite", suite, ("planned",), rename={"planned": "suite"}),
+        Arm("fan_transit", fan, ("planned",), rename={"planned": "fan"}),
         Arm("horizon_planner", horizon, ("planned",), rename={"planned": "horizon"}),
     ]
 

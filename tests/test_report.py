@@ -771,6 +771,24 @@ def test_lost_track_claim_counts_long_blocks_above_200_m_after_step_30(results):
         assert f"√tr P)) {consistent} of 6" in claim.measured, claim.measured
 
 
+def test_lost_track_claim_reports_the_fan_arm_beside_the_default(results):
+    """TRACK_LOST: with a ``fan`` arm in the frame (the default method behind the far-field transit) the row adds its
+    literal count and the bound estimator's on its paths; the verdict stays the default method's. Without it, no
+    such sentence."""
+    studies_ = load_studies(results)
+    dr = studies_["distance_rule"]
+    assert "far-field fan transit" not in _claim(studies_, "TRACK_LOST").measured
+    df = dr.df.copy()
+    df.loc[df["policy"] == "suite", "err"] = 1.0
+    fan = df[df["policy"] == "suite"].assign(policy="fan")
+    fan.loc[fan["run"].isin([1, 4]) & fan["step"].between(31, 45), "err"] = 500.0
+    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([df, fan], ignore_index=True))
+    claim = _claim(studies_, "TRACK_LOST")
+    assert claim.verdict == "holds", claim.measured
+    assert "the method loses 2 of 6 runs by the literal rule" in claim.measured, claim.measured
+    assert "an estimator at the track bound on those paths would lose" in claim.measured, claim.measured
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_bound_claim_holds_at_the_bound_and_differs_three_times_off(results, seed):
     """TRACK_BOUND (and §5.4's): errors drawn at the bound (e ~ N(0, tr B / 2 I_2), so E err^2 = tr B) hold in

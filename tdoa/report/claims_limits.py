@@ -106,7 +106,7 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
         "closer than c_l and no turn above u_max, in any run of any closed-loop study."
     )
     rule = RULES["safety"]
-    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
+    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "fan": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
     seen, seeds, runs = [], set(), []
     for name in SAFETY_STUDIES:
         sd0 = studies.get(name)
@@ -131,12 +131,16 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
                     seeds.add(sd.seed)
     if not seen:
         return Claim(key, where, statement, "no closed-loop study with a suite policy.", "not run", (), None, rule)
-    s, p = counts["suite"], counts["planned"]
+    s, f, p = counts["suite"], counts["fan"], counts["planned"]
     verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
+    fan = (
+        f" The far-field fan transit (`fan`, distance_rule only, reported only): {f[0]} steps inside R_l (in {f[1]} "
+        f"runs), {f[2]} pair steps, {f[3]} turns."
+    )
     measured = (
         f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "
-        f"c_l, {s[3]} turns above u_max. The paper's planner (reported only): {p[0]} steps inside R_l (in {p[1]} "
-        f"runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
+        f"c_l, {s[3]} turns above u_max.{fan} The paper's planner (reported only): {p[0]} steps inside R_l (in "
+        f"{p[1]} runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
     )
     return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), min(runs), rule,
                  tuple(sorted(s for s in seeds if isinstance(s, int))))  # fmt: skip

@@ -122,6 +122,36 @@ def oracle_lost(g: pd.DataFrame, scenario, *, n_draws: int = ORACLE_DRAWS, seed:
     return np.array(out, dtype=float)
 
 
+def _lost_counts(late: pd.DataFrame) -> tuple[int, int, int]:
+    """Runs lost after :data:`LOST_AFTER` (rows of one policy): by the literal rule, against the filter's own
+    covariance, and against the track bound (0 without a ``crlb_trace_track`` column)."""
+    literal = consistent = physical = 0
+    for _, r in late.groupby("run"):
+        err = r["err"].to_numpy(dtype=float)
+        err = np.where(np.isfinite(err), err, np.inf)
+        sd_p = np.sqrt(np.nan_to_num(r["P_trace"].to_numpy(dtype=float), nan=0.0).clip(min=0.0))  # no track: 0
+        literal += is_lost(err)
+        consistent += is_lost(err, sd_p)
+        if "crlb_trace_track" in r:
+            physical += is_lost(err, np.sqrt(r["crlb_trace_track"].to_numpy(dtype=float)))
+    return literal, consistent, physical
+
+
+def _fan_text(sd: StudyData) -> str:
+    """The lost-track counts of the ``fan`` arm (the default method behind the far-field transit), if it ran."""
+    g = sd.df[sd.df["policy"] == "fan"]
+    if g.empty or "P_trace" not in g.columns:
+        return ""
+    g = g.sort_values(["run", "step"])
+    literal, _, _ = _lost_counts(g[g["step"] > LOST_AFTER])
+    oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "fan")))
+    return (
+        f' Behind the far-field fan transit (`fan`: PlannerConfig(transit="fan"), not the default) the method '
+        f"loses {literal} of {int(g['run'].nunique())} runs by the literal rule, where an estimator at the track "
+        f"bound on those paths would lose {oracle.text()}."
+    )
+
+
 def _expected_count(share: np.ndarray, axis: int = -1) -> np.ndarray:
     return share.sum(axis=axis)
 
@@ -139,15 +169,7 @@ def lost_track_claim(sd: StudyData) -> Claim:
     if missing is not None:
         return missing
     late = g[g["step"] > LOST_AFTER]
-    literal = consistent = physical = 0
-    for _, r in late.groupby("run"):
-        err = r["err"].to_numpy(dtype=float)
-        err = np.where(np.isfinite(err), err, np.inf)
-        sd_p = np.sqrt(np.nan_to_num(r["P_trace"].to_numpy(dtype=float), nan=0.0).clip(min=0.0))  # no track: 0
-        literal += is_lost(err)
-        consistent += is_lost(err, sd_p)
-        if "crlb_trace_track" in r:
-            physical += is_lost(err, np.sqrt(r["crlb_trace_track"].to_numpy(dtype=float)))
+    literal, consistent, physical = _lost_counts(late)
     runs = int(late["run"].nunique())
     at = late[late["step"] == LOST_AFTER + 10]
     sd_at = float(np.sqrt(at["P_trace"].median())) if not at.empty else float("nan")
@@ -168,7 +190,7 @@ def lost_track_claim(sd: StudyData) -> Claim:
         f"{oracle.text()} runs lost by the same rule ({ORACLE_DRAWS} error records per run on the run's own "
         f"geometry, seed {ORACLE_SEED}). Against the filter's own covariance (error beyond max({LOST_ERROR:g} m, "
         f"{LOST_SIGMAS:g} √tr P)) {consistent} of {runs};{bound}. The filter's median √tr P at step "
-        f"{LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
+        f"{LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)}).{_fan_text(sd)}"
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 

@@ -36,9 +36,10 @@ _POLICY_COLORS = {
     "straight": "#ff7f0e",
     "planned_j1": "#2ca02c",
     "suite": "#d62728",
+    "fan": "#17becf",
     "horizon": "#9467bd",
 }
-_EXTRA = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")  # other policies: none of the above
+_EXTRA = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22")  # other policies: none of the above
 _UAV_COLORS = ("#e6194b", "#3cb44b", "#0082c8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#808000")
 
 
