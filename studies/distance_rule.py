@@ -41,7 +41,7 @@ constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
 `planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
 `suite` (this suite's default method: multi-step trajectory planner to a UAA on R_l, global-ML
-acquisition), `fan` (the suite's method behind the far-field fan transit: the two outer UAVs fly 50° either
+acquisition), `fan` (the suite's method behind the far-field fan transit: the two outer UAVs fly 40° either
 side of the estimated bearing until the range is resolved), `horizon` (the 20-step horizon barrier planner
 with the suite's estimation);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.

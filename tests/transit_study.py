@@ -6,10 +6,12 @@ track bound over steps 31-50 (Nelder-Mead from 40 random starts, pair limits and
 60 steps the path is flown). Prints sqrt tr B at steps 31 / 41 / 51 and the share of 4000 error records of an
 estimator at that bound that issue 13's literal rule counts lost within steps 31-60 (two draw seeds).
 
-``python -m tests.transit_study arms RUNS SEEDS``: the default method with and without the fan, and the fan's
-angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r of seed s
-draws from ``default_rng([s, r])``, both arms the same). Prints per arm and seed the runs lost by the literal rule,
-the median first step with tr CRLB <= 120 m^2, sqrt tr B at steps 31 / 41 / 51 and the steps inside R_l.
+``python -m tests.transit_study arms RUNS SEEDS [ARMS]``: the default method with and without the fan, and the
+fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r of
+seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``suite`` (no transit) or
+``ANGLE_DEG/RTOL`` (default: suite, 40/0.03, 50/0.03, 60/0.03, 40/0.02). Prints per arm and seed the runs lost
+by the literal rule, the median first step with tr CRLB <= 120 m^2, sqrt tr B at steps 31 / 41 / 51 and the steps
+inside R_l.
 """
 
 from __future__ import annotations
@@ -105,8 +107,7 @@ def _one(job: tuple[str, int, int]) -> dict:
             "inside_R_l": int((margins(ep.uav, ep.truth, sc.planner)["range_low"] < 0).any(axis=-1).sum())}  # fmt: skip
 
 
-def arms(runs: int, seeds: list[int]) -> None:
-    names = ["suite", "50/0.03", "40/0.03", "60/0.03", "50/0.02", "50/0.1"]
+def arms(runs: int, seeds: list[int], names: list[str]) -> None:
     jobs = [(a, s, r) for s in seeds for a in names for r in range(runs)]
     with ProcessPoolExecutor(2) as ex:
         df = pd.DataFrame(list(ex.map(_one, jobs, chunksize=4)))
@@ -117,7 +118,8 @@ def arms(runs: int, seeds: list[int]) -> None:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["bound"]:
         bound()
-    elif sys.argv[1:2] == ["arms"] and len(sys.argv) == 4:
-        arms(int(sys.argv[2]), [int(s) for s in sys.argv[3].split(",")])
+    elif sys.argv[1:2] == ["arms"] and len(sys.argv) in (4, 5):
+        names = sys.argv[4].split(",") if len(sys.argv) == 5 else ["suite", "40/0.03", "50/0.03", "60/0.03", "40/0.02"]
+        arms(int(sys.argv[2]), [int(s) for s in sys.argv[3].split(",")], names)
     else:
         sys.exit(__doc__)

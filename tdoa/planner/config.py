@@ -259,7 +259,7 @@ class PlannerConfig:
     max_iter: int = 0
     # far-field transit
     transit: str | None = None
-    transit_angle: float = float(np.deg2rad(50.0))
+    transit_angle: float = float(np.deg2rad(40.0))
     transit_rtol: float = 0.03
 
     def __post_init__(self) -> None:

@@ -1,14 +1,16 @@
 r"""The far-field transit: fan the swarm out across the bearing until the range is resolved, then plan.
 
-Why. From the Table 1 start (a 400 m square 11 km out) one snapshot says little about the range: the
-mean-only information along it grows with the swarm's angular spread, roughly
-``(M / beta r^2) (Delta theta)^2 / 4`` for ``sigma^2 = beta r^2``, while the noise-level term J2 gives about
-``6 / r^2`` whatever the layout. A swarm that flies to its slots of a uniform angular array on R_l (the
-trajectory planner's candidates) keeps ``Delta theta`` near the square's 2° for tens of steps; two UAVs
-flying some 50° either side of the bearing raise it to tens of degrees within 30 steps, and every later
-snapshot carries that much more range information. The track bound (every snapshot so far, docs/math.md
-§6.3) falls accordingly; a planner whose objective is one snapshot's bound at the planned waypoints does
-not see that the snapshots add up, and its candidates do not contain the fan.
+Why. From the Table 1 start (a 400 m square 11 km out) one snapshot says little about the range. The
+mean-only information along it comes from the wavefront's curvature across the swarm and grows as the
+fourth power of the swarm's angular spread ``Delta theta``: for four UAVs on an arc of radius r (paper noise,
+``sigma^2 = beta r^2``, beta = 1e-4) it is about ``2e-5 / r^2`` at the square's 0.02 rad, ``1 / r^2`` at
+0.3 rad and ``16 / r^2`` at 0.6 rad, while the noise-level term J2 gives about ``6 / r^2`` whatever the
+layout. A swarm that flies to its slots of a uniform angular array on R_l (the trajectory planner's
+candidates) keeps ``Delta theta`` small for tens of steps; two UAVs flying some 40° either side of the
+bearing open it to about 0.7 rad within 30 steps, and every later snapshot carries several times J2's range
+information. The track bound (every snapshot so far, docs/math.md §6.3) falls accordingly; a planner whose
+objective is one snapshot's bound at the planned waypoints does not see that the snapshots add up, and its
+candidates do not contain the fan.
 
 The rule (``PlannerConfig(transit="fan")``): while the prediction's standard deviation along the range
 exceeds ``transit_rtol`` of the estimate's distance from the swarm's centroid (or there is no prediction
