@@ -134,8 +134,8 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
     s, f, p = counts["suite"], counts["fan"], counts["planned"]
     verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
     fan = (
-        f" The far-field fan transit (`fan`, distance_rule only, reported only): {f[0]} steps inside R_l (in {f[1]} "
-        f"runs), {f[2]} pair steps, {f[3]} turns."
+        f" The far-field fan transit (the fan arm, distance_rule only, reported only): {f[0]} steps inside R_l "
+        f"(in {f[1]} runs), {f[2]} pair steps, {f[3]} turns."
     )
     measured = (
         f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "

@@ -146,7 +146,7 @@ def _fan_text(sd: StudyData) -> str:
     literal, _, _ = _lost_counts(g[g["step"] > LOST_AFTER])
     oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "fan")))
     return (
-        f' Behind the far-field fan transit (`fan`: PlannerConfig(transit="fan"), not the default) the method '
+        f' Behind the far-field fan transit (the fan arm: PlannerConfig(transit="fan"), not the default) the method '
         f"loses {literal} of {int(g['run'].nunique())} runs by the literal rule, where an estimator at the track "
         f"bound on those paths would lose {oracle.text()}."
     )
