@@ -2,7 +2,7 @@
 
 Range noise grows with the UAV-emitter distance (eq 5-6), so the planner trades angular
 spread (Theorem 3) against closing in (Theorem 2, true for J1), inside the range,
-communication and collision limits of eq (53)-(56). Three policies on common random
+communication and collision limits of eq (53)-(56). Six policies on common random
 numbers: the paper's method, the one-step CRLB-driven planner with the objective J1 + J2 and SDP fixes
 (``planned``); the same planner with the J1-only objective (``planned_j1``: the ablation; J2 is the
 range information carried by the noise level, docs/math.md); the straight-line baseline
@@ -29,7 +29,7 @@ from tdoa.scenario import Scenario, paper_scenario
 from ._cli import Arm, study_main
 
 STUDY = "distance_rule"
-POLICIES = ("planned", "straight", "planned_j1", "suite", "fan", "horizon")
+POLICIES = ("planned", "straight", "planned_j1", "suite", "horizon", "fan")
 RUNS = 50
 STEPS = 150
 
@@ -78,8 +78,8 @@ def arms() -> list[Arm]:
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
         Arm("suite", suite, ("planned",), rename={"planned": "suite"}),
-        Arm("fan_transit", fan, ("planned",), rename={"planned": "fan"}),
         Arm("horizon_planner", horizon, ("planned",), rename={"planned": "horizon"}),
+        Arm("fan_transit", fan, ("planned",), rename={"planned": "fan"}),
     ]
 
 

@@ -6,11 +6,13 @@ track bound over steps 31-50 (Nelder-Mead from 40 random starts, pair limits and
 60 steps the path is flown). Prints sqrt tr B at steps 31 / 41 / 51 and the share of 4000 error records of an
 estimator at that bound that issue 13's literal rule counts lost within steps 31-60 (two draw seeds).
 
-``python -m tests.transit_study arms RUNS SEEDS [ARMS]``: the default method with and without the fan, and the
-fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r of
-seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``suite`` (no transit) or
-``ANGLE_DEG/RTOL`` (default: suite, 40/0.03, 50/0.03, 60/0.03, 40/0.02). Prints per arm and seed the runs lost
-by the literal rule, the median first step with tr CRLB <= 120 m^2, sqrt tr B at steps 31 / 41 / 51 and the steps
+``python -m tests.transit_study arms RUNS SEEDS [ARMS [CASE]]``: the default method with and without the fan, and
+the fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r
+of seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``suite`` (no transit) or
+``ANGLE_DEG/RTOL`` (default: suite, 40/0.03, 50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
+(``paper_scenario(M)``) or ``cv`` (the moving emitter of §5.4). Prints per arm and seed the runs lost by the
+literal rule, medians over runs of the first step with tr CRLB <= 1.2x the UAA limit (400/M m^2), tr CRLB at step
+150, the error over steps 31-150 and the NEES over steps 2-30, sqrt tr B at steps 31 / 41 / 51, and the steps
 inside R_l.
 """
 
@@ -85,41 +87,51 @@ def bound() -> None:
     print("lost share at the bound, steps 31-60 (4000 records, seeds 0, 1):", lost_share(P, 0), lost_share(P, 1))
 
 
-def _arm(name: str):
+def _arm(name: str, case: str):
+    M, emitter = (4, "cv") if case == "cv" else (int(case[1:]), "static")
+    sc = paper_scenario(M, emitter=emitter)
     if name == "suite":
-        return SC
+        return sc
     angle, rtol = (float(v) for v in name.split("/"))
-    planner = dataclasses.replace(SC.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
-    return dataclasses.replace(SC, planner=planner)
+    planner = dataclasses.replace(sc.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
+    return dataclasses.replace(sc, planner=planner)
 
 
-def _one(job: tuple[str, int, int]) -> dict:
-    name, seed, run = job
-    sc = _arm(name)
+def _one(job: tuple[str, str, int, int]) -> dict:
+    name, case, seed, run = job
+    sc = _arm(name, case)
     ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
     err = np.hypot(*(ep.ekf_mean - ep.truth).T)
     b = scenario_track_bound(sc, ep.uav, ep.truth)
-    below = np.flatnonzero(ep.crlb_true <= 120.0)
+    below = np.flatnonzero(ep.crlb_true <= 1.2 * 400.0 / sc.M)  # 1.2x the UAA limit on R_l = 1 km
     lost = is_lost(np.where(np.isfinite(err), err, np.inf)[LOST_AFTER:])
     return {"arm": name, "seed": seed, "run": run, "lost": lost,
-            "first_120": int(below[0]) + 1 if below.size else np.nan,
+            "first_1.2x": int(below[0]) + 1 if below.size else np.nan, "crlb_150": ep.crlb_true[-1],
+            "err_31_150": float(np.median(err[LOST_AFTER:])), "nees_2_30": float(np.nanmedian(ep.nees[1:30])),
             **{f"b{k}": math.sqrt(b[k - 1]) for k in STEPS},
             "inside_R_l": int((margins(ep.uav, ep.truth, sc.planner)["range_low"] < 0).any(axis=-1).sum())}  # fmt: skip
 
 
-def arms(runs: int, seeds: list[int], names: list[str]) -> None:
-    jobs = [(a, s, r) for s in seeds for a in names for r in range(runs)]
+def arms(runs: int, seeds: list[int], names: list[str], case: str) -> None:
+    jobs = [(a, case, s, r) for s in seeds for a in names for r in range(runs)]
     with ProcessPoolExecutor(2) as ex:
         df = pd.DataFrame(list(ex.map(_one, jobs, chunksize=4)))
-    agg = {"lost": "sum", "first_120": "median", **{f"b{k}": "median" for k in STEPS}, "inside_R_l": "sum"}
-    print(df.groupby(["arm", "seed"], sort=False).agg(agg).round(1).to_string())
+    agg = {"lost": "sum", "first_1.2x": "median", "crlb_150": "median", "err_31_150": "median", "nees_2_30": "median",
+           **{f"b{k}": "median" for k in STEPS}, "inside_R_l": "sum"}  # fmt: skip
+    print(df.groupby(["arm", "seed"], sort=False).agg(agg).round(2).to_string())
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["bound"]:
         bound()
-    elif sys.argv[1:2] == ["arms"] and len(sys.argv) in (4, 5):
-        names = sys.argv[4].split(",") if len(sys.argv) == 5 else ["suite", "40/0.03", "50/0.03", "60/0.03", "40/0.02"]
-        arms(int(sys.argv[2]), [int(s) for s in sys.argv[3].split(",")], names)
+    elif sys.argv[1:2] == ["arms"] and len(sys.argv) in (4, 5, 6):
+        default = "suite,40/0.03,50/0.03,60/0.03,40/0.02"
+        names = (sys.argv[4] if len(sys.argv) >= 5 else default).split(",")
+        arms(
+            int(sys.argv[2]),
+            [int(s) for s in sys.argv[3].split(",")],
+            names,
+            sys.argv[5] if len(sys.argv) == 6 else "M4",
+        )
     else:
         sys.exit(__doc__)

@@ -31,15 +31,16 @@ __all__ = [
 
 DPI = 100
 #: One colour per policy of the studies, the same in every figure; ``suite`` (this suite's default method) red.
+#: distance_rule's recording takes tdoa.rerun_log.POLICY_COLORS in frame order, which these follow.
 _POLICY_COLORS = {
     "planned": "#1f77b4",
     "straight": "#ff7f0e",
     "planned_j1": "#2ca02c",
     "suite": "#d62728",
-    "fan": "#17becf",
     "horizon": "#9467bd",
+    "fan": "#8c564b",
 }
-_EXTRA = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22")  # other policies: none of the above
+_EXTRA = ("#e377c2", "#7f7f7f", "#bcbd22", "#17becf")  # other policies: none of the above
 _UAV_COLORS = ("#e6194b", "#3cb44b", "#0082c8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#808000")
 
 
