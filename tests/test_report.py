@@ -772,9 +772,9 @@ def test_lost_track_claim_counts_long_blocks_above_200_m_after_step_30(results):
 
 
 def test_lost_track_claim_reports_the_fan_arm_beside_the_default(results):
-    """TRACK_LOST: with a ``fan`` arm in the frame (the default method behind the far-field transit) the row adds its
-    literal count and the bound estimator's on its paths; the verdict stays the default method's. Without it, no
-    such sentence."""
+    """TRACK_LOST: with a ``fan`` arm in the frame (the default method behind the far-field transit) the row's first
+    sentence (the one the across-seeds row keeps for every seed) adds its literal count and the bound estimator's on
+    its paths; the verdict stays the default method's. Without it, no such clause."""
     studies_ = load_studies(results)
     dr = studies_["distance_rule"]
     assert "far-field fan transit" not in _claim(studies_, "TRACK_LOST").measured
@@ -785,6 +785,7 @@ def test_lost_track_claim_reports_the_fan_arm_beside_the_default(results):
     studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([df, fan], ignore_index=True))
     claim = _claim(studies_, "TRACK_LOST")
     assert claim.verdict == "holds", claim.measured
+    assert "; behind the far-field fan transit" in claim.measured.split(". ")[0], claim.measured
     assert "the method loses 2 of 6 runs by the literal rule" in claim.measured, claim.measured
     assert "an estimator at the track bound on those paths would lose" in claim.measured, claim.measured
 

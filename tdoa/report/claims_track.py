@@ -138,7 +138,8 @@ def _lost_counts(late: pd.DataFrame) -> tuple[int, int, int]:
 
 
 def _fan_text(sd: StudyData) -> str:
-    """The lost-track counts of the ``fan`` arm (the default method behind the far-field transit), if it ran."""
+    """The lost-track counts of the ``fan`` arm (the default method behind the far-field transit), if it ran, as a
+    clause of the row's first sentence (the one the across-seeds row keeps for every seed)."""
     g = sd.df[sd.df["policy"] == "fan"]
     if g.empty or "P_trace" not in g.columns:
         return ""
@@ -146,9 +147,9 @@ def _fan_text(sd: StudyData) -> str:
     literal, _, _ = _lost_counts(g[g["step"] > LOST_AFTER])
     oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "fan")))
     return (
-        f' Behind the far-field fan transit (the fan arm: PlannerConfig(transit="fan"), not the default) the method '
+        f'; behind the far-field fan transit (the fan arm: PlannerConfig(transit="fan"), not the default) the method '
         f"loses {literal} of {int(g['run'].nunique())} runs by the literal rule, where an estimator at the track "
-        f"bound on those paths would lose {oracle.text()}."
+        f"bound on those paths would lose {oracle.text()}"
     )
 
 
@@ -188,9 +189,9 @@ def lost_track_claim(sd: StudyData) -> Claim:
         f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; an estimator at the "
         f"track bound (any estimator fusing every snapshot so far) would count "
         f"{oracle.text()} runs lost by the same rule ({ORACLE_DRAWS} error records per run on the run's own "
-        f"geometry, seed {ORACLE_SEED}). Against the filter's own covariance (error beyond max({LOST_ERROR:g} m, "
-        f"{LOST_SIGMAS:g} √tr P)) {consistent} of {runs};{bound}. The filter's median √tr P at step "
-        f"{LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)}).{_fan_text(sd)}"
+        f"geometry, seed {ORACLE_SEED}){_fan_text(sd)}. Against the filter's own covariance (error beyond "
+        f"max({LOST_ERROR:g} m, {LOST_SIGMAS:g} √tr P)) {consistent} of {runs};{bound}. The filter's median √tr P "
+        f"at step {LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
     )
     return Claim(key, where, statement, measured, verdict, links, sd.runs, rule, (sd.seed,))
 
