@@ -222,6 +222,12 @@ class ProcessExecutor(_Base):
                 proc.terminate()
         for proc in processes:
             proc.join(timeout=5)
+        # The pool's manager thread closes its wake-up pipe as it winds down; CPython 3.11's exit hook for process
+        # pools writes to that pipe without the pool's lock, and raced with the close it printed an OSError
+        # traceback after a Ctrl-C. Joined here, the thread has closed the pipe (the hook then skips it).
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(timeout=5)
 
     def close(self) -> None:
         """Shut the pool down (waits for running tasks)."""
