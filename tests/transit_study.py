@@ -11,9 +11,10 @@ the fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed
 of seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``suite`` (no transit) or
 ``ANGLE_DEG/RTOL`` (default: suite, 40/0.03, 50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
 (``paper_scenario(M)``) or ``cv`` (the moving emitter of §5.4). Prints per arm and seed the runs lost by the
-literal rule, medians over runs of the first step with tr CRLB <= 1.2x the UAA limit (400/M m^2), tr CRLB at step
-150, the error over steps 31-150 and the NEES over steps 2-30, sqrt tr B at steps 31 / 41 / 51, and the steps
-inside R_l.
+literal rule and the expected count of an estimator at the track bound on the same paths (20 error records per
+run, as the report draws them), the filter's RMSE over steps 36-46, medians over runs of the first step with
+tr CRLB <= 1.2x the UAA limit (400/M m^2), tr CRLB at step 150, the error over steps 31-150 and the NEES over
+steps 2-30, sqrt tr B at steps 31 / 41 / 51, and the steps inside R_l.
 """
 
 from __future__ import annotations
@@ -105,7 +106,13 @@ def _one(job: tuple[str, str, int, int]) -> dict:
     b = scenario_track_bound(sc, ep.uav, ep.truth)
     below = np.flatnonzero(ep.crlb_true <= 1.2 * 400.0 / sc.M)  # 1.2x the UAA limit on R_l = 1 km
     lost = is_lost(np.where(np.isfinite(err), err, np.inf)[LOST_AFTER:])
-    return {"arm": name, "seed": seed, "run": run, "lost": lost,
+    # an estimator at the track bound on this path: 20 error records, as the report's oracle_lost draws them
+    e = efficient_track_errors(fim(ep.uav, ep.truth, sc.noise), TrackModel.of(sc),
+                               rng=np.random.default_rng([13, run]), n_draws=20)  # fmt: skip
+    e = np.hypot(e[..., 0], e[..., 1])
+    at_bound = float(np.mean([is_lost(d) for d in np.where(np.isnan(e), np.inf, e)[:, LOST_AFTER:]]))
+    return {"arm": name, "seed": seed, "run": run, "lost": lost, "lost_at_bound": at_bound,
+            "sse_36_46": float(np.sum(err[35:46] ** 2)),
             "first_1.2x": int(below[0]) + 1 if below.size else np.nan, "crlb_150": ep.crlb_true[-1],
             "err_31_150": float(np.median(err[LOST_AFTER:])), "nees_2_30": float(np.nanmedian(ep.nees[1:30])),
             **{f"b{k}": math.sqrt(b[k - 1]) for k in STEPS},
@@ -116,9 +123,12 @@ def arms(runs: int, seeds: list[int], names: list[str], case: str) -> None:
     jobs = [(a, case, s, r) for s in seeds for a in names for r in range(runs)]
     with ProcessPoolExecutor(2) as ex:
         df = pd.DataFrame(list(ex.map(_one, jobs, chunksize=4)))
-    agg = {"lost": "sum", "first_1.2x": "median", "crlb_150": "median", "err_31_150": "median", "nees_2_30": "median",
+    agg = {"lost": "sum", "lost_at_bound": "sum", "sse_36_46": "sum", "first_1.2x": "median", "crlb_150": "median",
+           "err_31_150": "median", "nees_2_30": "median",
            **{f"b{k}": "median" for k in STEPS}, "inside_R_l": "sum"}  # fmt: skip
-    print(df.groupby(["arm", "seed"], sort=False).agg(agg).round(2).to_string())
+    out = df.groupby(["arm", "seed"], sort=False).agg(agg)
+    out["sse_36_46"] = np.sqrt(out["sse_36_46"] / (11 * runs))  # the filter's RMSE over steps 36-46 and runs
+    print(out.rename(columns={"sse_36_46": "rmse_36_46"}).round(2).to_string())
 
 
 if __name__ == "__main__":
