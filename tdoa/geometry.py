@@ -11,7 +11,8 @@ import numpy as np
 
 from ._validate import as_points, as_positive, broadcast_batch, check_sensor_count
 
-__all__ = ["bearings", "centroid_aperture", "covariance_ellipse", "ranges", "uaa", "unit_vectors", "validate_geometry"]
+__all__ = ["bearings", "centroid_aperture", "covariance_ellipse", "ranges", "uaa", "unit_vectors", "validate_geometry",
+           "variance_along"]  # fmt: skip
 
 
 def validate_geometry(
@@ -144,3 +145,10 @@ def centroid_aperture(sensors: np.ndarray) -> tuple[tuple[float, float], float]:
     xs, ys = sensors.T.tolist()
     n = len(xs)
     return (sum(xs) / n, sum(ys) / n), max(max(xs) - min(xs), max(ys) - min(ys))
+
+
+def variance_along(cov: np.ndarray, ux: float, uy: float) -> float:
+    """``u^T C u`` [m^2]: the variance of a (2, 2) covariance ``cov`` along the unit direction ``(ux, uy)`` (its
+    upper triangle read), in a plain float, as the per-step range tests ask for it."""
+    (c11, c12), (_, c22) = cov.tolist()
+    return c11 * ux * ux + 2.0 * c12 * ux * uy + c22 * uy * uy

@@ -75,3 +75,17 @@ def test_centroid_aperture_is_numpy_bit_for_bit():
             (cx, cy), ap = centroid_aperture(s)
             assert (cx, cy) == tuple(s.mean(axis=0).tolist())
             assert ap == float(np.ptp(s, axis=0).max())
+
+
+def test_variance_along_is_the_quadratic_form_of_the_direction():
+    """variance_along(C, u) = u^T C u against numpy's matrix product, for random SPD C and unit u (1e-12 relative:
+    the same three products, summed in another order)."""
+    from tdoa.geometry import variance_along
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        A = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-2, 4)
+        C = A @ A.T
+        t = rng.uniform(-np.pi, np.pi)
+        u = np.array([np.cos(t), np.sin(t)])
+        assert variance_along(C, *u.tolist()) == pytest.approx(float(u @ C @ u), rel=1e-12, abs=1e-300)

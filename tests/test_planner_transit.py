@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import pytest
 from tdoa.dynamics import wrap_angle
 from tdoa.noise import paper_noise
 from tdoa.paper import TABLE1_UAV_START
-from tdoa.planner import FanTransit, PlannerConfig, PlanningState, PlanStatus, make_planner, margins
+from tdoa.planner import FanTransit, PlannerConfig, PlanningState, PlanResult, PlanStatus, make_planner, margins
 from tdoa.planner.trajectory import TrajectoryPlanner
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode
@@ -30,8 +31,6 @@ class Recording:
         self.states = []
 
     def plan(self, state):
-        from tdoa.planner import PlanResult
-
         self.states.append(state)
         return PlanResult(np.asarray(state.headings, dtype=float), PlanStatus.OK, 0.0, 1, 0.0)
 
@@ -61,7 +60,7 @@ def _range_cov(sigma_r, sigma_t=50.0, bearing=BEARING):
     ],
 )
 def test_bad_transit_settings_name_the_field(field, value, expected):
-    with pytest.raises(ValueError, match=expected.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(expected)):
         PlannerConfig(**{field: value})
 
 

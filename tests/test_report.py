@@ -703,6 +703,16 @@ def test_safety_claim_counts_every_violation_of_the_default_method(results):
     studies_["swarm_size"] = dataclasses.replace(sw, df=df)
     claim = _claim(studies_, "SAFETY")
     assert claim.verdict == "holds" and "The paper's planner (reported only): " in claim.measured
+    assert "fan transit" not in claim.measured  # no fan arm in these results: no counts claimed for it
+    dr = studies_["distance_rule"]
+    fan = dr.df[dr.df["policy"] == "suite"].assign(policy="fan")
+    fan.loc[fan.index[40], "margin_g2_true"] = -1.0
+    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([dr.df, fan], ignore_index=True))
+    claim = _claim(studies_, "SAFETY")  # the fan arm is reported, it does not decide
+    assert claim.verdict == "holds", claim.measured
+    assert "fan transit (the fan arm, reported only; distance_rule seed 0): 1 steps inside R_l (in 1 runs)" in (
+        claim.measured
+    ), claim.measured
 
 
 def test_every_study_policy_has_its_own_colour():

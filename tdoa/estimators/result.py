@@ -51,7 +51,7 @@ import numpy as np
 import scipy.stats
 
 from ..fim import fim_sums, inverse_2x2, unit_terms
-from ..geometry import centroid_aperture
+from ..geometry import centroid_aperture, variance_along
 from .likelihood import neg_log_likelihood
 from .problem import Problem
 from .search import Grid, likelihood_grid
@@ -272,7 +272,7 @@ def range_test(sensors: np.ndarray, x: float, y: float, cov: np.ndarray) -> str 
     rho = math.hypot(x - cx, y - cy)
     if rho > 0.0:
         ux, uy = (x - cx) / rho, (y - cy) / rho
-        var = float(cov[0, 0]) * ux * ux + 2.0 * float(cov[0, 1]) * ux * uy + float(cov[1, 1]) * uy * uy
+        var = variance_along(np.asarray(cov, dtype=float), ux, uy)
     else:
         var = 0.0
     if math.sqrt(var) > RANGE_RTOL * (rho + aperture):

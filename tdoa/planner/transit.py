@@ -31,6 +31,7 @@ import time
 import numpy as np
 
 from ..dynamics import step_uavs, wrap_angle
+from ..geometry import variance_along
 from .config import PlannerConfig
 from .constraints import margins
 from .policy import PlanningState, PlanResult, PlanStatus, Policy
@@ -56,15 +57,14 @@ class FanTransit:
         P = state.P_pred
         if P is None:
             return False
-        (p11, p12), (_, p22) = np.asarray(P, dtype=float).tolist()
-        var = p11 * ux * ux + 2.0 * p12 * ux * uy + p22 * uy * uy
+        var = variance_along(np.asarray(P, dtype=float), ux, uy)
         return not math.isfinite(var) or math.sqrt(max(var, 0.0)) < self.config.transit_rtol * rho
 
-    def _fan_headings(self, state: PlanningState, bearing: float, ux: float, uy: float) -> np.ndarray:
-        X = state.positions
+    def _fan_headings(self, X: np.ndarray, c: np.ndarray, H: np.ndarray, bearing: float, ux: float, uy: float):
+        """The fan's headings from the waypoints ``X (M, 2)`` (centroid ``c``) flown in on headings ``H``; the
+        estimated bearing [rad] and its unit vector ``(ux, uy)``."""
         cfg = self.config
         if self._outer is None:
-            c = X.mean(axis=0)
             lateral = -(X[:, 0] - c[0]) * uy + (X[:, 1] - c[1]) * ux  # left of the bearing is positive
             order = np.argsort(lateral, kind="stable")
             self._outer = (int(order[0]), int(order[-1]))
@@ -72,7 +72,6 @@ class FanTransit:
         target = np.full(X.shape[0], bearing)
         target[right] -= cfg.transit_angle
         target[left] += cfg.transit_angle
-        H = np.asarray(state.headings, dtype=float)
         step = cfg.u_max
         return wrap_angle(H + np.clip(wrap_angle(target - H), -step, step))
 
@@ -80,17 +79,13 @@ class FanTransit:
         """Whether the fan's next waypoints leave the planner room to take over (module docstring)."""
         cfg = self.config
         zone, step = cfg.orbit_zone, cfg.step_length
-        g = margins(X_next, state.estimate, cfg)
-        if (g["range_low"] < zone).any() or (g["range_high"] < step).any():
+        points = np.asarray(state.estimate, dtype=float).reshape(1, 2)
+        if state.keep_out is not None:  # every hypothesis is kept out of as the estimate is (R_l, eq 54)
+            points = np.vstack([points, np.asarray(state.keep_out, dtype=float).reshape(-1, 2)])
+        g = margins(X_next, points, cfg)  # range margins (K + 1, M), one row per point; pair margins (P,)
+        if (g["range_low"] < zone).any() or (g["range_high"][0] < step).any():
             return False
-        if (g["collision"] < step).any() or (g["comm"] < 2.0 * zone).any():
-            return False
-        if state.keep_out is not None:
-            keep = np.asarray(state.keep_out, dtype=float).reshape(-1, 2)
-            d = np.hypot(X_next[:, None, 0] - keep[None, :, 0], X_next[:, None, 1] - keep[None, :, 1])
-            if (d < cfg.R_l + zone).any():
-                return False
-        return True
+        return not ((g["collision"] < step).any() or (g["comm"] < 2.0 * zone).any())
 
     def plan(self, state: PlanningState) -> PlanResult:
         """The fan's headings while the transit lasts and leaves room, else the planner's."""
@@ -105,7 +100,7 @@ class FanTransit:
                 if self._resolved(state, ux, uy, rho):
                     self.handed_over = True
                 else:
-                    H = self._fan_headings(state, math.atan2(dy, dx), ux, uy)
+                    H = self._fan_headings(X, c, np.asarray(state.headings, dtype=float), math.atan2(dy, dx), ux, uy)
                     if self._room(step_uavs(X, H, self.config.v0, self.config.T), state):
                         return PlanResult(H, PlanStatus.TRANSIT, math.nan, 0, time.perf_counter() - t0)
         return self.planner.plan(state)

@@ -107,7 +107,7 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
     )
     rule = RULES["safety"]
     counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "fan": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
-    seen, seeds, runs = [], set(), []
+    seen, fan_seen, seeds, runs = [], [], set(), []
     for name in SAFETY_STUDIES:
         sd0 = studies.get(name)
         if sd0 is None:
@@ -125,6 +125,8 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
                 c[1] += int(g.loc[inside, "run"].nunique())
                 c[2] += int((g["margin_g4"] < 0).sum())
                 c[3] += int((g["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
+                if policy == "fan":
+                    fan_seen.append(f"{name} seed {sd.seed}")
                 if policy == "suite":
                     seen.append(f"{name} seed {sd.seed}")
                     runs.append(g["run"].nunique())
@@ -134,8 +136,10 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
     s, f, p = counts["suite"], counts["fan"], counts["planned"]
     verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
     fan = (
-        f" The far-field fan transit (the fan arm, distance_rule only, reported only): {f[0]} steps inside R_l "
+        f" The far-field fan transit (the fan arm, reported only; {', '.join(fan_seen)}): {f[0]} steps inside R_l "
         f"(in {f[1]} runs), {f[2]} pair steps, {f[3]} turns."
+        if fan_seen
+        else ""
     )
     measured = (
         f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "
