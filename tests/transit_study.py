@@ -15,6 +15,13 @@ literal rule and the expected count of an estimator at the track bound on the sa
 run, as the report draws them), the filter's RMSE over steps 36-46, medians over runs of the first step with
 tr CRLB <= 1.2x the UAA limit (400/M m^2), tr CRLB at step 150, the error over steps 31-150 and the NEES over
 steps 2-30, sqrt tr B at steps 31 / 41 / 51, and the steps inside R_l.
+
+``python -m tests.transit_study globalml RUNS SEED [ARMS [CASE]]``: whether the filter's far-field error is its own or
+the data's. Each run is flown as in ``arms``, keeping every snapshot; at steps 36 / 41 / 46 the global maximum of the
+summed likelihood of all snapshots so far (a polar grid of 360 bearings x 160 log-spaced ranges, 200 m-40 km about
+the swarm's centroid, then Newton's method, ``accumulated_ml``) is compared with the filter's estimate. Prints per arm
+and step the RMSE of both and sqrt(mean tr B), and the largest and median amount by which the summed -log likelihood
+at the filter's estimate exceeds the global maximum's.
 """
 
 from __future__ import annotations
@@ -23,12 +30,15 @@ import dataclasses
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from unittest import mock
 
 import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
+import tdoa.simulate
 from tdoa.dynamics import wrap_angle
+from tdoa.estimators.likelihood import accumulated_ml, accumulated_nll
 from tdoa.fim import fim
 from tdoa.planner import margins
 from tdoa.report.claims_track import LOST_AFTER, is_lost
@@ -131,6 +141,54 @@ def arms(runs: int, seeds: list[int], names: list[str], case: str) -> None:
     print(out.rename(columns={"sse_36_46": "rmse_36_46"}).round(2).to_string())
 
 
+GLOBAL_STEPS = (36, 41, 46)
+
+
+def _global(job: tuple[str, str, int, int]) -> list[dict]:
+    name, case, seed, run = job
+    sc = _arm(name, case)
+    snaps, draw = [], tdoa.simulate.draw_tdoa
+
+    def keep(X, x, noise, ref, rng):  # the episode's own draw, its snapshot kept
+        z = draw(X, x, noise, ref, rng)
+        snaps.append((np.array(X, dtype=float), np.array(z, dtype=float)))
+        return z
+
+    with mock.patch.object(tdoa.simulate, "draw_tdoa", keep):
+        ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
+    b = scenario_track_bound(sc, ep.uav, ep.truth)
+    bearings = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    unit = np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+    grid = (np.geomspace(200.0, 4e4, 160)[:, None, None] * unit[None]).reshape(-1, 2)
+    rows = []
+    for k in GLOBAL_STEPS:
+        S = np.stack([x for x, _ in snaps[:k]])
+        Z = np.stack([z for _, z in snaps[:k]])
+        pts = S[-1].mean(axis=0) + grid
+        f = [accumulated_nll(Z, S, sc.noise, sc.ref, p) for p in pts]
+        start = pts[int(np.argmin(f))]
+        out = accumulated_ml(Z, S, sc.noise, sc.ref, start)
+        g = out[0] if out is not None else start
+        rows.append({"arm": name, "step": k, "run": run,
+                     "err_global": math.hypot(*(g - ep.truth[k - 1])),
+                     "err_filter": math.hypot(*(ep.ekf_mean[k - 1] - ep.truth[k - 1])), "tr_b": b[k - 1],
+                     "nll_gap": accumulated_nll(Z, S, sc.noise, sc.ref, ep.ekf_mean[k - 1])
+                     - accumulated_nll(Z, S, sc.noise, sc.ref, g)})  # fmt: skip
+    return rows
+
+
+def global_ml(runs: int, seed: int, names: list[str], case: str) -> None:
+    jobs = [(a, case, seed, r) for a in names for r in range(runs)]
+    with ProcessPoolExecutor(2) as ex:
+        df = pd.DataFrame([row for rows in ex.map(_global, jobs) for row in rows])
+    rms = lambda v: math.sqrt(float(np.mean(np.square(v))))  # noqa: E731
+    out = df.groupby(["arm", "step"], sort=False).agg(
+        rmse_global=("err_global", rms), rmse_filter=("err_filter", rms),
+        sqrt_mean_tr_b=("tr_b", lambda v: math.sqrt(float(np.mean(v)))),
+        nll_gap_max=("nll_gap", "max"), nll_gap_median=("nll_gap", "median"))  # fmt: skip
+    print(out.round(4).to_string())
+
+
 if __name__ == "__main__":
     if sys.argv[1:2] == ["bound"]:
         bound()
@@ -141,6 +199,13 @@ if __name__ == "__main__":
             int(sys.argv[2]),
             [int(s) for s in sys.argv[3].split(",")],
             names,
+            sys.argv[5] if len(sys.argv) == 6 else "M4",
+        )
+    elif sys.argv[1:2] == ["globalml"] and len(sys.argv) in (4, 5, 6):
+        global_ml(
+            int(sys.argv[2]),
+            int(sys.argv[3]),
+            (sys.argv[4] if len(sys.argv) >= 5 else "suite,40/0.03").split(","),
             sys.argv[5] if len(sys.argv) == 6 else "M4",
         )
     else:
