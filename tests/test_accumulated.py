@@ -255,9 +255,10 @@ def _polar_sum(Z, S, centre, radius, n_bearings, n_ranges):
     return x, y, rad, sum(neg_log_likelihood_grid(z, s, NOISE, 0, x, y) for z, s in zip(Z, S, strict=True))
 
 
-def _summed_likelihood_optimum(Z, S, centre, radius):
-    """Independent global optimum of ``sum_j l_j``: the sum on a polar grid about ``centre`` (360 bearings x 300 ranges
-    out to ``radius``), then BFGS on the per-snapshot public likelihood from its lowest point."""
+def summed_likelihood_optimum(Z, S, centre, radius):
+    """Independent global optimum of ``sum_j l_j`` (paper noise, reference 0; also used by ``tests.transit_study``):
+    the sum on a polar grid about ``centre`` (360 bearings x 300 ranges out to ``radius``), then BFGS on the
+    per-snapshot public likelihood from its lowest point."""
     x, y, _, L = _polar_sum(Z, S, centre, radius, 360, 300)
     i = np.unravel_index(np.argmin(L), L.shape)
     res = minimize(_total, np.array([x[i], y[i]]), args=(Z, S), jac=True, method="BFGS", options={"gtol": 1e-9})
@@ -270,9 +271,14 @@ def _summed_likelihood_optimum(Z, S, centre, radius):
 EXPANSION_NATS = 0.1
 
 
-def _episode_with_snapshots(sc, seed, run):
-    """Run ``run`` of ``run_monte_carlo(sc, ["planned"], seed=seed)`` (its spawned stream) and the snapshots it drew:
-    ``(episode, Z (n, M-1), S (n, M, 2))``."""
+def _run_stream(seed: int, run: int) -> np.random.Generator:
+    """Run ``run``'s stream in ``run_monte_carlo(sc, ["planned"], seed=seed)`` (its spawned seed sequence)."""
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(run + 1)[run])
+
+
+def episode_with_snapshots(sc, rng):
+    """A default-method episode of ``sc`` from ``rng`` and the snapshots it drew: ``(episode, Z (n, M-1), S (n, M, 2))``
+    (also used by ``tests.transit_study``)."""
     import tdoa.simulate as sim
 
     snaps = []
@@ -286,7 +292,7 @@ def _episode_with_snapshots(sc, seed, run):
     mp = pytest.MonkeyPatch()
     mp.setattr(sim, "draw_tdoa", spy)
     try:
-        ep = run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(seed).spawn(run + 1)[run]))
+        ep = run_episode(sc, "planned", rng=rng)
     finally:
         mp.undo()
     return ep, np.array([z for z, _ in snaps]), np.array([s for _, s in snaps])
@@ -295,7 +301,7 @@ def _episode_with_snapshots(sc, seed, run):
 @pytest.mark.parametrize(("seed", "run"), [(1, 27), (2, 15), (0, 19)])
 def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, run):
     """Default-method episodes (the first 50 steps), against an independent global search of the exact summed
-    likelihood of all the snapshots so far (:func:`_summed_likelihood_optimum`). While every snapshot is in the
+    likelihood of all the snapshots so far (:func:`summed_likelihood_optimum`). While every snapshot is in the
     window (steps <= ACCUMULATE_WINDOW) a refined track is that optimum to 1e-4 of its smallest standard deviation
     (measured: at most 1.3e-6 over 105 steps): Newton's method from the prediction does not stop in a local
     optimum. Later, with the older snapshots as their expansion, the track's summed likelihood is within
@@ -303,12 +309,12 @@ def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, ru
     Seed 1 run 27 is the run whose track is over-confident in the far field (NEES 25 at step 20): the track is the
     batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
-    ep, Z, S = _episode_with_snapshots(sc, seed, run)
+    ep, Z, S = episode_with_snapshots(sc, _run_stream(seed, run))
     refined = np.flatnonzero(ep.ekf_status == "accumulated")
     steps = [k for k in refined if k < ACCUMULATE_WINDOW or (k + 1) % 10 == 0]
     assert len(steps) >= 3
     for k in steps:
-        best, l_best = _summed_likelihood_optimum(Z[: k + 1], S[: k + 1], S[k].mean(axis=0), sc.max_fix_range)
+        best, l_best = summed_likelihood_optimum(Z[: k + 1], S[: k + 1], S[k].mean(axis=0), sc.max_fix_range)
         l_track = _total(ep.ekf_mean[k], Z[: k + 1], S[: k + 1])[0]
         assert l_track >= l_best - 1e-9, (k, l_track, l_best)  # the oracle finds the optimum
         if k < ACCUMULATE_WINDOW:
@@ -349,7 +355,7 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     (shares above the chi2_2 95 / 99 / 99.9% points) and the NEES of the truth against the posterior's own mean and
     covariance; at refined steps the track's standard deviation over the posterior's and its distance from the
     posterior mean in posterior standard deviations, and how far the track is from the global optimum of the exact
-    summed likelihood (:func:`_summed_likelihood_optimum`; EXPANSION_NATS). Run it as
+    summed likelihood (:func:`summed_likelihood_optimum`; EXPANSION_NATS). Run it as
     ``python -m tests.test_accumulated SEEDS N_RUNS``."""
     from scipy.stats import chi2, kstest
 
@@ -357,7 +363,7 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     levels, nees, nees_post, ratio, offset, exact, expanded = [], [], [], [], [], [], []
     for seed in seeds:
         for run in range(n_runs):
-            ep, Z, S = _episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), seed, run)
+            ep, Z, S = episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), _run_stream(seed, run))
             for k in steps:
                 level, m, cov = _batch_posterior(Z[:k], S[:k], ep.truth[0], S[k - 1].mean(axis=0), sc.max_fix_range)
                 levels.append(level)
@@ -368,7 +374,7 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
                     sd = np.sqrt(np.trace(cov))
                     ratio.append(np.sqrt(np.trace(ep.ekf_cov[k - 1])) / sd)
                     offset.append(np.linalg.norm(ep.ekf_mean[k - 1] - m) / sd)
-                    best, l_best = _summed_likelihood_optimum(Z[:k], S[:k], S[k - 1].mean(axis=0), sc.max_fix_range)
+                    best, l_best = summed_likelihood_optimum(Z[:k], S[:k], S[k - 1].mean(axis=0), sc.max_fix_range)
                     if k <= ACCUMULATE_WINDOW:
                         sd_min = np.sqrt(np.linalg.eigvalsh(ep.ekf_cov[k - 1]).min())
                         exact.append(np.linalg.norm(ep.ekf_mean[k - 1] - best) / sd_min)

@@ -18,8 +18,8 @@ steps 2-30, sqrt tr B at steps 31 / 41 / 51, and the steps inside R_l.
 
 ``python -m tests.transit_study globalml RUNS SEED [ARMS [CASE]]``: whether the filter's far-field error is its own or
 the data's. Each run is flown as in ``arms``, keeping every snapshot; at steps 36 / 41 / 46 the global maximum of the
-summed likelihood of all snapshots so far (a polar grid of 360 bearings x 160 log-spaced ranges, 200 m-40 km about
-the swarm's centroid, then Newton's method, ``accumulated_ml``) is compared with the filter's estimate. Prints per arm
+summed likelihood of all snapshots so far (``tests.test_accumulated.summed_likelihood_optimum``: a polar grid to
+``max_fix_range`` about the swarm's centroid, then BFGS) is compared with the filter's estimate. Prints per arm
 and step the RMSE of both and sqrt(mean tr B), and the largest and median amount by which the summed -log likelihood
 at the filter's estimate exceeds the global maximum's.
 """
@@ -30,21 +30,21 @@ import dataclasses
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from unittest import mock
 
 import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-import tdoa.simulate
 from tdoa.dynamics import wrap_angle
-from tdoa.estimators.likelihood import accumulated_ml, accumulated_nll
+from tdoa.estimators.likelihood import accumulated_nll
 from tdoa.fim import fim
 from tdoa.planner import margins
 from tdoa.report.claims_track import LOST_AFTER, is_lost
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode
 from tdoa.track_bound import TrackModel, efficient_track_errors, scenario_track_bound
+
+from .test_accumulated import episode_with_snapshots, summed_likelihood_optimum
 
 SC = paper_scenario()
 STEPS = (31, 41, 51)
@@ -147,33 +147,16 @@ GLOBAL_STEPS = (36, 41, 46)
 def _global(job: tuple[str, str, int, int]) -> list[dict]:
     name, case, seed, run = job
     sc = _arm(name, case)
-    snaps, draw = [], tdoa.simulate.draw_tdoa
-
-    def keep(X, x, noise, ref, rng):  # the episode's own draw, its snapshot kept
-        z = draw(X, x, noise, ref, rng)
-        snaps.append((np.array(X, dtype=float), np.array(z, dtype=float)))
-        return z
-
-    with mock.patch.object(tdoa.simulate, "draw_tdoa", keep):
-        ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
+    ep, Z, S = episode_with_snapshots(sc, np.random.default_rng([seed, run]))
     b = scenario_track_bound(sc, ep.uav, ep.truth)
-    bearings = np.linspace(-math.pi, math.pi, 360, endpoint=False)
-    unit = np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
-    grid = (np.geomspace(200.0, 4e4, 160)[:, None, None] * unit[None]).reshape(-1, 2)
     rows = []
     for k in GLOBAL_STEPS:
-        S = np.stack([x for x, _ in snaps[:k]])
-        Z = np.stack([z for _, z in snaps[:k]])
-        pts = S[-1].mean(axis=0) + grid
-        f = [accumulated_nll(Z, S, sc.noise, sc.ref, p) for p in pts]
-        start = pts[int(np.argmin(f))]
-        out = accumulated_ml(Z, S, sc.noise, sc.ref, start)
-        g = out[0] if out is not None else start
+        best, l_best = summed_likelihood_optimum(Z[:k], S[:k], S[k - 1].mean(axis=0), sc.max_fix_range)
+        l_filter = accumulated_nll(Z[:k], S[:k], sc.noise, sc.ref, ep.ekf_mean[k - 1])
         rows.append({"arm": name, "step": k, "run": run,
-                     "err_global": math.hypot(*(g - ep.truth[k - 1])),
+                     "err_global": math.hypot(*(best - ep.truth[k - 1])),
                      "err_filter": math.hypot(*(ep.ekf_mean[k - 1] - ep.truth[k - 1])), "tr_b": b[k - 1],
-                     "nll_gap": accumulated_nll(Z, S, sc.noise, sc.ref, ep.ekf_mean[k - 1])
-                     - accumulated_nll(Z, S, sc.noise, sc.ref, g)})  # fmt: skip
+                     "nll_gap": l_filter - l_best})  # fmt: skip
     return rows
 
 
