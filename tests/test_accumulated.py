@@ -267,8 +267,11 @@ def summed_likelihood_optimum(Z, S, centre, radius):
 
 #: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. Measured by
 #: ``python -m tests.test_accumulated 0,1,2 50`` over the 298 refined steps 30 and 40 of those runs: at most 0.025
-#: (seed 2, run 15, step 30), a Mahalanobis distance of 0.21 in the track's own covariance; 0.1 nats allows 0.45.
-EXPANSION_NATS = 0.1
+#: (seed 2, run 15, step 30), a Mahalanobis distance of 0.21 in the track's own covariance; and by
+#: ``python -m tests.transit_study globalml 50 0 suite M4`` (runs seeded ``default_rng([0, r])``) over steps
+#: 36 / 41 / 46: at most 0.106 (run 31, step 36; 0.50 in the track's covariance), its run checked below.
+#: 0.25 nats allows a distance of about 0.7.
+EXPANSION_NATS = 0.25
 
 
 def _run_stream(seed: int, run: int) -> np.random.Generator:
@@ -298,21 +301,26 @@ def episode_with_snapshots(sc, rng):
     return ep, np.array([z for z, _ in snaps]), np.array([s for _, s in snaps])
 
 
-@pytest.mark.parametrize(("seed", "run"), [(1, 27), (2, 15), (0, 19)])
+@pytest.mark.parametrize(
+    ("seed", "run"), [(1, 27), (2, 15), (0, 19), ([0, 31], None)], ids=["1-27", "2-15", "0-19", "rng[0,31]"]
+)
 def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, run):
-    """Default-method episodes (the first 50 steps), against an independent global search of the exact summed
+    """Default-method episodes (the first 50 steps; every refined step to ACCUMULATE_WINDOW, then every fifth),
+    against an independent global search of the exact summed
     likelihood of all the snapshots so far (:func:`summed_likelihood_optimum`). While every snapshot is in the
     window (steps <= ACCUMULATE_WINDOW) a refined track is that optimum to 1e-4 of its smallest standard deviation
     (measured: at most 1.3e-6 over 105 steps): Newton's method from the prediction does not stop in a local
     optimum. Later, with the older snapshots as their expansion, the track's summed likelihood is within
     EXPANSION_NATS of the optimum's.
     Seed 1 run 27 is the run whose track is over-confident in the far field (NEES 25 at step 20): the track is the
-    batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md)."""
+    batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md). ``default_rng([0, 31])``
+    (``run`` None: seeded directly) is the run whose expansion cost the most measured (EXPANSION_NATS)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
-    ep, Z, S = episode_with_snapshots(sc, _run_stream(seed, run))
+    rng = np.random.default_rng(seed) if run is None else _run_stream(seed, run)
+    ep, Z, S = episode_with_snapshots(sc, rng)
     refined = np.flatnonzero(ep.ekf_status == "accumulated")
-    steps = [k for k in refined if k < ACCUMULATE_WINDOW or (k + 1) % 10 == 0]
-    assert len(steps) >= 3
+    steps = [k for k in refined if k < ACCUMULATE_WINDOW or (k + 1) % 5 == 0]
+    assert sum(k >= ACCUMULATE_WINDOW for k in steps) >= 3  # steps 25 ... 50 with the expansion
     for k in steps:
         best, l_best = summed_likelihood_optimum(Z[: k + 1], S[: k + 1], S[k].mean(axis=0), sc.max_fix_range)
         l_track = _total(ep.ekf_mean[k], Z[: k + 1], S[: k + 1])[0]
