@@ -33,6 +33,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from numbers import Integral
 from typing import Any, Protocol, TypeVar, runtime_checkable
 
 __all__ = [
@@ -163,8 +164,8 @@ class ProcessExecutor(_Base):
         Number of processes (default ``os.cpu_count()``).
     preload : tuple of str
         Modules the forkserver imports once, before it forks the workers (default
-        ``("tdoa.simulate",)``: the workers then start in ~0.1 s instead of each importing
-        numpy, scipy, cvxpy and pandas; measured 2.4 s instead of 4.4 s for a 2-process pool).
+        ``("tdoa.simulate",)``: the workers then start without each importing numpy, scipy, cvxpy
+        and pandas; docs/performance.md).
         Takes effect only if this process has not started its forkserver yet.
 
     The pool starts on the first task and is reused until :meth:`close`. Workers ignore
@@ -174,7 +175,7 @@ class ProcessExecutor(_Base):
 
     def __init__(self, workers: int | None = None, *, preload: tuple[str, ...] = ("tdoa.simulate",)) -> None:
         workers = (os.cpu_count() or 1) if workers is None else workers
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        if isinstance(workers, bool) or not isinstance(workers, Integral) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
         self.workers = workers
         self.preload = tuple(preload)
@@ -223,8 +224,8 @@ class ProcessExecutor(_Base):
         for proc in processes:
             proc.join(timeout=5)
         # The pool's manager thread closes its wake-up pipe as it winds down; CPython 3.11's exit hook for process
-        # pools writes to that pipe without the pool's lock, and raced with the close it printed an OSError
-        # traceback after a Ctrl-C. Joined here, the thread has closed the pipe (the hook then skips it).
+        # pools writes to that pipe without the pool's lock, so a close racing it prints an OSError traceback.
+        # Joined here, the thread has closed the pipe (the hook then skips it).
         manager = getattr(pool, "_executor_manager_thread", None)
         if manager is not None:
             manager.join(timeout=5)
@@ -305,7 +306,7 @@ class DaskExecutor(_Base):
         if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
             raise ValueError(f"scheduler must be an address like 'tcp://HOST:8786'; got {scheduler!r}")
         workers = (os.cpu_count() or 1) if workers is None else workers
-        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        if isinstance(workers, bool) or not isinstance(workers, Integral) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
         self.scheduler = scheduler
         self.workers = workers

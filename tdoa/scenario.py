@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -146,41 +148,59 @@ class Scenario:
     reinit_after: int = 3
     ambiguous_fixes: str = "track"
 
+    def _real(self, name: str, low: float, *, strict: bool, what: str) -> None:
+        """Check that field ``name`` is a finite real number > ``low`` (``>=`` unless ``strict``); store it as float."""
+        value = getattr(self, name)
+        ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
+        if not (ok and (value > low if strict else value >= low)):
+            raise ValueError(f"{name} must be {what}; got {value!r}")
+        object.__setattr__(self, name, float(value))
+
+    def _integer(self, name: str, low: int, high: int | None = None) -> None:
+        """Check that field ``name`` is an integer >= ``low`` (and < ``high``); store it as int."""
+        value = getattr(self, name)
+        ok = isinstance(value, Integral) and not isinstance(value, bool) and value >= low
+        if not (ok and (high is None or value < high)):
+            want = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high})"
+            raise ValueError(f"{name} must be {want}; got {value!r}")
+        object.__setattr__(self, name, int(value))
+
     def __post_init__(self) -> None:
-        start = np.asarray(self.uav_start, dtype=float)
+        try:
+            start = np.asarray(self.uav_start, dtype=float)
+        except (TypeError, ValueError):
+            start = np.zeros((0, 0))
         if start.ndim != 2 or start.shape[1] != 2 or start.shape[0] < 3 or not np.isfinite(start).all():
             raise ValueError(f"uav_start must be M >= 3 finite (x, y) rows; got {self.uav_start!r}")
         object.__setattr__(self, "uav_start", tuple(tuple(map(float, p)) for p in start))
-        em = np.asarray(self.emitter_start, dtype=float)
+        try:
+            em = np.asarray(self.emitter_start, dtype=float)
+        except (TypeError, ValueError):
+            em = np.zeros(0)
         if em.shape != (4,) or not np.isfinite(em).all():
             raise ValueError(f"emitter_start must be a finite state [x, vx, y, vy]; got {self.emitter_start!r}")
         object.__setattr__(self, "emitter_start", tuple(map(float, em)))
-        if not (np.isfinite(self.heading_start)):
-            raise ValueError(f"heading_start must be a finite angle [rad]; got {self.heading_start!r}")
-        if not (np.isfinite(self.emitter_accel_std) and self.emitter_accel_std >= 0):
-            raise ValueError(f"emitter_accel_std must be a finite number >= 0; got {self.emitter_accel_std!r}")
+        self._real("heading_start", -math.inf, strict=True, what="a finite angle [rad]")
+        self._real("emitter_accel_std", 0.0, strict=False, what="a finite number >= 0")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}; got {self.estimator!r}")
         if self.acquire not in ACQUIRE:
             raise ValueError(f"acquire must be one of {ACQUIRE}; got {self.acquire!r}")
-        if isinstance(self.sdp_reweight, bool) or not isinstance(self.sdp_reweight, int) or self.sdp_reweight < 0:
-            raise ValueError(f"sdp_reweight must be an integer >= 0; got {self.sdp_reweight!r}")
-        if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
-            raise ValueError(f"n_steps must be an integer >= 1; got {self.n_steps!r}")
-        if not (np.isfinite(self.init_std) and self.init_std > 0):
-            raise ValueError(f"init_std must be a finite number > 0 [m]; got {self.init_std!r}")
+        self._integer("sdp_reweight", 0)
+        self._integer("n_steps", 1)
+        self._real("init_std", 0.0, strict=True, what="a finite number > 0 [m]")
         if self.init_covariance not in INIT_COVARIANCES:
             raise ValueError(f"init_covariance must be one of {INIT_COVARIANCES}; got {self.init_covariance!r}")
-        if not (np.isfinite(self.gate) and self.gate > 0):
-            raise ValueError(f"gate must be a finite chi-square threshold > 0; got {self.gate!r}")
-        if not (np.isfinite(self.max_fix_range) and self.max_fix_range > 0):
-            raise ValueError(f"max_fix_range must be a finite number > 0 [m]; got {self.max_fix_range!r}")
-        if isinstance(self.reinit_after, bool) or not isinstance(self.reinit_after, int) or self.reinit_after < 1:
-            raise ValueError(f"reinit_after must be an integer >= 1; got {self.reinit_after!r}")
+        self._real("gate", 0.0, strict=True, what="a finite chi-square threshold > 0")
+        self._real("max_fix_range", 0.0, strict=True, what="a finite number > 0 [m]")
+        self._integer("reinit_after", 1)
         if self.ambiguous_fixes not in ("track", "drop"):
             raise ValueError(f"ambiguous_fixes must be 'track' or 'drop'; got {self.ambiguous_fixes!r}")
-        if isinstance(self.ref, bool) or not isinstance(self.ref, int) or not 0 <= self.ref < len(self.uav_start):
-            raise ValueError(f"ref must be an integer in [0, {len(self.uav_start)}); got {self.ref!r}")
+        self._integer("ref", 0, len(self.uav_start))
+        if not isinstance(self.planner, PlannerConfig):
+            raise ValueError(f"planner must be a PlannerConfig; got {self.planner!r}")
+        if not isinstance(self.ekf, EKFConfig):
+            raise ValueError(f"ekf must be an EKFConfig; got {self.ekf!r}")
         if not (
             callable(getattr(self.noise, "variance", None)) and callable(getattr(self.noise, "dlog_variance", None))
         ):

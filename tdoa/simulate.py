@@ -35,6 +35,7 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from numbers import Integral
 
 import numpy as np
 import pandas as pd
@@ -423,10 +424,17 @@ def run_monte_carlo(
     ``concurrent.futures.Executor``. Columns: :data:`COLUMNS` plus per-UAV positions
     and headings.
     """
-    if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
+    if isinstance(n_runs, bool) or not isinstance(n_runs, Integral) or n_runs < 1:
         raise ValueError(f"n_runs must be an integer >= 1; got {n_runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+    if isinstance(policies, str) or not isinstance(policies, Sequence) or len(policies) == 0:
+        raise ValueError(
+            f"policies must be a non-empty sequence of policy names or Policy objects (e.g. ['planned']); "
+            f"got {policies!r}"
+        )
+    if not (executor is None or executor == "serial" or callable(getattr(executor, "map", None))):
+        raise ValueError(f"executor must be None, 'serial' or an executor with a map method; got {executor!r}")
     resolved = [make_policy(p, scenario) for p in policies]
     # A policy asked for by name keeps that name in the frame ("planned" is whichever planner the
     # scenario's configuration selects); a Policy object is named by its own ``name``.

@@ -50,6 +50,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from numbers import Integral
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +71,7 @@ from .sweep_config import (
     SCENARIO_KEYS,
     SweepConfigError,
     SweepSpec,
-    _coerce,
+    json_value,
     load_sweep_toml,
     point_scenario,
     spec_from_dict,
@@ -248,7 +249,7 @@ def _episodes(spec: SweepSpec) -> list[_Episode]:
     base = point_scenario(spec, fixed)
     for i, ov in enumerate(spec.overrides()):
         sc = point_scenario(spec, {**fixed, **ov})
-        params = tuple((k, _column(_coerce(k, ov[k]) if k in ov else _current(k, base))) for k in swept)
+        params = tuple((k, _column(json_value(k, ov[k]) if k in ov else _current(k, base))) for k in swept)
         for policy in spec.policies:
             out += [_Episode(i, params, sc, policy, r, seeds[r], spec.name) for r in range(spec.n_runs)]
     return out
@@ -303,7 +304,7 @@ def _prepare(spec: SweepSpec, out: Path, resume: bool, chunk_size: int | None) -
             [f"--out = {str(out)!r}: exists and is not an empty folder or a sweep; allowed: a new or empty folder"]
         )
     cs = 4 if chunk_size is None else chunk_size
-    if isinstance(cs, bool) or not isinstance(cs, int) or cs < 1:
+    if isinstance(cs, bool) or not isinstance(cs, Integral) or cs < 1:
         raise SweepConfigError([f"--chunk-size = {cs!r}: not an integer >= 1; allowed: integer --chunk-size >= 1"])
     body = {"spec": spec.to_dict(), "chunk_size": cs}
     return {"format": FORMAT, **body, "spec_hash": hashlib.sha256(_canonical(body).encode()).hexdigest()[:16]}
@@ -419,7 +420,7 @@ def run_sweep(
     df, fdf = _assemble(out, spec, len(chunks))
     wall = time.perf_counter() - t0
     points = [
-        {"point": i, "overrides": {k: _coerce(k, v) for k, v in ov.items()}, "scenario": scenario_to_dict(sc)}
+        {"point": i, "overrides": {k: json_value(k, v) for k, v in ov.items()}, "scenario": scenario_to_dict(sc)}
         for i, ov in enumerate(spec.overrides())
         for sc in [point_scenario(spec, {**dict(spec.fixed), **ov})]
     ]

@@ -62,6 +62,7 @@ __all__ = [
     "load_sweep_toml",
     "point_scenario",
     "did_you_mean",
+    "json_value",
 ]
 
 #: Policy names a sweep may use (:func:`tdoa.simulate.make_policy`).
@@ -350,13 +351,13 @@ class SweepSpec:
             "runs": self.n_runs,
             "seed": self.seed,
             "steps": self.n_steps,
-            "grid": {k: [_coerce(k, x) for x in v] for k, v in self.grid},
-            "points": [{k: _coerce(k, x) for k, x in p} for p in self.points],
-            "fixed": {k: _coerce(k, x) for k, x in self.fixed},
+            "grid": {k: [json_value(k, x) for x in v] for k, v in self.grid},
+            "points": [{k: json_value(k, x) for k, x in p} for p in self.points],
+            "fixed": {k: json_value(k, x) for k, x in self.fixed},
         }
 
 
-def _coerce(key: str, value: Any) -> Any:
+def json_value(key: str, value: Any) -> Any:
     """``value`` in its key's JSON-stable form: floats as float, name lists as list."""
     spec = KEYS.get(key)
     if spec is not None and spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
@@ -575,7 +576,7 @@ def sweep_problems(spec: SweepSpec) -> list[str]:
         for key, values in grid:
             if not values:
                 out.append(f"grid.{key} = []: no values; allowed: a non-empty list")
-            elif len({repr(_coerce(key, v)) for v in values}) != len(values):
+            elif len({repr(json_value(key, v)) for v in values}) != len(values):
                 out.append(f"grid.{key} = {_short(list(values))}: duplicate values; allowed: distinct values")
             out += _value_problems("grid.", key, values)
     for i, p in enumerate(points):
@@ -623,7 +624,7 @@ def validate_sweep(spec: SweepSpec) -> SweepSpec:
 
 def point_scenario(spec: SweepSpec, overrides: Mapping[str, Any]) -> Scenario:
     """The scenario of one point: ``BASES[spec.study]`` for ``M``, then each override, then ``steps``."""
-    ov = {k: _coerce(k, v) for k, v in overrides.items()}
+    ov = {k: json_value(k, v) for k, v in overrides.items()}
     sc = BASES[spec.study][1](ov.get("M", 4))
     noise = sc.noise
     if "noise.sigma0" in ov and isinstance(noise, ConstantNoise):

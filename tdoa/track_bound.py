@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class TrackModel:
         ):
             raise ValueError(f"dt must be a finite number > 0 [s]; got {self.dt!r}")
         a = self.accel_std
-        if isinstance(a, bool) or not (isinstance(a, (int, float)) and math.isfinite(a)) or a < 0:
+        if isinstance(a, bool) or not (isinstance(a, Real) and math.isfinite(a)) or a < 0:
             raise ValueError(f"accel_std must be a finite number >= 0 [m/s^2]; got {a!r}")
         if self.motion == "static" and a > 0:
             raise ValueError(f"accel_std must be 0 for a static emitter; got {a!r} (use motion='cv')")

@@ -164,6 +164,14 @@ def test_bad_start_and_range_are_value_errors():
         localize_ml(z, S1, NOISE, max_range=-1.0)
 
 
+def test_numpy_scalar_settings_are_numbers():
+    """max_range, xtol and max_iter from numpy (np.float32, np.int64) are the same settings as Python numbers."""
+    z = simulate_tdoa(S1, E1, NOISE, rng=np.random.default_rng(0))
+    a = localize_ml(z, S1, NOISE, max_range=30000.0, xtol=1e-6, max_iter=50)
+    b = localize_ml(z, S1, NOISE, max_range=np.float32(30000.0), xtol=np.float64(1e-6), max_iter=np.int64(50))
+    np.testing.assert_array_equal(a.position, b.position)
+
+
 def measure(n: int, seeds: list[int], n_oracle: int) -> None:
     """Print, per seed and pooled: RMSE / sqrt(tr CRLB(J1 + J2)) of the global ML at the Table 1 start with a 95%
     bootstrap interval and the median call time; then the number of n_oracle snapshots whose l is above the oracle's."""

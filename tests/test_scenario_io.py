@@ -70,6 +70,12 @@ def test_scenario_round_trips_through_json(sc):
         (dict(init_covariance="crlb"), "init_covariance must be one of"),
         (dict(gate=0.0), "gate must be a finite chi-square threshold > 0"),
         (dict(noise="loud"), "noise must be a noise model"),
+        (dict(gate="13.8"), "gate must be a finite chi-square threshold > 0; got '13.8'"),
+        (dict(heading_start=None), r"heading_start must be a finite angle \[rad\]; got None"),
+        (dict(uav_start=(("a", "b"),) * 4), "uav_start must be M >= 3"),
+        (dict(n_steps=5.0), "n_steps must be an integer >= 1; got 5.0"),
+        (dict(planner={}), "planner must be a PlannerConfig; got {}"),
+        (dict(ekf=None), "ekf must be an EKFConfig; got None"),
     ],
 )
 def test_bad_scenario(kwargs, match):
@@ -93,6 +99,17 @@ def test_results_round_trip_and_are_atomic(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert ((tmp_path / "out" / "config.json").stat().st_mode & 0o777) == 0o666 & ~mask  # not mkstemp's 0600
+
+
+def test_numpy_scalars_are_numbers():
+    """numpy scalars (np.arange, np.linspace) are accepted where Python numbers are, and stored as Python numbers, so
+    the scenario still serialises to JSON."""
+    sc = dataclasses.replace(Scenario(), n_steps=np.int64(20), gate=np.float32(9.21), ref=np.int32(1))
+    assert (type(sc.n_steps), type(sc.gate), type(sc.ref)) == (int, float, int)
+    assert sc.n_steps == 20 and sc.gate == pytest.approx(9.21) and sc.ref == 1
+    json.dumps(scenario_to_dict(sc))
+    planner = dataclasses.replace(sc.planner, u_max=np.float32(0.1), grid_levels=np.int64(5))
+    assert (type(planner.u_max), type(planner.grid_levels)) == (float, int)
 
 
 def test_bad_sdp_reweight():

@@ -106,6 +106,9 @@ def test_runs_share_random_numbers_across_policies():
         (dict(seed=-1), "seed must be a non-negative integer"),
         (dict(policies=("planned", "teleport")), "policy must be one of"),
         (dict(policies=("planned", "planned")), "policies must have distinct names"),
+        (dict(policies="planned"), r"policies must be a non-empty sequence .* got 'planned'"),
+        (dict(policies=()), r"policies must be a non-empty sequence .* got \(\)"),
+        (dict(executor="threads"), "executor must be None, 'serial' or an executor with a map method; got 'threads'"),
     ],
 )
 def test_monte_carlo_bad_input(kwargs, match):
@@ -113,6 +116,12 @@ def test_monte_carlo_bad_input(kwargs, match):
     args = dict(policies=("planned",), n_runs=1, seed=0, progress=False) | kwargs
     with pytest.raises(ValueError, match=match):
         run_monte_carlo(SHORT, args.pop("policies"), **args)
+
+
+def test_monte_carlo_takes_numpy_counts():
+    """n_runs from numpy (np.int64) is an integer like any other."""
+    df = run_monte_carlo(SHORT, ("straight",), n_runs=np.int64(1), seed=np.int64(0), executor="serial", progress=False)
+    assert df.run.unique().tolist() == [0]
 
 
 def test_episode_bounds_equal_the_public_crlb():

@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from numbers import Real
 
 import numpy as np
 import scipy.optimize
@@ -222,7 +223,7 @@ def localize_ml(
         raise ValueError(f"start must be 'global' or 'local'; got {start!r}")
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
         raise ValueError(f"max_iter must be an integer >= 1; got {max_iter!r}")
-    if not (isinstance(xtol, (int, float)) and xtol > 0.0 and math.isfinite(xtol)):
+    if not (isinstance(xtol, (float, Real)) and not isinstance(xtol, bool) and xtol > 0.0 and math.isfinite(xtol)):
         raise ValueError(f"xtol must be a finite number > 0 (relative step size); got {xtol!r}")
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")

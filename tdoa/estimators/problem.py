@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 
@@ -106,7 +107,7 @@ def make_problem(
         raise ValueError(f"z must have shape (M-1,) = ({M - 1},) for M = {M} sensors; got shape {zz.shape}")
     if not math.isfinite(sum(zz.tolist())) and not np.isfinite(zz).all():
         raise ValueError(f"z must be finite; got {zz!r}")
-    if isinstance(max_range, bool) or not (isinstance(max_range, (int, float)) and 0.0 < max_range < math.inf):
+    if isinstance(max_range, bool) or not (isinstance(max_range, (float, Real)) and 0.0 < max_range < math.inf):
         raise ValueError(f"max_range must be a finite number > 0 [m]; got {max_range!r}")
     return trusted_problem(zz, s, noise, ref, min_aperture, float(max_range))  # type: ignore[arg-type]
 
@@ -146,7 +147,11 @@ def screen_geometry(sensors: np.ndarray, min_aperture: object) -> str | None:
     Scalar code: it runs on every call of the fast closed form. Raises ``ValueError`` for a
     ``min_aperture`` that is not a finite number >= 0.
     """
-    if not (isinstance(min_aperture, (int, float)) and 0.0 <= min_aperture < math.inf):
+    if not (
+        isinstance(min_aperture, (float, Real))
+        and not isinstance(min_aperture, bool)
+        and 0.0 <= min_aperture < math.inf
+    ):
         raise ValueError(f"min_aperture must be a finite number >= 0 [m]; got {min_aperture!r}")
     pts = sensors.tolist()
     M = len(pts)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from numbers import Integral
 
 import numpy as np
 
@@ -68,10 +69,10 @@ class GridPlanner:
     name = "grid"
 
     def __init__(self, config: PlannerConfig | None = None, *, levels: int = 11, chunk: int = 65536) -> None:
-        if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
+        if isinstance(levels, bool) or not isinstance(levels, Integral) or levels < 2:
             raise ValueError(f"levels must be an integer >= 2; got {levels!r}")
         self.config = PlannerConfig() if config is None else config
-        self.levels = levels
+        self.levels = int(levels)
         self.chunk = chunk
 
     def plan(self, state: PlanningState) -> PlanResult:

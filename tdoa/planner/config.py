@@ -9,7 +9,9 @@ own fields and is read as ``config.platform``, ``config.safety``, ``config.scori
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -28,22 +30,23 @@ TRANSITS = (None, "fan")
 
 def _positive(part: object, name: str) -> None:
     value = getattr(part, name)
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value > 0):
         raise ValueError(f"PlannerConfig.{name} must be a finite number > 0; got {value!r}")
     object.__setattr__(part, name, float(value))
 
 
 def _non_negative(part: object, name: str) -> None:
     value = getattr(part, name)
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value >= 0):
         raise ValueError(f"PlannerConfig.{name} must be a finite number >= 0; got {value!r}")
     object.__setattr__(part, name, float(value))
 
 
 def _integer(part: object, name: str, low: int, what: str | None = None) -> None:
     value = getattr(part, name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
         raise ValueError(f"PlannerConfig.{name} must be {what or f'an integer >= {low}'}; got {value!r}")
+    object.__setattr__(part, name, int(value))
 
 
 def _choice(part: object, name: str, choices: tuple) -> None:
@@ -179,8 +182,9 @@ class Search:
         _choice(self, "turn_handling", ("bounds", "clip"))
         _integer(self, "grid_levels", 2)
         rl = self.refine_levels
-        if isinstance(rl, bool) or not isinstance(rl, int) or rl < 0 or rl == 1:
+        if isinstance(rl, bool) or not isinstance(rl, Integral) or rl < 0 or rl == 1:
             raise ValueError(f"PlannerConfig.refine_levels must be 0 (off) or an integer >= 2; got {rl!r}")
+        object.__setattr__(self, "refine_levels", int(rl))
         _integer(self, "refine_sweeps", 1)
         _integer(self, "max_iter", 0)
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Integral
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment, minimize_scalar
@@ -144,7 +145,7 @@ def formation_time(
     e = np.asarray(emitter, dtype=float)
     if e.shape != (2,) or not np.isfinite(e).all():
         raise ValueError(f"emitter must be a finite array of shape (2,); got {emitter!r}")
-    if isinstance(rotations, bool) or not isinstance(rotations, int) or rotations < 1:
+    if isinstance(rotations, bool) or not isinstance(rotations, Integral) or rotations < 1:
         raise ValueError(f"rotations must be an integer >= 1; got {rotations!r}")
     M = len(X)
     spacing = 2.0 * np.pi / M

@@ -56,6 +56,7 @@ import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
+from numbers import Integral, Real
 
 import numpy as np
 
@@ -139,8 +140,9 @@ class TrajectorySettings:
     def __post_init__(self) -> None:
         for name, low in (("horizon", 2), ("min_horizon", 2), ("settle", 0), ("n_samples", 4), ("seed", 0)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
                 raise ValueError(f"TrajectorySettings.{name} must be an integer >= {low}; got {value!r}")
+            object.__setattr__(self, name, int(value))
         for name in (
             "bias_max",
             "bias_step",
@@ -154,11 +156,13 @@ class TrajectorySettings:
             "capture_moving",
         ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
+            object.__setattr__(self, name, float(value))
         hedge = self.velocity_hedge
-        if isinstance(hedge, bool) or not (isinstance(hedge, (int, float)) and math.isfinite(hedge) and hedge >= 0):
+        if isinstance(hedge, bool) or not (isinstance(hedge, Real) and math.isfinite(hedge) and hedge >= 0):
             raise ValueError(f"TrajectorySettings.velocity_hedge must be a finite number >= 0; got {hedge!r}")
+        object.__setattr__(self, "velocity_hedge", float(hedge))
         if self.min_horizon > self.horizon:
             raise ValueError(
                 f"TrajectorySettings.min_horizon must be <= horizon = {self.horizon}; got {self.min_horizon!r}"
