@@ -213,7 +213,7 @@ def fix_r(
     in range (a track just started from such a spurious minimum, with its wide likelihood spread)
     says little about where the emitter is; then a fix in the threshold region at its own position
     keeps the spread too, or the bound at the wrong near point would make the filter trust a
-    far-field fix as if it were near (measured: a track locked 5.5 km off with tr P = 247 m^2).
+    far-field fix as if it were near (docs/filter.md: a track locked kilometres off, confidently).
     """
     if scenario.ekf.fix_r_at not in ("likelihood", "posterior"):
         return None

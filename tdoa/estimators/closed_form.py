@@ -34,7 +34,7 @@ Its error is ``r_i n_j + n_j^2 / 2`` for TDOA noise ``n``, so to first order its
   in :mod:`tdoa.estimators.collinear`.
 
 All of this is exact on noiseless data. The M >= 4 and M = 3 paths are scalar Python: for a
-handful of sensors that is several times faster than numpy calls (about 1-14 us each here).
+handful of sensors that is faster than numpy's per-call overhead (docs/performance.md).
 """
 
 from __future__ import annotations

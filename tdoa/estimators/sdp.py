@@ -12,18 +12,18 @@ Lifting ``y = (x, r)`` to ``W = [[Y, y], [y^T, 1]]`` and dropping ``rank W = 1``
 
 in coordinates centred on the sensors' centroid and divided by their RMS radius, weights
 normalised to mean 1. ``Sigma`` is evaluated at the closed-form fix (else equal weights), then
-``reweight`` more times at the latest estimate. Choices, each measured on this machine:
+``reweight`` more times at the latest estimate. Choices (their measurements: docs/performance.md,
+"Design measurements"):
 
 * ``C W_nn`` makes the optimal value a chi-square near 0 instead of ``-C``; Clarabel's gap
-  test is relative, so this alone made the relaxation's ``x`` about 100x more accurate.
+  test is relative, so this makes the relaxation's ``x`` far more accurate.
 * The optimal face is unbounded: ``W + c v v^T``, ``v = (a, 1, 0)``, ``|a| = 1`` (an emitter at
-  infinity in direction ``a``) keeps every constraint and the objective. Unbounded, up to 45% of
-  the solves (paper cluster; up to 13% for a UAA) ended AlmostSolved or InsufficientProgress. The
-  proximal term ``prox E|x - x0|^2`` around the current guess ``x0`` (``prox = 1e-2``) bounds it:
-  with it and :data:`SOLVER_DEFAULTS`, none of 3000 study solves did. It pulls toward a
-  consistent estimate rather than toward the centroid, and the rounding removes the pull.
+  infinity in direction ``a``) keeps every constraint and the objective, and unbounded, solves end
+  AlmostSolved or InsufficientProgress. The proximal term ``prox E|x - x0|^2`` around the current
+  guess ``x0`` (``prox = 1e-2``) bounds it. It pulls toward a consistent estimate rather than toward
+  the centroid, and the rounding removes the pull.
 * The relaxation is not tight for M <= 4 (M = 3 does not even identify ``x``; at M = 4 the raw
-  ``x`` had up to ~5x the CRLB's RMSE), and an interior point stops at its tolerance. So
+  ``x`` is well above the CRLB), and an interior point stops at its tolerance. So
   ``polish_steps=True`` (default) rounds the relaxation's ``x`` to rank one by Gauss-Newton on
   the same weighted cost (:func:`tdoa.estimators.rounding.polish`), kept only if it converges within
   half the range of its start; otherwise (the far field, where the TDOA-only cost is flat in
@@ -36,31 +36,26 @@ normalised to mean 1. ``Sigma`` is evaluated at the closed-form fix (else equal 
   converges to the local minimum of the re-weighted cost next to the last fix. So such a round
   re-runs only the rounding, from the last fix; a round solves again when the last rounding did
   not converge (the far field, where the relaxation's own ``x`` is returned) or the re-rounding
-  does not converge. On 1200 closed-loop snapshots of the Table 1 scenario (8 episodes, planned and
-  straight flight) with ``reweight=1``, 47% of the calls were reweighted by rounding only; there
-  the fix equals the re-solve's (``resolve="always"``) to 2e-12 m (median; 99%: 3e-9 m; one call
-  of 559: 22 m), elsewhere bit for bit; RMSE 5524.4 against 5524.5 m, and a call takes 1.5
-  Clarabel solves on average instead of 2 (17.8 against 23.0 interior-point iterations).
-  Weighting the one solve at ``hint`` (the tracker's previous estimate) instead was not adopted:
-  it changed nearly every fix (by up to 2 km) for no gain in RMSE.
+  does not converge. Where it applies the fix equals the re-solve's (``resolve="always"``) to the
+  rounding's tolerance, with fewer solves per call. The one solve is not weighted at
+  ``hint`` (the tracker's previous estimate) instead: that moves nearly every fix, for no gain in RMSE.
 
 The problem is built once per M (cached) with cvxpy Parameters (``problem.is_dpp()`` holds:
 ``|s_i|^2``, ``s_i + s_j``, ``s_i^T s_j`` and ``prox x0`` are their own parameters). cvxpy's
-DPP re-solve costs ~4 ms here, so by default the cone data are taken from cvxpy once per M: the
-map from parameter values to Clarabel's ``(q, A, b)`` is affine, and is read off
+DPP re-solve costs several times a Clarabel solve, so by default the cone data are taken from cvxpy
+once per M: the map from parameter values to Clarabel's ``(q, A, b)`` is affine, and is read off
 ``problem.get_problem_data(cp.CLARABEL)`` by probing each parameter entry. A re-solve is then one
 matrix-vector product and a Clarabel solve. The variable is an explicit vector ``w`` with
 ``W = reshape(B w)``, so Clarabel's ``x`` maps back through a fixed index. Building a
-``clarabel.DefaultSolver`` (equilibration, symbolic factorisation of the KKT system) cost ~200 us
-of the ~1.4 ms of a solve, so each thread keeps one solver per settings and updates its data in
+``clarabel.DefaultSolver`` (equilibration, symbolic factorisation of the KKT system) is a sizeable
+part of a solve, so each thread keeps one solver per settings and updates its data in
 place (``DefaultSolver.update``, which needs presolve and chordal decomposition off; neither
 finds anything to do in this problem). Clarabel then reuses the equilibration of the data the
 solver was built with; building it on a fixed reference problem (:meth:`~tdoa.estimators.sdp_model.SdpModel.canonical`)
 rather than on the first problem a thread meets keeps every result independent of what was solved
 before, so Monte Carlo frames stay identical for any executor. Where that equilibration does not
-suit a problem (1 of 2400 closed-loop solves ended InsufficientProgress) the problem is solved
-again by a solver built on its own data. ``backend="cvxpy"`` runs the same problem through
-``problem.solve`` instead.
+suit a problem (a rare InsufficientProgress) the problem is solved again by a solver built on its own
+data. ``backend="cvxpy"`` runs the same problem through ``problem.solve`` instead.
 """
 
 from __future__ import annotations
@@ -68,6 +63,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from numbers import Real
 
 import numpy as np
 
@@ -151,7 +147,7 @@ def localize_sdp(
         raise ValueError(f"reweight must be an integer >= 0 (extra rounds); got {reweight!r}")
     if resolve not in ("auto", "always"):
         raise ValueError(f"resolve must be 'auto' or 'always'; got {resolve!r}")
-    if not (isinstance(prox, (int, float)) and 0.0 <= prox < math.inf):
+    if not (isinstance(prox, (float, Real)) and not isinstance(prox, bool) and 0.0 <= prox < math.inf):
         raise ValueError(f"prox must be a finite number >= 0; got {prox!r}")
     if backend not in ("clarabel", "cvxpy"):
         raise ValueError(f"backend must be 'clarabel' or 'cvxpy'; got {backend!r}")

@@ -24,15 +24,10 @@ __all__ = ["SOLVER_DEFAULTS", "SdpModel", "sdp_model"]
 _CLARABEL_STATUS = {"Solved": Status.OK, "AlmostSolved": Status.INACCURATE}
 _CLARABEL_STATUS.update(dict.fromkeys(("MaxIterations", "MaxTime"), Status.NOT_CONVERGED))
 #: Clarabel settings used unless ``solver_options`` overrides them. The rounding, not the interior
-#: point, gives the accuracy. Tolerances 1e-6: at Clarabel's default 1e-8, 3 of 3000 study solves
-#: ended AlmostSolved, at 1e-7 none (2 of 900 closed-loop problems), at 1e-6 none of those 900
-#: either, with 10% fewer iterations (10.4 against 11.6). Iterative refinement of the KKT solves
-#: off: 18% less time per iteration. On 1200 closed-loop snapshots of the Table 1 scenario (planned
-#: and straight flight), against 1e-7 with refinement on, the two together make a call ~30% faster
-#: and leave the fixes' RMSE as it was (334.9 -> 334.6 m where the error is below 1 km,
-#: 6710 -> 6708 m beyond); where both roundings converge, 561 of 569 fixes move by less than 1 mm
-#: (the others, up to 1.8 m, to another local minimum). Presolve and chordal decomposition off
-#: (they find nothing to do here) so that a solver's data can be updated in place (tdoa.estimators.sdp).
+#: point, gives the accuracy, so the tolerances are 1e-6 (looser than Clarabel's default, which ends
+#: some solves AlmostSolved) and iterative refinement of the KKT solves is off: faster calls, the same
+#: fixes (docs/performance.md, "Design measurements"). Presolve and chordal decomposition off (they
+#: find nothing to do here) so that a solver's data can be updated in place (tdoa.estimators.sdp).
 SOLVER_DEFAULTS = {
     "tol_gap_abs": 1e-6,
     "tol_gap_rel": 1e-6,

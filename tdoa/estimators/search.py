@@ -1,4 +1,4 @@
-r"""Global search of the full likelihood: starting points for the ML refinement (issue 13).
+r"""Global search of the full likelihood: starting points for the ML refinement.
 
 In the far field the TDOA mean carries almost no range information (J1's range eigenvalue falls
 as ``aperture^2 / r^4``); the range is carried by the noise level, ``sigma(r) = sqrt(beta) r``

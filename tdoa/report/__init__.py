@@ -1,4 +1,4 @@
-"""The reproduction report (issue 6): figures, claims, faults, errata, provenance and performance from saved results.
+"""The reproduction report: figures, claims, faults, errata, provenance and performance from saved results.
 
 ``build_report(results_dir, out_dir)`` reads ``results_dir/<study>/`` (``results.parquet``,
 ``config.json``, ``manifest.json``; written by the study scripts through :mod:`tdoa.io`) and

@@ -101,7 +101,7 @@ RULES = {
     "nees": "per run of suite: the median over steps 2–30 of the position NEES (x − x̂)ᵀ P⁻¹ (x − x̂) with the filter's "
     "P_k|k; then the median over runs with its 95% bootstrap interval. holds if the interval lies inside the χ²₂ "
     "95% band of one NEES value [0.05, 7.38]; differs if it lies wholly outside; else inconclusive.",
-    "lost": "per run of suite: the longest block of consecutive steps after step 30 with err > 200 m (issue 13's "
+    "lost": "per run of suite: the longest block of consecutive steps after step 30 with err > 200 m (the "
     "lost track: a block longer than 10 steps). holds if no run has one; differs otherwise (a count, no interval). "
     "Also counted, not decided on: blocks with err > max(200 m, 3 √tr P_k|k), the filter's own 3 σ; blocks with "
     "err > max(200 m, 3 √tr B_k), B_k the track bound; and the expected count of an estimator at the track bound "

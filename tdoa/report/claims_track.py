@@ -41,7 +41,7 @@ __all__ = ["ACQUIRE_STEPS", "LOST_ERROR", "LOST_STEPS", "NEES_BAND", "bound_clai
 ACQUIRE_STEPS = (2, 30)
 #: chi-square(2) 95% band of one NEES value.
 NEES_BAND = chi2_band(2, 0.95)
-#: Issue 13's lost track: error above LOST_ERROR [m] for more than LOST_STEPS consecutive steps after step 30.
+#: The lost-track rule: error above LOST_ERROR [m] for more than LOST_STEPS consecutive steps after step 30.
 LOST_ERROR, LOST_STEPS, LOST_AFTER = 200.0, 10, 30
 #: The consistent variant counts an error beyond max(LOST_ERROR, LOST_SIGMAS sqrt(tr P_k|k)).
 LOST_SIGMAS = 3.0
@@ -57,7 +57,7 @@ def longest_run(flags: np.ndarray) -> int:
 
 
 def is_lost(err: np.ndarray, sigma: np.ndarray | float = 0.0) -> bool:
-    """Issue 13's lost track for one run's errors [m] after step :data:`LOST_AFTER`: a block of more than
+    """The lost-track rule for one run's errors [m] after step :data:`LOST_AFTER`: a block of more than
     :data:`LOST_STEPS` consecutive steps beyond max(:data:`LOST_ERROR`, :data:`LOST_SIGMAS` ``sigma``); ``sigma``
     0 is the literal rule, else a standard deviation per step [m] (the filter's, or the track bound's)."""
     return longest_run(err > np.maximum(LOST_ERROR, LOST_SIGMAS * np.asarray(sigma, dtype=float))) > LOST_STEPS
@@ -102,8 +102,8 @@ def _geometry(r: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 
 def oracle_lost(g: pd.DataFrame, scenario, *, n_draws: int = ORACLE_DRAWS, seed: int = ORACLE_SEED) -> np.ndarray:
-    """Per run (sorted ids) the share of ``n_draws`` error records of an estimator at the track bound that issue 13's
-    rule counts lost.
+    """Per run (sorted ids) the share of ``n_draws`` error records of an estimator at the track bound that the
+    lost-track rule counts lost.
 
     The records are drawn on the run's own geometry (its UAV and emitter positions, the scenario's noise and true
     motion) by :func:`tdoa.track_bound.efficient_track_errors`, run r from ``default_rng([seed, r])``, so a run's
