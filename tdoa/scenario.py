@@ -283,7 +283,14 @@ def scenario_to_dict(scenario: Scenario) -> dict:
 def scenario_from_dict(data: dict) -> Scenario:
     """Inverse of :func:`scenario_to_dict`."""
     data = dict(data)
+    fields = {f.name for f in dataclasses.fields(Scenario)}
+    missing = sorted({"noise", "planner", "ekf", "uav_start", "emitter_start"} - data.keys())
+    unknown = sorted(data.keys() - fields)
+    if missing or unknown:
+        raise ValueError(f"scenario data must hold the fields of Scenario; missing {missing}, unknown {unknown}")
     noise = dict(data.pop("noise"))
+    if noise.get("type") not in _NOISES:
+        raise ValueError(f"scenario data's noise type must be one of {sorted(_NOISES)}; got {noise.get('type')!r}")
     noise_cls = _NOISES[noise.pop("type")]
     planner = dict(data.pop("planner"))
     planner.pop("type", None)

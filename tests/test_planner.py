@@ -464,6 +464,12 @@ def test_straight_line_policy_pursues_then_loiters():
         (dict(range_sigma=float("nan")), "range_sigma must be a finite number >= 0"),
         (dict(refine_levels=1), "refine_levels must be 0"),
         (dict(refine_sweeps=0), "refine_sweeps must be an integer >= 1"),
+        (dict(gamma="1"), "gamma must be a finite number >= 0; got '1'"),
+        (dict(constraints=None), "constraints must be a tuple of names from .* got None"),
+        (dict(constraints="comm"), "constraints must be a tuple of names from .* got 'comm'"),
+        (dict(viability="yes"), "viability must be True or False; got 'yes'"),
+        (dict(variance_term=3), "variance_term must be True or False; got 3"),
+        (dict(grid_levels=3.0), "grid_levels must be an integer >= 2; got 3.0"),
     ],
 )
 def test_bad_planner_config(kwargs, match):

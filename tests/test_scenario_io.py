@@ -101,6 +101,17 @@ def test_results_round_trip_and_are_atomic(tmp_path):
     assert ((tmp_path / "out" / "config.json").stat().st_mode & 0o777) == 0o666 & ~mask  # not mkstemp's 0600
 
 
+def test_bad_scenario_data():
+    """scenario_from_dict names what is missing or unknown instead of a bare KeyError or TypeError."""
+    data = scenario_to_dict(paper_scenario())
+    with pytest.raises(ValueError, match=r"missing \['noise'\], unknown \[\]"):
+        scenario_from_dict({k: v for k, v in data.items() if k != "noise"})
+    with pytest.raises(ValueError, match=r"missing \[\], unknown \['bogus'\]"):
+        scenario_from_dict(data | {"bogus": 1})
+    with pytest.raises(ValueError, match=r"noise type must be one of .* got 'Loud'"):
+        scenario_from_dict(data | {"noise": data["noise"] | {"type": "Loud"}})
+
+
 def test_numpy_scalars_are_numbers():
     """numpy scalars (np.arange, np.linspace) are accepted where Python numbers are, and stored as Python numbers, so
     the scenario still serialises to JSON."""

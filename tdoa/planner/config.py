@@ -49,6 +49,13 @@ def _integer(part: object, name: str, low: int, what: str | None = None) -> None
     object.__setattr__(part, name, int(value))
 
 
+def _flag(part: object, name: str) -> None:
+    value = getattr(part, name)
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"PlannerConfig.{name} must be True or False; got {value!r}")
+    object.__setattr__(part, name, bool(value))
+
+
 def _choice(part: object, name: str, choices: tuple) -> None:
     value = getattr(part, name)
     if value not in choices:
@@ -117,8 +124,12 @@ class Safety:
     range_margin_cap: float
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.gamma) and self.gamma >= 0):
-            raise ValueError(f"PlannerConfig.gamma must be a finite number >= 0; got {self.gamma!r}")
+        _non_negative(self, "gamma")
+        if isinstance(self.constraints, str) or not isinstance(self.constraints, (tuple, list, set, frozenset)):
+            raise ValueError(
+                f"PlannerConfig.constraints must be a tuple of names from {CONSTRAINTS}; got {self.constraints!r}"
+            )
+        _flag(self, "viability")
         constraints = tuple(self.constraints)
         unknown = [c for c in constraints if c not in CONSTRAINTS]
         if unknown:
@@ -152,6 +163,7 @@ class Scoring:
 
     def __post_init__(self) -> None:
         _choice(self, "objective", ("crlb", "posterior"))
+        _flag(self, "variance_term")
         _integer(self, "crlb_steps", 0)
         _integer(self, "horizon", 1)
         _integer(self, "horizon_stride", 1)
