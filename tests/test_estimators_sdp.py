@@ -77,6 +77,21 @@ def test_solver_failure_is_a_status_with_the_closed_form_fallback():
         localize_sdp(z, S4, NOISE, solver_options={"max_iter": 2}, throw=True)
 
 
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"max_iters": 2}, r"solver_options\['max_iters'\]: not a Clarabel setting"),
+        ({"tol_gap_abs": "tight"}, r"solver_options\['tol_gap_abs'\] = 'tight': "),
+        ([("max_iter", 2)], "solver_options must be a mapping of Clarabel settings"),
+    ],
+)
+def test_bad_solver_options_are_value_errors(options, match):
+    """A misspelt or mistyped Clarabel setting is a ValueError before any solve, not a SOLVER_FAILED fix."""
+    z = simulate_tdoa(S4, E_OFF, NOISE, rng=np.random.default_rng(2))
+    with pytest.raises(ValueError, match=match):
+        localize_sdp(z, S4, NOISE, solver_options=options)
+
+
 @pytest.mark.parametrize("backend", ["clarabel", "cvxpy"])
 def test_inaccurate_solves_are_reported(backend):
     """A solve that meets only the reduced tolerances (set unreachably tight) is INACCURATE without the rounding;

@@ -73,7 +73,7 @@ from .collinear import line_solution
 from .problem import COINCIDENT, MAX_RANGE, Problem, as_hint, make_problem, pick, trusted_problem, weights_at
 from .result import EstimateResult, Solution, Status, build_result
 from .rounding import polish
-from .sdp_model import SOLVER_DEFAULTS, SdpModel, sdp_model  # noqa: F401 (re-exported: the relaxation's model)
+from .sdp_model import SOLVER_DEFAULTS, SdpModel, check_solver_options, sdp_model  # noqa: F401 (re-exported: the relaxation's model)
 
 __all__ = ["localize_sdp", "sdp_fix", "solve_sdp"]
 
@@ -151,6 +151,7 @@ def localize_sdp(
         raise ValueError(f"prox must be a finite number >= 0; got {prox!r}")
     if backend not in ("clarabel", "cvxpy"):
         raise ValueError(f"backend must be 'clarabel' or 'cvxpy'; got {backend!r}")
+    check_solver_options(solver_options)
     knobs = {"reweight": int(reweight), "resolve": resolve, "polish_steps": polish_steps, "prox": prox,
              "backend": backend, "solver_options": solver_options}  # fmt: skip
     return build_result("sdp", p, solve_sdp(p, h, **knobs), t0, throw=throw)

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from .result import Status
 
-__all__ = ["SOLVER_DEFAULTS", "SdpModel", "sdp_model"]
+__all__ = ["SOLVER_DEFAULTS", "SdpModel", "check_solver_options", "sdp_model"]
 
 _CLARABEL_STATUS = {"Solved": Status.OK, "AlmostSolved": Status.INACCURATE}
 _CLARABEL_STATUS.update(dict.fromkeys(("MaxIterations", "MaxTime"), Status.NOT_CONVERGED))
@@ -237,6 +237,23 @@ class SdpModel:
         usable = self.w.value is not None and (status is Status.OK or status is Status.INACCURATE)
         x = self.w.value[self.xindex] if usable else None
         return x, status, f"cvxpy: {self.problem.status}", int(self.problem.solver_stats.num_iters or 0)
+
+
+def check_solver_options(options: object) -> None:
+    """Raise ``ValueError`` naming the entry unless ``options`` is None or a mapping of ``clarabel.DefaultSettings``
+    fields to values each field accepts (checked on a scratch settings object, before any solve)."""
+    if options is None:
+        return
+    if not isinstance(options, Mapping):
+        raise ValueError(f"solver_options must be a mapping of Clarabel settings; got {options!r}")
+    scratch = clarabel.DefaultSettings()
+    for key, value in options.items():
+        if not isinstance(key, str) or not hasattr(scratch, key):
+            raise ValueError(f"solver_options[{key!r}]: not a Clarabel setting (clarabel.DefaultSettings)")
+        try:
+            setattr(scratch, key, value)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ValueError(f"solver_options[{key!r}] = {value!r}: {exc}") from exc
 
 
 def _options(settings: Mapping[str, object]) -> clarabel.DefaultSettings:
