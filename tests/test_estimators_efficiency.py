@@ -68,6 +68,9 @@ def test_options_reach_the_estimators():
         ({"geometries": {"bad": (np.zeros((4, 3)), np.zeros(2))}}, "sensors"),
         ({"geometries": {"bad": np.zeros(3)}}, r"geometries\['bad'\]"),
         ({"options": {"kalman": {}}}, "options"),
+        ({"sigma0s": ("ten",)}, "sigma0s"),
+        ({"geometries": [("a", (np.zeros((4, 2)), np.zeros(2)))]}, "geometries"),
+        ({"options": {"ml": 3}}, "options"),
         ({"executor": "threads"}, "executor"),
     ],
 )

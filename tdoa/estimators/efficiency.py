@@ -43,9 +43,14 @@ def default_geometries() -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def _check(sigma0s, geometries, n_trials, estimators, options):
-    sig = [float(v) for v in np.atleast_1d(np.asarray(sigma0s, dtype=object))]
+    try:
+        sig = [float(v) for v in np.atleast_1d(np.asarray(sigma0s, dtype=object))]
+    except (TypeError, ValueError):
+        sig = []
     if not sig or not all(math.isfinite(v) and v > 0.0 for v in sig):
         raise ValueError(f"sigma0s must be a non-empty sequence of finite numbers > 0 [m]; got {sigma0s!r}")
+    if geometries is not None and not isinstance(geometries, Mapping):
+        raise ValueError(f"geometries must map names to (sensors (M, 2), emitter (2,)); got {geometries!r}")
     geoms = default_geometries() if geometries is None else dict(geometries)
     if not geoms:
         raise ValueError("geometries must map at least one name to (sensors (M, 2), emitter (2,))")
@@ -66,7 +71,11 @@ def _check(sigma0s, geometries, n_trials, estimators, options):
     bad = [e for e in est if e not in ESTIMATORS]
     if not est or bad:
         raise ValueError(f"estimators must be a non-empty subset of {sorted(ESTIMATORS)}; got {estimators!r}")
-    opts = {} if options is None else {k: dict(v) for k, v in dict(options).items()}
+    if options is not None and not (
+        isinstance(options, Mapping) and all(isinstance(v, Mapping) for v in options.values())
+    ):
+        raise ValueError(f"options must map estimator names to keyword mappings; got {options!r}")
+    opts = {} if options is None else {k: dict(v) for k, v in options.items()}
     if set(opts) - set(ESTIMATORS):
         raise ValueError(f"options keys must be estimator names {sorted(ESTIMATORS)}; got {sorted(opts)}")
     return sig, checked, int(n_trials), est, opts
