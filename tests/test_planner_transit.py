@@ -130,6 +130,33 @@ def test_the_planner_flies_the_steps_where_the_fan_would_leave_it_no_room(case, 
     assert fan.plan(_state(2)).status is PlanStatus.TRANSIT and len(inner.states) == 1
 
 
+M5_START = paper_scenario(5).start_positions  # the Table 1 square and a fifth UAV at its centre, 283 m from each
+
+
+def test_a_pair_inside_the_collision_buffer_that_the_fan_does_not_close_leaves_it_the_step():
+    """From the M = 5 start every corner is 283 m from the centre UAV, inside c_l + v0 T = 350 m; the fan parts the
+    outer pair and flies the others parallel, so no pair closes and the step is the fan's."""
+    inner = Recording()
+    fan = FanTransit(FAN, inner)
+    X = M5_START
+    res = fan.plan(_state(positions=X, headings=np.full(5, math.pi / 2)))
+    assert res.status is PlanStatus.TRANSIT and not inner.states
+    X_next = X + FAN.step_length * np.stack([np.cos(res.headings), np.sin(res.headings)], axis=-1)
+    now, nxt = margins(X, np.zeros((1, 2)), FAN)["collision"], margins(X_next, np.zeros((1, 2)), FAN)["collision"]
+    assert (nxt < FAN.step_length).any() and (nxt >= now - 1e-9).all()
+
+
+def test_a_pair_the_fan_would_close_inside_the_collision_buffer_is_the_planners_step():
+    """The centre UAV heading at a corner 283 m off (turning at most u_max): its next waypoint is closer to that
+    corner, inside c_l + v0 T, so the planner flies the step."""
+    inner = Recording()
+    fan = FanTransit(FAN, inner)
+    headings = np.full(5, BEARING)
+    headings[4] = math.atan2(-5000.0 + 5200.0, -9600.0 + 9800.0)  # towards UAV 0 at the square's corner
+    assert fan.plan(_state(positions=M5_START, headings=headings)).status is PlanStatus.OK
+    assert len(inner.states) == 1 and not fan.handed_over
+
+
 def test_the_fan_lowers_the_track_bound_in_the_loop_at_every_seed():
     """Closed loop, Table 1 start, 60 steps: the track bound at step 41 (every snapshot so far, at the truth) along
     the fan's paths against the default method's, per seed.

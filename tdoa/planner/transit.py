@@ -18,9 +18,9 @@ yet), the two UAVs outermost across the estimated bearing (fixed at the first tr
 ``transit_angle`` off the bearing, outwards, the others along it, each turning at most ``u_max`` per
 step (eq 52). Then the wrapped planner plans every step from there on. On a step where the fan's next
 waypoints would come within ``R_l + orbit_zone`` of the estimate or of a keep-out hypothesis, beyond
-``R_h - v0 T`` of the estimate, or closer than ``c_l + v0 T`` or farther than ``c_h - 2 orbit_zone``
-between two UAVs, the planner flies that step instead, with room to turn (a first fix inside the swarm
-does that), and the fan resumes where it has room again.
+``R_h - v0 T`` of the estimate, or would move two UAVs closer together inside ``c_l + v0 T`` or farther
+apart beyond ``c_h - 2 orbit_zone``, the planner flies that step instead, with room to turn (a first fix
+inside the swarm does that), and the fan resumes where it has room again.
 """
 
 from __future__ import annotations
@@ -76,7 +76,11 @@ class FanTransit:
         return wrap_angle(H + np.clip(wrap_angle(target - H), -step, step))
 
     def _room(self, X_next: np.ndarray, state: PlanningState) -> bool:
-        """Whether the fan's next waypoints leave the planner room to take over (module docstring)."""
+        """Whether the fan's next waypoints leave the planner room to take over (module docstring).
+
+        A pair limit counts only where the fan moves the pair towards it: UAVs that start closer than
+        ``c_l + v0 T`` (M = 5 from the Table 1 square, its fifth UAV at the centre) and fly parallel down
+        the bearing keep their distance, and the planner has the same room to part them after the fan."""
         cfg = self.config
         zone, step = cfg.orbit_zone, cfg.step_length
         points = np.asarray(state.estimate, dtype=float).reshape(1, 2)
@@ -85,7 +89,10 @@ class FanTransit:
         g = margins(X_next, points, cfg)  # range margins (K + 1, M), one row per point; pair margins (P,)
         if (g["range_low"] < zone).any() or (g["range_high"][0] < step).any():
             return False
-        return not ((g["collision"] < step).any() or (g["comm"] < 2.0 * zone).any())
+        now = margins(np.asarray(state.positions, dtype=float), points, cfg)
+        closing = (g["collision"] < step) & (g["collision"] < now["collision"])
+        parting = (g["comm"] < 2.0 * zone) & (g["comm"] < now["comm"])
+        return not (closing.any() or parting.any())
 
     def plan(self, state: PlanningState) -> PlanResult:
         """The fan's headings while the transit lasts and leaves room, else the planner's."""
