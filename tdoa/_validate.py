@@ -12,7 +12,7 @@ import operator
 
 import numpy as np
 
-__all__ = ["as_index", "as_points", "as_positive", "broadcast_batch", "check_sensor_count"]
+__all__ = ["as_flag", "as_index", "as_points", "as_positive", "broadcast_batch", "check_sensor_count"]
 
 
 def _preview(x: object, limit: int = 80) -> str:
@@ -83,6 +83,13 @@ def as_positive(value: object, name: str, unit: str = "") -> float:
     if not (np.isfinite(v) and v > 0.0):
         raise ValueError(f"{name} must be a finite number > 0{unit}; got {value!r}")
     return v
+
+
+def as_flag(value: object, name: str) -> bool:
+    """Return ``value`` as a bool; only ``True``/``False`` (Python or numpy) are flags."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False; got {value!r}")
+    return bool(value)
 
 
 def broadcast_batch(sensors: np.ndarray, emitter: np.ndarray) -> tuple[int, ...]:

@@ -81,6 +81,11 @@ def test_bad_input_is_a_value_error_naming_the_parameter(name, change, param):
         ("ml", {"max_iter": 0}, "max_iter"),
         ("ml", {"xtol": 0.0}, "xtol"),
         ("ml", {"method": "bfgs"}, "method"),
+        ("closed_form", {"throw": None}, "throw"),
+        ("ml", {"throw": "yes"}, "throw"),
+        ("sdp", {"throw": 1}, "throw"),
+        ("sdp", {"polish_steps": 0}, "polish_steps"),
+        ("ml", {"xtol": True}, "xtol"),
     ],
 )
 def test_bad_keyword_is_a_value_error_naming_it(name, kwargs, param):

@@ -44,6 +44,7 @@ import time
 
 import numpy as np
 
+from .._validate import as_flag
 from ..fim import fim_terms
 from ..noise import NoiseModel
 from .collinear import line_solution
@@ -96,6 +97,7 @@ def localize_closed_form(
     """
     t0 = time.perf_counter()
     p = make_problem(z, sensors, noise, ref, min_aperture, max_range)
+    throw = as_flag(throw, "throw")
     return build_result("closed_form", p, solve_closed_form(p, as_hint(hint)), t0, throw=throw)
 
 

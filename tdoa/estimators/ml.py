@@ -45,6 +45,7 @@ from numbers import Real
 import numpy as np
 import scipy.optimize
 
+from .._validate import as_flag
 from ..fim import fim_one, fim_points
 from ..geometry import centroid_aperture
 from ..noise import NoiseModel
@@ -227,6 +228,7 @@ def localize_ml(
         raise ValueError(f"xtol must be a finite number > 0 (relative step size); got {xtol!r}")
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")
+    throw = as_flag(throw, "throw")
     sol = solve_ml(p, x0, start=start, max_iter=int(max_iter), xtol=float(xtol), method=method)
     return build_result("ml", p, sol, t0, throw=throw)
 

@@ -67,6 +67,7 @@ from numbers import Real
 
 import numpy as np
 
+from .._validate import as_flag
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution
 from .collinear import line_solution
@@ -152,6 +153,7 @@ def localize_sdp(
     if backend not in ("clarabel", "cvxpy"):
         raise ValueError(f"backend must be 'clarabel' or 'cvxpy'; got {backend!r}")
     check_solver_options(solver_options)
+    polish_steps, throw = as_flag(polish_steps, "polish_steps"), as_flag(throw, "throw")
     knobs = {"reweight": int(reweight), "resolve": resolve, "polish_steps": polish_steps, "prox": prox,
              "backend": backend, "solver_options": solver_options}  # fmt: skip
     return build_result("sdp", p, solve_sdp(p, h, **knobs), t0, throw=throw)
