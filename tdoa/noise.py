@@ -101,7 +101,8 @@ class DistanceDependentNoise:
     def from_sigma0(cls, sigma0: float, r0: float, snr0_db: float = 30.0) -> DistanceDependentNoise:
         """The model whose standard deviation is ``sigma0`` [m] for ``r <= r0``."""
         sigma0 = as_positive(sigma0, "sigma0", " m")
-        return cls(a=sigma0**2 * 10.0 ** (float(snr0_db) / 10.0), snr0_db=snr0_db, r0=r0)
+        unit = cls(a=1.0, snr0_db=snr0_db, r0=r0)  # validates snr0_db and r0 before they are used
+        return cls(a=sigma0**2 * unit.snr0, snr0_db=unit.snr0_db, r0=unit.r0)
 
     @property
     def snr0(self) -> float:

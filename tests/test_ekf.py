@@ -513,6 +513,8 @@ def _good():
         (lambda cfg, st: TrackState(np.zeros(4), np.eye(2)), "P must have shape"),
         (lambda cfg, st: TrackState(np.zeros(2), np.full((2, 2), np.nan)), "x and P must be finite"),
         (lambda cfg, st: TrackState(np.zeros(2), np.eye(2), -1), "k must be"),
+        (lambda cfg, st: TrackState(["a", "b"], np.eye(2)), "x must be a numeric state"),
+        (lambda cfg, st: TrackState(np.zeros(2), "eye"), "P must be a numeric covariance"),
     ],
 )
 def test_bad_input_raises(call, match):

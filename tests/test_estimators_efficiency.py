@@ -71,6 +71,8 @@ def test_options_reach_the_estimators():
         ({"sigma0s": ("ten",)}, "sigma0s"),
         ({"geometries": [("a", (np.zeros((4, 2)), np.zeros(2)))]}, "geometries"),
         ({"options": {"ml": 3}}, "options"),
+        ({"seed": -1}, "seed"),
+        ({"snr0_db": "loud"}, "snr0_db"),
         ({"executor": "threads"}, "executor"),
     ],
 )

@@ -64,6 +64,7 @@ def test_constant_noise():
         (lambda: DistanceDependentNoise(a=1e5, snr0_db=float("inf"), r0=1000.0), "snr0_db must be a finite number"),
         (lambda: DistanceDependentNoise(a=1e5, snr0_db=30.0, r0=0.0), "r0 must be a finite number > 0"),
         (lambda: DistanceDependentNoise.from_sigma0(0.0, 1000.0), "sigma0 must be a finite number > 0"),
+        (lambda: DistanceDependentNoise.from_sigma0(10.0, 1000.0, "loud"), "snr0_db must be a finite number"),
     ],
 )
 def test_bad_noise_parameters(factory, match):

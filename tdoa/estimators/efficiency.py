@@ -141,6 +141,11 @@ def estimator_efficiency(
         :class:`Status`; metres and seconds.
     """
     sig, geoms, n, est, opts = _check(sigma0s, geometries, n_trials, estimators, options)
+    if not isinstance(seed, np.random.SeedSequence) and (
+        isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+    ):
+        raise ValueError(f"seed must be a non-negative integer or a numpy SeedSequence; got {seed!r}")
+    DistanceDependentNoise.from_sigma0(sig[0], r0, snr0_db)  # r0 and snr0_db are checked once, by the model
     pool = make_executor(executor)
     children = np.random.SeedSequence(seed).spawn(len(geoms) * len(sig))
     cells = [

@@ -213,8 +213,14 @@ class TrackState:
     k: int = 0
 
     def __post_init__(self) -> None:
-        x = np.array(self.x, dtype=np.float64)
-        P = np.array(self.P, dtype=np.float64)
+        try:
+            x = np.array(self.x, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"x must be a numeric state [x, y] or [x, vx, y, vy]; got {self.x!r}") from exc
+        try:
+            P = np.array(self.P, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"P must be a numeric covariance matrix; got {self.P!r}") from exc
         if x.shape not in ((2,), (4,)):
             raise ValueError(f"x must have shape (2,) [x, y] or (4,) [x, vx, y, vy]; got shape {x.shape}")
         if P.shape != 2 * x.shape:
