@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import math
 import operator
+from numbers import Integral, Real
 
 import numpy as np
 
-__all__ = ["as_flag", "as_index", "as_points", "as_positive", "broadcast_batch", "check_sensor_count"]
+__all__ = ["as_flag", "as_index", "as_integer", "as_points", "as_positive", "as_real", "broadcast_batch",
+           "check_sensor_count"]  # fmt: skip
 
 
 def _preview(x: object, limit: int = 80) -> str:
@@ -83,6 +85,24 @@ def as_positive(value: object, name: str, unit: str = "") -> float:
     if not (np.isfinite(v) and v > 0.0):
         raise ValueError(f"{name} must be a finite number > 0{unit}; got {value!r}")
     return v
+
+
+def as_real(value: object, name: str, *, low: float = -math.inf, strict: bool = False, what: str) -> float:
+    """Return ``value`` as a float: a finite real number (Python or numpy, not a bool) above ``low`` (``>=`` unless
+    ``strict``). ``what`` is the expected form as the error states it, e.g. ``"a finite number > 0 [m]"``."""
+    ok = isinstance(value, (float, Real)) and not isinstance(value, bool) and math.isfinite(value)
+    if not (ok and (value > low if strict else value >= low)):  # type: ignore[operator]
+        raise ValueError(f"{name} must be {what}; got {value!r}")
+    return float(value)  # type: ignore[arg-type]
+
+
+def as_integer(value: object, name: str, low: int, high: int | None = None, what: str | None = None) -> int:
+    """Return ``value`` as an int: an integer (Python or numpy, not a bool) ``>= low`` and ``< high`` if given."""
+    ok = isinstance(value, Integral) and not isinstance(value, bool) and value >= low
+    if not (ok and (high is None or value < high)):  # type: ignore[operator]
+        want = what or (f"an integer >= {low}" if high is None else f"an integer in [{low}, {high})")
+        raise ValueError(f"{name} must be {want}; got {value!r}")
+    return int(value)  # type: ignore[arg-type]
 
 
 def as_flag(value: object, name: str) -> bool:

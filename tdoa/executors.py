@@ -33,8 +33,9 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from numbers import Integral
 from typing import Any, Protocol, TypeVar, runtime_checkable
+
+from ._validate import as_integer
 
 __all__ = [
     "Executor",
@@ -175,8 +176,7 @@ class ProcessExecutor(_Base):
 
     def __init__(self, workers: int | None = None, *, preload: tuple[str, ...] = ("tdoa.simulate",)) -> None:
         workers = (os.cpu_count() or 1) if workers is None else workers
-        if isinstance(workers, bool) or not isinstance(workers, Integral) or workers < 1:
-            raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
+        workers = as_integer(workers, "workers", 1)
         self.workers = workers
         self.preload = tuple(preload)
         self._pool: ProcessPoolExecutor | None = None
@@ -306,8 +306,7 @@ class DaskExecutor(_Base):
         if scheduler is not None and (not isinstance(scheduler, str) or "://" not in scheduler):
             raise ValueError(f"scheduler must be an address like 'tcp://HOST:8786'; got {scheduler!r}")
         workers = (os.cpu_count() or 1) if workers is None else workers
-        if isinstance(workers, bool) or not isinstance(workers, Integral) or workers < 1:
-            raise ValueError(f"workers must be an integer >= 1; got {workers!r}")
+        workers = as_integer(workers, "workers", 1)
         self.scheduler = scheduler
         self.workers = workers
         self._client: Any = None

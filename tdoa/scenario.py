@@ -5,10 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from numbers import Integral, Real
 
 import numpy as np
 
+from ._validate import as_integer, as_real
 from .estimators.ekf import EKFConfig
 from .noise import ConstantNoise, DistanceDependentNoise, NoiseModel, paper_noise
 from .paper import TABLE1_UAV_START
@@ -149,21 +149,10 @@ class Scenario:
     ambiguous_fixes: str = "track"
 
     def _real(self, name: str, low: float, *, strict: bool, what: str) -> None:
-        """Check that field ``name`` is a finite real number > ``low`` (``>=`` unless ``strict``); store it as float."""
-        value = getattr(self, name)
-        ok = isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
-        if not (ok and (value > low if strict else value >= low)):
-            raise ValueError(f"{name} must be {what}; got {value!r}")
-        object.__setattr__(self, name, float(value))
+        object.__setattr__(self, name, as_real(getattr(self, name), name, low=low, strict=strict, what=what))
 
     def _integer(self, name: str, low: int, high: int | None = None) -> None:
-        """Check that field ``name`` is an integer >= ``low`` (and < ``high``); store it as int."""
-        value = getattr(self, name)
-        ok = isinstance(value, Integral) and not isinstance(value, bool) and value >= low
-        if not (ok and (high is None or value < high)):
-            want = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high})"
-            raise ValueError(f"{name} must be {want}; got {value!r}")
-        object.__setattr__(self, name, int(value))
+        object.__setattr__(self, name, as_integer(getattr(self, name), name, low, high))
 
     def __post_init__(self) -> None:
         try:

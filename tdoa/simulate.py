@@ -35,11 +35,11 @@ import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from numbers import Integral
 
 import numpy as np
 import pandas as pd
 
+from ._validate import as_integer
 from .consistency import nees
 from .dynamics import emitter_trajectory, step_uavs, wrap_angle
 from .estimators import closed_form, ml, sdp
@@ -424,10 +424,8 @@ def run_monte_carlo(
     ``concurrent.futures.Executor``. Columns: :data:`COLUMNS` plus per-UAV positions
     and headings.
     """
-    if isinstance(n_runs, bool) or not isinstance(n_runs, Integral) or n_runs < 1:
-        raise ValueError(f"n_runs must be an integer >= 1; got {n_runs!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer; got {seed!r}")
+    n_runs = as_integer(n_runs, "n_runs", 1)
+    seed = as_integer(seed, "seed", 0, what="a non-negative integer")
     if isinstance(policies, str) or not isinstance(policies, Sequence) or len(policies) == 0:
         raise ValueError(
             f"policies must be a non-empty sequence of policy names or Policy objects (e.g. ['planned']); "

@@ -26,12 +26,11 @@ correlated over steps as the real errors of a fused track are.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 
+from ._validate import as_real
 from .dynamics import cv_noise_gain, cv_transition
 from .fim import SINGULAR_RTOL, as_sym2, fim, inverse_2x2
 
@@ -66,15 +65,9 @@ class TrackModel:
     def __post_init__(self) -> None:
         if self.motion not in MOTIONS:
             raise ValueError(f"motion must be one of {MOTIONS}; got {self.motion!r}")
-        if (
-            isinstance(self.dt, bool)
-            or not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt))
-            or self.dt <= 0
-        ):
-            raise ValueError(f"dt must be a finite number > 0 [s]; got {self.dt!r}")
-        a = self.accel_std
-        if isinstance(a, bool) or not (isinstance(a, Real) and math.isfinite(a)) or a < 0:
-            raise ValueError(f"accel_std must be a finite number >= 0 [m/s^2]; got {a!r}")
+        object.__setattr__(self, "dt", as_real(self.dt, "dt", low=0.0, strict=True, what="a finite number > 0 [s]"))
+        a = as_real(self.accel_std, "accel_std", low=0.0, what="a finite number >= 0 [m/s^2]")
+        object.__setattr__(self, "accel_std", a)
         if self.motion == "static" and a > 0:
             raise ValueError(f"accel_std must be 0 for a static emitter; got {a!r} (use motion='cv')")
 

@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from .._validate import as_integer
 from ..executors import make_executor
 from ..fim import crlb_trace
 from ..geometry import uaa, validate_geometry
@@ -65,8 +66,7 @@ def _check(sigma0s, geometries, n_trials, estimators, options):
         if s.ndim != 2 or e.shape != (2,):
             raise ValueError(f"geometries[{name!r}] must be one layout: sensors (M, 2), emitter (2,)")
         checked[str(name)] = (s, e)
-    if isinstance(n_trials, bool) or not isinstance(n_trials, (int, np.integer)) or n_trials < 1:
-        raise ValueError(f"n_trials must be an integer >= 1; got {n_trials!r}")
+    n_trials = as_integer(n_trials, "n_trials", 1)
     est = list(estimators) if not isinstance(estimators, str) else [estimators]
     bad = [e for e in est if e not in ESTIMATORS]
     if not est or bad:
@@ -141,10 +141,8 @@ def estimator_efficiency(
         :class:`Status`; metres and seconds.
     """
     sig, geoms, n, est, opts = _check(sigma0s, geometries, n_trials, estimators, options)
-    if not isinstance(seed, np.random.SeedSequence) and (
-        isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
-    ):
-        raise ValueError(f"seed must be a non-negative integer or a numpy SeedSequence; got {seed!r}")
+    if not isinstance(seed, np.random.SeedSequence):
+        seed = as_integer(seed, "seed", 0, what="a non-negative integer or a numpy SeedSequence")
     DistanceDependentNoise.from_sigma0(sig[0], r0, snr0_db)  # r0 and snr0_db are checked once, by the model
     pool = make_executor(executor)
     children = np.random.SeedSequence(seed).spawn(len(geoms) * len(sig))

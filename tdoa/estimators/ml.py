@@ -40,12 +40,11 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from numbers import Real
 
 import numpy as np
 import scipy.optimize
 
-from .._validate import as_flag
+from .._validate import as_flag, as_integer, as_real
 from ..fim import fim_one, fim_points
 from ..geometry import centroid_aperture
 from ..noise import NoiseModel
@@ -222,14 +221,12 @@ def localize_ml(
     x0 = as_hint(x0, "x0")
     if start not in ("global", "local"):
         raise ValueError(f"start must be 'global' or 'local'; got {start!r}")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ValueError(f"max_iter must be an integer >= 1; got {max_iter!r}")
-    if not (isinstance(xtol, (float, Real)) and not isinstance(xtol, bool) and xtol > 0.0 and math.isfinite(xtol)):
-        raise ValueError(f"xtol must be a finite number > 0 (relative step size); got {xtol!r}")
+    max_iter = as_integer(max_iter, "max_iter", 1)
+    xtol = as_real(xtol, "xtol", low=0.0, strict=True, what="a finite number > 0 (relative step size)")
     if method not in ("scoring", "fisher", "trust-exact"):
         raise ValueError(f"method must be 'scoring', 'fisher' or 'trust-exact'; got {method!r}")
     throw = as_flag(throw, "throw")
-    sol = solve_ml(p, x0, start=start, max_iter=int(max_iter), xtol=float(xtol), method=method)
+    sol = solve_ml(p, x0, start=start, max_iter=max_iter, xtol=xtol, method=method)
     return build_result("ml", p, sol, t0, throw=throw)
 
 

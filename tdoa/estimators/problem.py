@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Real
 
 import numpy as np
 
-from .._validate import as_index, as_points, check_sensor_count
+from .._validate import as_index, as_points, as_real, check_sensor_count
 from ..measurement import check_noise
 from ..noise import NoiseModel
 
@@ -107,9 +106,8 @@ def make_problem(
         raise ValueError(f"z must have shape (M-1,) = ({M - 1},) for M = {M} sensors; got shape {zz.shape}")
     if not math.isfinite(sum(zz.tolist())) and not np.isfinite(zz).all():
         raise ValueError(f"z must be finite; got {zz!r}")
-    if isinstance(max_range, bool) or not (isinstance(max_range, (float, Real)) and 0.0 < max_range < math.inf):
-        raise ValueError(f"max_range must be a finite number > 0 [m]; got {max_range!r}")
-    return trusted_problem(zz, s, noise, ref, min_aperture, float(max_range))  # type: ignore[arg-type]
+    max_range = as_real(max_range, "max_range", low=0.0, strict=True, what="a finite number > 0 [m]")
+    return trusted_problem(zz, s, noise, ref, min_aperture, max_range)
 
 
 def as_hint(hint: object, name: str = "hint") -> np.ndarray | None:
@@ -147,12 +145,7 @@ def screen_geometry(sensors: np.ndarray, min_aperture: object) -> str | None:
     Scalar code: it runs on every call of the fast closed form. Raises ``ValueError`` for a
     ``min_aperture`` that is not a finite number >= 0.
     """
-    if not (
-        isinstance(min_aperture, (float, Real))
-        and not isinstance(min_aperture, bool)
-        and 0.0 <= min_aperture < math.inf
-    ):
-        raise ValueError(f"min_aperture must be a finite number >= 0 [m]; got {min_aperture!r}")
+    as_real(min_aperture, "min_aperture", low=0.0, what="a finite number >= 0 [m]")
     pts = sensors.tolist()
     M = len(pts)
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]

@@ -63,11 +63,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from numbers import Real
 
 import numpy as np
 
-from .._validate import as_flag
+from .._validate import as_flag, as_integer, as_real
 from ..noise import NoiseModel
 from .closed_form import closed_form_solution
 from .collinear import line_solution
@@ -144,17 +143,15 @@ def localize_sdp(
     t0 = time.perf_counter()
     p = make_problem(z, sensors, noise, ref, min_aperture, max_range)
     h = as_hint(hint)
-    if isinstance(reweight, bool) or not isinstance(reweight, (int, np.integer)) or reweight < 0:
-        raise ValueError(f"reweight must be an integer >= 0 (extra rounds); got {reweight!r}")
+    reweight = as_integer(reweight, "reweight", 0, what="an integer >= 0 (extra rounds)")
     if resolve not in ("auto", "always"):
         raise ValueError(f"resolve must be 'auto' or 'always'; got {resolve!r}")
-    if not (isinstance(prox, (float, Real)) and not isinstance(prox, bool) and 0.0 <= prox < math.inf):
-        raise ValueError(f"prox must be a finite number >= 0; got {prox!r}")
+    prox = as_real(prox, "prox", low=0.0, what="a finite number >= 0")
     if backend not in ("clarabel", "cvxpy"):
         raise ValueError(f"backend must be 'clarabel' or 'cvxpy'; got {backend!r}")
     check_solver_options(solver_options)
     polish_steps, throw = as_flag(polish_steps, "polish_steps"), as_flag(throw, "throw")
-    knobs = {"reweight": int(reweight), "resolve": resolve, "polish_steps": polish_steps, "prox": prox,
+    knobs = {"reweight": reweight, "resolve": resolve, "polish_steps": polish_steps, "prox": prox,
              "backend": backend, "solver_options": solver_options}  # fmt: skip
     return build_result("sdp", p, solve_sdp(p, h, **knobs), t0, throw=throw)
 

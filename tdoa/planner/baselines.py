@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import itertools
 import time
-from numbers import Integral
 
 import numpy as np
 
+from .._validate import as_integer
 from ..dynamics import wrap_angle
 from .config import PlannerConfig
 from .policy import PlanningState, PlanResult, PlanStatus
@@ -69,10 +69,9 @@ class GridPlanner:
     name = "grid"
 
     def __init__(self, config: PlannerConfig | None = None, *, levels: int = 11, chunk: int = 65536) -> None:
-        if isinstance(levels, bool) or not isinstance(levels, Integral) or levels < 2:
-            raise ValueError(f"levels must be an integer >= 2; got {levels!r}")
+        levels = as_integer(levels, "levels", 2)
         self.config = PlannerConfig() if config is None else config
-        self.levels = int(levels)
+        self.levels = levels
         self.chunk = chunk
 
     def plan(self, state: PlanningState) -> PlanResult:

@@ -9,11 +9,11 @@ own fields and is read as ``config.platform``, ``config.safety``, ``config.scori
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
-from numbers import Integral, Real
 
 import numpy as np
+
+from .._validate import as_flag, as_integer, as_real
 
 __all__ = ["CONSTRAINTS", "STRATEGIES", "TRANSITS", "Platform", "Safety", "Scoring", "Search", "Transit",
            "PlannerConfig"]  # fmt: skip
@@ -29,31 +29,21 @@ TRANSITS = (None, "fan")
 
 
 def _positive(part: object, name: str) -> None:
-    value = getattr(part, name)
-    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value > 0):
-        raise ValueError(f"PlannerConfig.{name} must be a finite number > 0; got {value!r}")
-    object.__setattr__(part, name, float(value))
+    value = as_real(getattr(part, name), f"PlannerConfig.{name}", low=0.0, strict=True, what="a finite number > 0")
+    object.__setattr__(part, name, value)
 
 
 def _non_negative(part: object, name: str) -> None:
-    value = getattr(part, name)
-    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"PlannerConfig.{name} must be a finite number >= 0; got {value!r}")
-    object.__setattr__(part, name, float(value))
+    value = as_real(getattr(part, name), f"PlannerConfig.{name}", low=0.0, what="a finite number >= 0")
+    object.__setattr__(part, name, value)
 
 
 def _integer(part: object, name: str, low: int, what: str | None = None) -> None:
-    value = getattr(part, name)
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
-        raise ValueError(f"PlannerConfig.{name} must be {what or f'an integer >= {low}'}; got {value!r}")
-    object.__setattr__(part, name, int(value))
+    object.__setattr__(part, name, as_integer(getattr(part, name), f"PlannerConfig.{name}", low, what=what))
 
 
 def _flag(part: object, name: str) -> None:
-    value = getattr(part, name)
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"PlannerConfig.{name} must be True or False; got {value!r}")
-    object.__setattr__(part, name, bool(value))
+    object.__setattr__(part, name, as_flag(getattr(part, name), f"PlannerConfig.{name}"))
 
 
 def _choice(part: object, name: str, choices: tuple) -> None:
@@ -193,10 +183,9 @@ class Search:
         _choice(self, "strategy", STRATEGIES)
         _choice(self, "turn_handling", ("bounds", "clip"))
         _integer(self, "grid_levels", 2)
-        rl = self.refine_levels
-        if isinstance(rl, bool) or not isinstance(rl, Integral) or rl < 0 or rl == 1:
-            raise ValueError(f"PlannerConfig.refine_levels must be 0 (off) or an integer >= 2; got {rl!r}")
-        object.__setattr__(self, "refine_levels", int(rl))
+        _integer(self, "refine_levels", 0, what="0 (off) or an integer >= 2")
+        if self.refine_levels == 1:
+            raise ValueError("PlannerConfig.refine_levels must be 0 (off) or an integer >= 2; got 1")
         _integer(self, "refine_sweeps", 1)
         _integer(self, "max_iter", 0)
 

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from numbers import Integral
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment, minimize_scalar
 
+from .._validate import as_integer
 from .config import PlannerConfig, Platform
 
 __all__ = ["FormationBound", "steps_to_point", "formation_time"]
@@ -145,8 +145,7 @@ def formation_time(
     e = np.asarray(emitter, dtype=float)
     if e.shape != (2,) or not np.isfinite(e).all():
         raise ValueError(f"emitter must be a finite array of shape (2,); got {emitter!r}")
-    if isinstance(rotations, bool) or not isinstance(rotations, Integral) or rotations < 1:
-        raise ValueError(f"rotations must be an integer >= 1; got {rotations!r}")
+    rotations = as_integer(rotations, "rotations", 1)
     M = len(X)
     spacing = 2.0 * np.pi / M
 

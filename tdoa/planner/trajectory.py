@@ -56,10 +56,10 @@ import math
 import time
 from dataclasses import dataclass
 from functools import lru_cache
-from numbers import Integral, Real
 
 import numpy as np
 
+from .._validate import as_integer, as_real
 from ..noise import variance_law
 from .barrier import BarrierPlanner
 from .config import PlannerConfig
@@ -139,10 +139,7 @@ class TrajectorySettings:
 
     def __post_init__(self) -> None:
         for name, low in (("horizon", 2), ("min_horizon", 2), ("settle", 0), ("n_samples", 4), ("seed", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
-                raise ValueError(f"TrajectorySettings.{name} must be an integer >= {low}; got {value!r}")
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, as_integer(getattr(self, name), f"TrajectorySettings.{name}", low))
         for name in (
             "bias_max",
             "bias_step",
@@ -155,14 +152,11 @@ class TrajectorySettings:
             "capture",
             "capture_moving",
         ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value) and value > 0):
-                raise ValueError(f"TrajectorySettings.{name} must be a finite number > 0; got {value!r}")
-            object.__setattr__(self, name, float(value))
-        hedge = self.velocity_hedge
-        if isinstance(hedge, bool) or not (isinstance(hedge, Real) and math.isfinite(hedge) and hedge >= 0):
-            raise ValueError(f"TrajectorySettings.velocity_hedge must be a finite number >= 0; got {hedge!r}")
-        object.__setattr__(self, "velocity_hedge", float(hedge))
+            value = as_real(getattr(self, name), f"TrajectorySettings.{name}", low=0.0, strict=True,
+                            what="a finite number > 0")  # fmt: skip
+            object.__setattr__(self, name, value)
+        hedge = as_real(self.velocity_hedge, "TrajectorySettings.velocity_hedge", low=0.0, what="a finite number >= 0")
+        object.__setattr__(self, "velocity_hedge", hedge)
         if self.min_horizon > self.horizon:
             raise ValueError(
                 f"TrajectorySettings.min_horizon must be <= horizon = {self.horizon}; got {self.min_horizon!r}"
