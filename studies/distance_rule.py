@@ -6,12 +6,13 @@ communication and collision limits of eq (53)-(56). Six policies on common rando
 numbers: the paper's method, the one-step CRLB-driven planner with the objective J1 + J2 and SDP fixes
 (``planned``); the same planner with the J1-only objective (``planned_j1``: the ablation; J2 is the
 range information carried by the noise level, docs/math.md); the straight-line baseline
-(``straight``); this suite's default method (``suite``, ``paper_scenario()``: the multi-step trajectory
-planner of :class:`tdoa.planner.TrajectoryPlanner`, global-ML acquisition and the filter of the default
-scenario), which reaches the physical limit (a UAA on R_l); the same method behind the far-field fan transit
-(``fan``: ``PlannerConfig(transit="fan")``, :mod:`tdoa.planner.transit`), which spreads the swarm across the
-bearing until the range is resolved; and the 20-step horizon barrier planner with the same estimation
-(``horizon``: ``strategy="barrier"``), the one-heading-per-UAV look-ahead that cannot plan arrival phases.
+(``straight``); this suite's default method (``suite``, ``paper_scenario()``: the far-field fan transit of
+:mod:`tdoa.planner.transit`, which spreads the swarm across the bearing until the range is resolved, then the
+multi-step trajectory planner of :class:`tdoa.planner.TrajectoryPlanner`; global-ML acquisition and the
+filter of the default scenario), which reaches the physical limit (a UAA on R_l); the same method without the
+transit (``no_fan``: ``PlannerConfig(transit=None)``, the trajectory planner from the first step); and the
+20-step horizon barrier planner with the same estimation and transit (``horizon``: ``strategy="barrier"``),
+the one-heading-per-UAV look-ahead that cannot plan arrival phases.
 
 Writes ``OUT/distance_rule/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``distance_rule.rrd``.
@@ -29,7 +30,7 @@ from tdoa.scenario import Scenario, paper_scenario
 from ._cli import Arm, study_main
 
 STUDY = "distance_rule"
-POLICIES = ("planned", "straight", "planned_j1", "suite", "horizon", "fan")
+POLICIES = ("planned", "straight", "planned_j1", "suite", "horizon", "no_fan")
 RUNS = 50
 STEPS = 150
 
@@ -40,10 +41,11 @@ distance-dependent range noise (σ0 = 10 m at r ≤ r0 = 1 km, SNR0 = 30 dB, eq 
 constraint of eq (52)-(56) (u_max 15°/step, R_l = 1 km, R_h = 30 km, c_l = 200 m,
 c_h = 15 km). Policies on common random numbers: `planned` (objective J1 + J2, the paper),
 `planned_j1` (objective J1 only: the ablation), `straight` (pursuit, then loiter on R_l),
-`suite` (this suite's default method: multi-step trajectory planner to a UAA on R_l, global-ML
-acquisition), `fan` (the suite's method behind the far-field fan transit: the two outer UAVs fly 40° either
-side of the estimated bearing until the range is resolved), `horizon` (the 20-step horizon barrier planner
-with the suite's estimation);
+`suite` (this suite's default method: the far-field fan transit, in which the two outer UAVs fly 40° either
+side of the estimated bearing until the range is resolved, then the multi-step trajectory planner to a UAA on
+R_l; global-ML acquisition), `no_fan` (the suite's method without the transit: the trajectory planner from the
+first step), `horizon` (the 20-step horizon barrier planner behind the same transit, with the suite's
+estimation);
 {runs} Monte Carlo runs × {steps} steps, seed {seed}.
 
 **What to look at.**
@@ -67,19 +69,19 @@ def scenario() -> Scenario:
 
 def arms() -> list[Arm]:
     """The paper's planner (planned, straight), its J1-only ablation (planned_j1), this suite's default
-    method (suite: the trajectory planner), the same behind the far-field fan (fan) and the horizon barrier
-    planner on the suite's estimation (horizon)."""
+    method (suite: the far-field fan, then the trajectory planner), the same without the fan (no_fan) and the
+    horizon barrier planner behind the fan on the suite's estimation (horizon)."""
     base = scenario()
     j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
     suite = paper_scenario()
-    fan = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, transit="fan"))
+    no_fan = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, transit=None))
     horizon = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, strategy="barrier"))
     return [
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),
         Arm("suite", suite, ("planned",), rename={"planned": "suite"}),
         Arm("horizon_planner", horizon, ("planned",), rename={"planned": "horizon"}),
-        Arm("fan_transit", fan, ("planned",), rename={"planned": "fan"}),
+        Arm("no_transit", no_fan, ("planned",), rename={"planned": "no_fan"}),
     ]
 
 

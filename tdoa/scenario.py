@@ -220,10 +220,14 @@ def paper_scenario(
 
     ``emitter="cv"`` gives §5.4: ``x_t(1) = [0, 50/sqrt 2, 0, 50/sqrt 2]`` with a
     constant-velocity EKF. ``preset="suite"`` (default) uses this suite's method (the default
-    :class:`~tdoa.planner.PlannerConfig` and the SDP + ML fix); ``preset="paper"`` the paper's
-    (:meth:`PlannerConfig.paper`, the one-step eq 51 planner, and the SDP fix alone). The suite's tracker
-    takes the far-field posterior update, and for a static emitter the accumulated refinement
-    (``EKFConfig.accumulate``). Vary anything else with ``dataclasses.replace``.
+    :class:`~tdoa.planner.PlannerConfig`'s trajectory planner and the SDP + ML fix); ``preset="paper"`` the
+    paper's (:meth:`PlannerConfig.paper`, the one-step eq 51 planner, and the SDP fix alone). For a static
+    emitter the suite's method flies the far-field fan (``PlannerConfig(transit="fan")``,
+    :mod:`tdoa.planner.transit`) before the planner, which halves the runs that lose the track while the swarm
+    crosses the far field; a moving emitter does not (the fan's later arrival leaves the swarm short of the
+    UAA limit about it; docs/planner.md). The suite's tracker takes the far-field posterior update, and for a
+    static emitter the accumulated refinement (``EKFConfig.accumulate``). Vary anything else with
+    ``dataclasses.replace``.
     """
     if emitter not in ("static", "cv"):
         raise ValueError(f"emitter must be 'static' or 'cv'; got {emitter!r}")
@@ -237,7 +241,8 @@ def paper_scenario(
         "acquire": "estimator",
         "init_covariance": "fixed",
     }
-    method = paper if preset == "paper" else {}
+    suite = {"planner": PlannerConfig(transit="fan")} if emitter == "static" else {}
+    method = paper if preset == "paper" else suite
     return Scenario(
         name=f"table1_M{M}_{emitter}",
         uav_start=tuple(map(tuple, initial_positions(M))),

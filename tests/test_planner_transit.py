@@ -159,18 +159,20 @@ def test_a_pair_the_fan_would_close_inside_the_collision_buffer_is_the_planners_
 
 def test_the_fan_lowers_the_track_bound_in_the_loop_at_every_seed():
     """Closed loop, Table 1 start, 60 steps: the track bound at step 41 (every snapshot so far, at the truth) along
-    the fan's paths against the default method's, per seed.
+    the default method's paths (the fan, then the trajectory planner) against the trajectory planner's from the
+    first step, per seed.
 
     Measured (50 runs at seeds 0-4, tests/transit_study.py): median sqrt tr B_41 186-187 m with the fan against
     334-361 m without, a ratio of about 0.53, the run-to-run spread of each a few per cent. The test asks for a
     median ratio below 0.75 at each of three seeds (6 runs each); every run keeps the pair limits and R_l of the
     true emitter.
     """
-    suite = dataclasses.replace(paper_scenario(), n_steps=60)
-    fan = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, transit="fan"))
+    fan = dataclasses.replace(paper_scenario(), n_steps=60)
+    assert fan.planner.transit == "fan"  # the default method for a static emitter
+    no_fan = dataclasses.replace(fan, planner=dataclasses.replace(fan.planner, transit=None))
     for seed in (0, 1, 2):
         b = {}
-        for name, sc in (("suite", suite), ("fan", fan)):
+        for name, sc in (("suite", no_fan), ("fan", fan)):
             out = []
             for run in range(6):
                 ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))

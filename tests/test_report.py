@@ -703,14 +703,14 @@ def test_safety_claim_counts_every_violation_of_the_default_method(results):
     studies_["swarm_size"] = dataclasses.replace(sw, df=df)
     claim = _claim(studies_, "SAFETY")
     assert claim.verdict == "holds" and "The paper's planner (reported only): " in claim.measured
-    assert "fan transit" not in claim.measured  # no fan arm in these results: no counts claimed for it
+    assert "fan transit" not in claim.measured  # no no_fan arm in these results: no counts claimed for it
     dr = studies_["distance_rule"]
-    fan = dr.df[dr.df["policy"] == "suite"].assign(policy="fan")
-    fan.loc[fan.index[40], "margin_g2_true"] = -1.0
-    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([dr.df, fan], ignore_index=True))
-    claim = _claim(studies_, "SAFETY")  # the fan arm is reported, it does not decide
+    no_fan = dr.df[dr.df["policy"] == "suite"].assign(policy="no_fan")
+    no_fan.loc[no_fan.index[40], "margin_g2_true"] = -1.0
+    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([dr.df, no_fan], ignore_index=True))
+    claim = _claim(studies_, "SAFETY")  # the no_fan arm is reported, it does not decide
     assert claim.verdict == "holds", claim.measured
-    assert "fan transit (the fan arm, reported only; distance_rule seed 0): 1 steps inside R_l (in 1 runs)" in (
+    assert "fan transit (the no_fan arm, reported only; distance_rule seed 0): 1 steps inside R_l (in 1 runs)" in (
         claim.measured
     ), claim.measured
 
@@ -781,21 +781,21 @@ def test_lost_track_claim_counts_long_blocks_above_200_m_after_step_30(results):
         assert f"√tr P)) {consistent} of 6" in claim.measured, claim.measured
 
 
-def test_lost_track_claim_reports_the_fan_arm_beside_the_default(results):
-    """TRACK_LOST: with a ``fan`` arm in the frame (the default method behind the far-field transit) the row's first
-    sentence (the one the across-seeds row keeps for every seed) adds its literal count and the bound estimator's on
-    its paths; the verdict stays the default method's. Without it, no such clause."""
+def test_lost_track_claim_reports_the_no_fan_arm_beside_the_default(results):
+    """TRACK_LOST: with a ``no_fan`` arm in the frame (the default method without its far-field transit) the row's
+    first sentence (the one the across-seeds row keeps for every seed) adds its literal count and the bound
+    estimator's on its paths; the verdict stays the default method's. Without it, no such clause."""
     studies_ = load_studies(results)
     dr = studies_["distance_rule"]
     assert "far-field fan transit" not in _claim(studies_, "TRACK_LOST").measured
     df = dr.df.copy()
     df.loc[df["policy"] == "suite", "err"] = 1.0
-    fan = df[df["policy"] == "suite"].assign(policy="fan")
-    fan.loc[fan["run"].isin([1, 4]) & fan["step"].between(31, 45), "err"] = 500.0
-    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([df, fan], ignore_index=True))
+    no_fan = df[df["policy"] == "suite"].assign(policy="no_fan")
+    no_fan.loc[no_fan["run"].isin([1, 4]) & no_fan["step"].between(31, 45), "err"] = 500.0
+    studies_["distance_rule"] = dataclasses.replace(dr, df=pd.concat([df, no_fan], ignore_index=True))
     claim = _claim(studies_, "TRACK_LOST")
     assert claim.verdict == "holds", claim.measured
-    assert "; behind the far-field fan transit" in claim.measured.split(". ")[0], claim.measured
+    assert "; without the far-field fan transit" in claim.measured.split(". ")[0], claim.measured
     assert "the method loses 2 of 6 runs by the literal rule" in claim.measured, claim.measured
     assert "an estimator at the track bound on those paths would lose" in claim.measured, claim.measured
 

@@ -106,8 +106,8 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
         "closer than c_l and no turn above u_max, in any run of any closed-loop study."
     )
     rule = RULES["safety"]
-    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "fan": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
-    seen, fan_seen, seeds, runs = [], [], set(), []
+    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "no_fan": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
+    seen, no_fan_seen, seeds, runs = [], [], set(), []
     for name in SAFETY_STUDIES:
         sd0 = studies.get(name)
         if sd0 is None:
@@ -125,25 +125,25 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
                 c[1] += int(g.loc[inside, "run"].nunique())
                 c[2] += int((g["margin_g4"] < 0).sum())
                 c[3] += int((g["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
-                if policy == "fan":
-                    fan_seen.append(f"{name} seed {sd.seed}")
+                if policy == "no_fan":
+                    no_fan_seen.append(f"{name} seed {sd.seed}")
                 if policy == "suite":
                     seen.append(f"{name} seed {sd.seed}")
                     runs.append(g["run"].nunique())
                     seeds.add(sd.seed)
     if not seen:
         return Claim(key, where, statement, "no closed-loop study with a suite policy.", "not run", (), None, rule)
-    s, f, p = counts["suite"], counts["fan"], counts["planned"]
+    s, f, p = counts["suite"], counts["no_fan"], counts["planned"]
     verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
-    fan = (
-        f" The far-field fan transit (the fan arm, reported only; {', '.join(fan_seen)}): {f[0]} steps inside R_l "
-        f"(in {f[1]} runs), {f[2]} pair steps, {f[3]} turns."
-        if fan_seen
+    no_fan = (
+        f" Without the far-field fan transit (the no_fan arm, reported only; {', '.join(no_fan_seen)}): {f[0]} "
+        f"steps inside R_l (in {f[1]} runs), {f[2]} pair steps, {f[3]} turns."
+        if no_fan_seen
         else ""
     )
     measured = (
         f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "
-        f"c_l, {s[3]} turns above u_max.{fan} The paper's planner (reported only): {p[0]} steps inside R_l (in "
+        f"c_l, {s[3]} turns above u_max.{no_fan} The paper's planner (reported only): {p[0]} steps inside R_l (in "
         f"{p[1]} runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
     )
     return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), min(runs), rule,

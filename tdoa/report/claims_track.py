@@ -137,19 +137,19 @@ def _lost_counts(late: pd.DataFrame) -> tuple[int, int, int]:
     return literal, consistent, physical
 
 
-def _fan_text(sd: StudyData) -> str:
-    """The lost-track counts of the ``fan`` arm (the default method behind the far-field transit), if it ran, as a
-    clause of the row's first sentence (the one the across-seeds row keeps for every seed)."""
-    g = sd.df[sd.df["policy"] == "fan"]
+def _no_fan_text(sd: StudyData) -> str:
+    """The lost-track counts of the ``no_fan`` arm (the default method without its far-field transit), if it ran,
+    as a clause of the row's first sentence (the one the across-seeds row keeps for every seed)."""
+    g = sd.df[sd.df["policy"] == "no_fan"]
     if g.empty or "P_trace" not in g.columns:
         return ""
     g = g.sort_values(["run", "step"])
     literal, _, _ = _lost_counts(g[g["step"] > LOST_AFTER])
-    oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "fan")))
+    oracle = bootstrap(_expected_count, oracle_lost(g, policy_scenario(sd, "no_fan")))
     return (
-        f'; behind the far-field fan transit (the fan arm: PlannerConfig(transit="fan"), not the default) the method '
-        f"loses {literal} of {int(g['run'].nunique())} runs by the literal rule, where an estimator at the track "
-        f"bound on those paths would lose {oracle.text()}"
+        f"; without the far-field fan transit (the no_fan arm: PlannerConfig(transit=None), the trajectory planner "
+        f"from the first step) the method loses {literal} of {int(g['run'].nunique())} runs by the literal rule, "
+        f"where an estimator at the track bound on those paths would lose {oracle.text()}"
     )
 
 
@@ -189,7 +189,7 @@ def lost_track_claim(sd: StudyData) -> Claim:
         f"{literal} of {runs} runs above {LOST_ERROR:g} m for more than {LOST_STEPS} steps; an estimator at the "
         f"track bound (any estimator fusing every snapshot so far) would count "
         f"{oracle.text()} runs lost by the same rule ({ORACLE_DRAWS} error records per run on the run's own "
-        f"geometry, seed {ORACLE_SEED}){_fan_text(sd)}. Against the filter's own covariance (error beyond "
+        f"geometry, seed {ORACLE_SEED}){_no_fan_text(sd)}. Against the filter's own covariance (error beyond "
         f"max({LOST_ERROR:g} m, {LOST_SIGMAS:g} √tr P)) {consistent} of {runs};{bound}. The filter's median √tr P "
         f"at step {LOST_AFTER + 10} is {num(sd_at)} m ({size_text(sd)})."
     )

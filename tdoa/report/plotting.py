@@ -38,7 +38,7 @@ _POLICY_COLORS = {
     "planned_j1": "#2ca02c",
     "suite": "#d62728",
     "horizon": "#9467bd",
-    "fan": "#8c564b",
+    "no_fan": "#8c564b",
 }
 _EXTRA = ("#e377c2", "#7f7f7f", "#bcbd22", "#17becf")  # other policies: none of the above
 _UAV_COLORS = ("#e6194b", "#3cb44b", "#0082c8", "#f58231", "#911eb4", "#46f0f0", "#f032e6", "#808000")

@@ -52,7 +52,7 @@ SOURCES: dict[str, tuple[str, str]] = {
     "planner.range_sigma": (_I, "range margins widened by this many std of the predicted estimate"),
     "planner.range_margin_cap": (_I, "cap of that widening [m]"),
     "planner.max_iter": (_I, "L-BFGS-B refinement iterations (0 = off)"),
-    "planner.transit": (_I, "far-field fan before the planner (fan or none, the default; not in the paper)"),
+    "planner.transit": (_I, "far-field transit (fan: the suite's, static emitter; none: off; not in the paper)"),
     "planner.transit_angle": (_I, "the fan's outer UAVs fly this far off the estimated bearing [rad]"),
     "planner.transit_rtol": (_I, "the fan hands over once σ along the range < this × the estimate's distance"),
     "ekf.motion": (_P, "§3.2 static / §5.4 constant velocity (eq 60–61)"),
