@@ -236,10 +236,13 @@ def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
     Refined there to one snapshot's local curvature, whose range test passes for a point inside the aperture, the
     track reported NEES 2.8e5 with status "accumulated". With the refinement waiting for the prediction's range
     test, the far field is carried by the posterior update: no step of the run is refined before step 10, and no
-    refined step is off by more than 100 (measured: at most 41, while the track crosses from the far field; the
-    chi2_2 99.9% point is 13.8)."""
+    refined step is off by more than 100 (measured: first refined at step 16, NEES at most 41 at step 17, while the
+    track crosses from the far field; the chi2_2 99.9% point is 13.8). The run was found on the trajectory
+    planner's paths (no transit), so the test flies those: transit=None."""
     rng = np.random.default_rng(np.random.SeedSequence(1).spawn(28)[27])
-    ep = run_episode(paper_scenario(), "planned", rng=rng)
+    sc = paper_scenario()
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+    ep = run_episode(sc, "planned", rng=rng)
     assert ep.ekf_status[0] == "initialised" and np.hypot(*(ep.fix[0] - ep.truth[0])) > 10_000.0
     refined = ep.ekf_status == "accumulated"
     assert refined.any() and not refined[:10].any()
@@ -265,11 +268,15 @@ def summed_likelihood_optimum(Z, S, centre, radius):
     return res.x, float(res.fun)
 
 
-#: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. Measured by
-#: ``python -m tests.test_accumulated 0,1,2 50`` over the 298 refined steps 30 and 40 of those runs: at most 0.025
-#: (seed 2, run 15, step 30), a Mahalanobis distance of 0.21 in the track's own covariance; and by
-#: ``python -m tests.transit_study globalml 50 0 suite M4`` (runs seeded ``default_rng([0, r])``) over steps
-#: 36 / 41 / 46: at most 0.106 (run 31, step 36; 0.50 in the track's covariance), its run checked below.
+#: The most the older snapshots' expansion may cost the track in exact summed likelihood [nats]. On the trajectory
+#: planner's paths (no transit), where the runs checked below were found: measured by ``python -m
+#: tests.test_accumulated 0,1,2 50 no_fan`` over the 298 refined steps 30 and 40 of those runs, at most 0.025
+#: (seed 2, run 15, step 30), a Mahalanobis distance of 0.21 in the track's own covariance; and by ``python -m
+#: tests.transit_study globalml 50 0 no_fan M4`` (runs seeded ``default_rng([0, r])``) over steps 36 / 41 / 46, at
+#: most 0.106 (run 31, step 36; 0.50 in the track's covariance; 0.121 at step 35, which the test checks). On the
+#: default method's paths (the fan transit, then the trajectory planner) the expansion costs less: at most 0.015
+#: over the 299 refined steps 30 and 40 (seed 2, run 15, step 30; ``python -m tests.test_accumulated 0,1,2 50``)
+#: and at most 0.0018 over steps 36 / 41 / 46 (run 33, step 36; ``... globalml 50 0 40/0.03 M4``).
 #: 0.25 nats allows a distance of about 0.7.
 EXPANSION_NATS = 0.25
 
@@ -302,20 +309,28 @@ def episode_with_snapshots(sc, rng):
 
 
 @pytest.mark.parametrize(
-    ("seed", "run"), [(1, 27), (2, 15), (0, 19), ([0, 31], None)], ids=["1-27", "2-15", "0-19", "rng[0,31]"]
+    ("seed", "run", "transit"),
+    [(1, 27, None), (2, 15, None), (0, 19, None), ([0, 31], None, None), (2, 15, "fan")],
+    ids=["1-27", "2-15", "0-19", "rng[0,31]", "fan-2-15"],
 )
-def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, run):
-    """Default-method episodes (the first 50 steps; every refined step to ACCUMULATE_WINDOW, then every fifth),
-    against an independent global search of the exact summed
+def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, run, transit):
+    """Episodes of the default method's tracker (the first 50 steps; every refined step to ACCUMULATE_WINDOW, then
+    every fifth), against an independent global search of the exact summed
     likelihood of all the snapshots so far (:func:`summed_likelihood_optimum`). While every snapshot is in the
     window (steps <= ACCUMULATE_WINDOW) a refined track is that optimum to 1e-4 of its smallest standard deviation
-    (measured: at most 1.3e-6 over 105 steps): Newton's method from the prediction does not stop in a local
-    optimum. Later, with the older snapshots as their expansion, the track's summed likelihood is within
-    EXPANSION_NATS of the optimum's.
+    (measured by ``python -m tests.test_accumulated 0,1,2 50`` at step 20: at most 1.3e-6 over the 105 of those 150
+    runs refined there on the trajectory planner's paths, at most 1.4e-6 over 116 on the default's fan paths; at
+    most 5.9e-7 on these runs): Newton's method from the prediction does not stop in a local optimum. Later, with
+    the older snapshots as their expansion, the track's summed likelihood is within EXPANSION_NATS of the optimum's.
+    The first four runs were found on the trajectory planner's paths (no transit), so the test flies those
+    (transit=None); the fifth flies the default method's fan, seed 2 run 15 being the run whose expansion cost the
+    most measured on those paths.
     Seed 1 run 27 is the run whose track is over-confident in the far field (NEES 25 at step 20): the track is the
-    batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md). ``default_rng([0, 31])``
-    (``run`` None: seeded directly) is the run whose expansion cost the most measured (EXPANSION_NATS)."""
+    batch answer there too, so that NEES is the data's, not the filter's (docs/filter.md). Seed 2 run 15 and
+    ``default_rng([0, 31])`` (``run`` None: seeded directly) are the runs whose expansion cost the most measured
+    (EXPANSION_NATS)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=transit))
     rng = np.random.default_rng(seed) if run is None else _run_stream(seed, run)
     ep, Z, S = episode_with_snapshots(sc, rng)
     refined = np.flatnonzero(ep.ekf_status == "accumulated")
@@ -356,7 +371,7 @@ def _batch_posterior(Z, S, truth, centre, radius):
     return level, m, cov
 
 
-def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
+def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40), no_fan: bool = False) -> None:
     """Print the default method's honesty against the exact batch posterior (docs/filter.md): over runs
     ``0..n_runs-1`` of each seed at ``steps``, the truth's highest-density level under the batch posterior (shares
     above 0.95 / 0.99 / 0.999, a Kolmogorov-Smirnov test of uniformity at each step) beside the track's NEES
@@ -364,10 +379,13 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
     covariance; at refined steps the track's standard deviation over the posterior's and its distance from the
     posterior mean in posterior standard deviations, and how far the track is from the global optimum of the exact
     summed likelihood (:func:`summed_likelihood_optimum`; EXPANSION_NATS). Run it as
-    ``python -m tests.test_accumulated SEEDS N_RUNS``."""
+    ``python -m tests.test_accumulated SEEDS N_RUNS [no_fan]``; ``no_fan`` (``transit=None``) flies the trajectory
+    planner from the first step instead of the default's far-field fan."""
     from scipy.stats import chi2, kstest
 
     sc = paper_scenario()
+    if no_fan:
+        sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
     levels, nees, nees_post, ratio, offset, exact, expanded = [], [], [], [], [], [], []
     for seed in seeds:
         for run in range(n_runs):
@@ -409,7 +427,9 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40)) -> None:
           f"{max(expanded, default=np.nan):.3g} nats below it")  # fmt: skip
 
 
-if __name__ == "__main__":  # python -m tests.test_accumulated SEEDS N_RUNS, e.g. 0,1,2 50
+if __name__ == "__main__":  # python -m tests.test_accumulated SEEDS N_RUNS [no_fan], e.g. 0,1,2 50
     import sys
 
-    measure([int(v) for v in sys.argv[1].split(",")], int(sys.argv[2]))
+    if len(sys.argv) not in (3, 4) or sys.argv[3:] not in ([], ["no_fan"]):
+        sys.exit("usage: python -m tests.test_accumulated SEEDS N_RUNS [no_fan]")
+    measure([int(v) for v in sys.argv[1].split(",")], int(sys.argv[2]), no_fan=sys.argv[3:] == ["no_fan"])

@@ -49,7 +49,7 @@ def angle():
 
 @pytest.fixture(scope="module")
 def distance_seeds() -> dict[int, StudyData]:
-    """distance_rule's arms that the headline claims read (planned, straight, planned_j1, suite; not the
+    """distance_rule's arms that the headline claims read (planned, straight, planned_j1, suite, no_fan; not the
     horizon planner), HEADLINE_RUNS runs x 150 steps at each of SEEDS, as the report loads it (seed in the manifest)."""
     out = {}
     arms = [arm for arm in distance_rule.arms() if arm.label != "horizon_planner"]
@@ -116,10 +116,11 @@ def test_headline_physical_limit_at_three_seeds(distance_seeds):
     pooled 18 runs of the three seeds (6 each): the 95% bootstrap CI of the median is <= 110 m²; and at each seed
     the LIMIT_UAA row does not differ (its CI is not wholly above 110 m²) and its median is <= 110 m².
 
-    Margin: in `nox -s reproduce` (50 runs at each of seeds 0-2) 1 of 150 runs ended above 110 m² (124.8 m²:
-    a track lost in the hand-over and recovered at step 71, seed 0 run 5, which is among these 6 runs), the
-    others at 102.6-102.9 m². One such run among 6 makes that seed's 6-run CI straddle 110 m² (inconclusive);
-    the pooled median's CI passes 110 m² only if about half of the 18 resampled runs are such runs.
+    Margin: at 50 runs at each of seeds 0-2 (``tdoa study distance_rule --runs 50 --seed S``) no suite run (the
+    default: the far-field fan, then the trajectory planner) ended above 110 m²: all 150 at 102.6-102.7 m² (the
+    same without the transit, no_fan: 102.5-102.8 m²). A track lost in the hand-over and recovered late can end
+    above 110 m²; one such run among 6 makes that seed's 6-run CI straddle 110 m² (inconclusive), and the pooled
+    median's CI passes 110 m² only if about half of the 18 resampled runs are such runs.
 
     Re-deriving the margin for a new planner: run ``tdoa study distance_rule --runs 50 --seed S`` for S = 0, 1, 2
     (extra seeds under results/seeds/S/), read the LIMIT_UAA row (the CI of each seed), and set LIMIT_MARGIN in

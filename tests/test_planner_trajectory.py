@@ -410,15 +410,16 @@ def test_moving_emitter_prediction_shrinks_the_velocity_by_its_uncertainty(hedge
 
 
 def test_closed_loop_pooled_median_over_three_seeds():
-    """Table 1, M = 4, the trajectory planner: the pooled median of tr CRLB at the truth at step 150 over
-    3 seeds x 6 runs is <= 110 m^2 (the issue's target, 1.1x the UAA limit of 100 m^2), and no step flies
+    """Table 1, M = 4, the trajectory planner from the first step (the policy object itself: no far-field transit
+    in front of it, which the default method puts there): the pooled median of tr CRLB at the truth at step 150
+    over 3 seeds x 6 runs is <= 110 m^2 (the issue's target, 1.1x the UAA limit of 100 m^2), and no step flies
     inside R_l of the true emitter, breaks c_l/c_h or turns above u_max.
 
-    Margin: at 50 runs per seed (seeds 0-2) the per-seed medians were 102.9-103.0 m^2 and 99% of the 150 runs
-    ended at most 150 m^2, 5 of 150 above 110 m^2 (docs/planner.md); a pooled median of 18 runs exceeds
-    110 m^2 only if 9 of 18 runs do, which at 3.3% per run has probability below 1e-8. The safety checks are
-    exact: a run that flies inside R_l of the true emitter (a filter failure, a few runs in 150) fails it, so
-    the seeds' first 6 runs are known to be free of those."""
+    Margin: at 50 runs per seed (seeds 0-2; distance_rule's no_fan arm, the same runs) the per-seed medians are
+    102.6 m^2 and none of the 150 runs ends above 102.8 m^2; a pooled median of 18 runs exceeds 110 m^2 only if 9
+    of 18 runs do, which even at 3.3% per run has probability below 1e-8. The safety checks are exact: a run that
+    flies inside R_l of the true emitter (a filter failure, a few runs in 150) fails it, so the seeds' first 6 runs
+    are known to be free of those."""
     sc = paper_scenario()
     finals = []
     for seed in (0, 1, 2):

@@ -172,7 +172,7 @@ def test_the_fan_lowers_the_track_bound_in_the_loop_at_every_seed():
     no_fan = dataclasses.replace(fan, planner=dataclasses.replace(fan.planner, transit=None))
     for seed in (0, 1, 2):
         b = {}
-        for name, sc in (("suite", no_fan), ("fan", fan)):
+        for name, sc in (("no_fan", no_fan), ("fan", fan)):
             out = []
             for run in range(6):
                 ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
@@ -182,4 +182,4 @@ def test_the_fan_lowers_the_track_bound_in_the_loop_at_every_seed():
                 if name == "fan":  # the planner flies a step where a first fix inside the swarm leaves no room
                     assert (ep.plan_status[:30] == "transit").mean() >= 0.8
             b[name] = np.median(out)
-        assert b["fan"] < 0.75 * b["suite"], (seed, b)
+        assert b["fan"] < 0.75 * b["no_fan"], (seed, b)

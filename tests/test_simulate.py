@@ -239,11 +239,15 @@ def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
     root nearest it), also right after a gated fix, where an M >= 4 loop searches globally. The global search would
     pick between the two roots by 1/2 log det Sigma alone, and a wrong root restarts an accurate track kilometres
     off. Checked against ml_fix recomputed from the tracker's prediction at every such step, on a run with gated
-    fixes to check (seed 0, run 31 of the 50-run cell: five steps after a gated fix, in the far field and late)."""
+    fixes to check (seed 0, run 31 of the 50-run cell: five steps after a gated fix, in the far field and late;
+    gated fixes at steps 3, 4, 6, 7 and 69). The run was found on the trajectory planner's paths (no transit), so
+    the test flies those: transit=None. (The default's episode of this run is the same, bit for bit: the track
+    starts among the sensors, and the fan flies no step of it.)"""
     import tdoa.simulate as sim
     from tdoa.estimators.ml import ml_fix
 
     sc = paper_scenario(3)
+    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
     seen = []
     track_step = sim.track_step
 

@@ -8,8 +8,9 @@ estimator at that bound that issue 13's literal rule counts lost within steps 31
 
 ``python -m tests.transit_study arms RUNS SEEDS [ARMS [CASE]]``: the default method with and without the fan, and
 the fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r
-of seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``suite`` (no transit) or
-``ANGLE_DEG/RTOL`` (default: suite, 40/0.03, 50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
+of seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``no_fan`` (no transit:
+the trajectory planner from the first step) or ``ANGLE_DEG/RTOL`` (the default method for a static emitter is
+40/0.03; default: no_fan, 40/0.03, 50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
 (``paper_scenario(M)``) or ``cv`` (the moving emitter of §5.4). Prints per arm and seed the runs lost by the
 literal rule and the expected count of an estimator at the track bound on the same paths (20 error records per
 run, as the report draws them), the filter's RMSE over steps 36-46, medians over runs of the first step with
@@ -101,8 +102,8 @@ def bound() -> None:
 def _arm(name: str, case: str):
     M, emitter = (4, "cv") if case == "cv" else (int(case[1:]), "static")
     sc = paper_scenario(M, emitter=emitter)
-    if name == "suite":
-        return sc
+    if name == "no_fan":  # the trajectory planner from the first step (the default for a moving emitter)
+        return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
     angle, rtol = (float(v) for v in name.split("/"))
     planner = dataclasses.replace(sc.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
     return dataclasses.replace(sc, planner=planner)
@@ -176,7 +177,7 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["bound"]:
         bound()
     elif sys.argv[1:2] == ["arms"] and len(sys.argv) in (4, 5, 6):
-        default = "suite,40/0.03,50/0.03,60/0.03,40/0.02"
+        default = "no_fan,40/0.03,50/0.03,60/0.03,40/0.02"
         names = (sys.argv[4] if len(sys.argv) >= 5 else default).split(",")
         arms(
             int(sys.argv[2]),
@@ -188,7 +189,7 @@ if __name__ == "__main__":
         global_ml(
             int(sys.argv[2]),
             int(sys.argv[3]),
-            (sys.argv[4] if len(sys.argv) >= 5 else "suite,40/0.03").split(","),
+            (sys.argv[4] if len(sys.argv) >= 5 else "no_fan,40/0.03").split(","),
             sys.argv[5] if len(sys.argv) == 6 else "M4",
         )
     else:

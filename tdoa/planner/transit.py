@@ -12,15 +12,15 @@ information. The track bound (every snapshot so far, docs/math.md §6.3) falls a
 objective is one snapshot's bound at the planned waypoints does not see that the snapshots add up, and its
 candidates do not contain the fan.
 
-The rule (``PlannerConfig(transit="fan")``): while the prediction's standard deviation along the range
-exceeds ``transit_rtol`` of the estimate's distance from the swarm's centroid (or there is no prediction
-yet), the two UAVs outermost across the estimated bearing (fixed at the first transit step) fly
-``transit_angle`` off the bearing, outwards, the others along it, each turning at most ``u_max`` per
-step (eq 52). Then the wrapped planner plans every step from there on. On a step where the fan's next
-waypoints would come within ``R_l + orbit_zone`` of the estimate or of a keep-out hypothesis, beyond
-``R_h - v0 T`` of the estimate, or would move two UAVs closer together inside ``c_l + v0 T`` or farther
-apart beyond ``c_h - 2 orbit_zone``, the planner flies that step instead, with room to turn (a first fix
-inside the swarm does that), and the fan resumes where it has room again.
+The rule (``PlannerConfig(transit="fan")``; the suite's method for a static emitter, ``paper_scenario``):
+while the prediction's standard deviation along the range exceeds ``transit_rtol`` of the estimate's distance
+from the swarm's centroid (or there is no prediction yet), the two UAVs outermost across the estimated bearing
+(fixed at the first transit step) fly ``transit_angle`` off the bearing, outwards, the others along it, each
+turning at most ``u_max`` per step (eq 52). Then the wrapped planner plans every step from there on. On a step
+where the fan's next waypoints would come within ``R_l + orbit_zone`` of the estimate or of a keep-out
+hypothesis, beyond ``R_h - v0 T`` of the estimate, or would move two UAVs closer together inside
+``c_l + v0 T`` or farther apart beyond ``c_h - 2 orbit_zone``, the planner flies that step instead,
+with room to turn (a first fix inside the swarm does that), and the fan resumes where it has room again.
 """
 
 from __future__ import annotations
