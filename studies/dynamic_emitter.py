@@ -5,7 +5,8 @@ white-noise acceleration Q, :class:`tdoa.estimators.ekf.EKFConfig`); the constra
 those of §5.2, taken to the estimate. Policies: the paper's CRLB-driven planner (posterior objective
 with the CV prediction, SDP fixes), the straight-line baseline, and this suite's default method (``suite``:
 the trajectory planner, which predicts the emitter along its plan from the filter's velocity, with
-global-ML acquisition), on common random numbers.
+global-ML acquisition; no far-field transit, which for a moving emitter arrives too late), on common random
+numbers.
 
 Writes ``OUT/dynamic_emitter/``: ``results.parquet``, ``config.json``, ``manifest.json`` and
 ``dynamic_emitter.rrd``.

@@ -4,8 +4,8 @@ The paper gives initial positions for M = 4 only. This suite's choice
 (:func:`tdoa.scenario.initial_positions`): M = 3 keeps UAV1-UAV3 of the paper's 400 m
 square, M = 5 adds a fifth UAV at the square's centre (283 m from each corner, above
 c_l = 200 m). Every M runs the paper's planner (``planned``), the straight-line baseline on the paper's
-estimation (``straight``) and this suite's default method (``suite``: the trajectory planner with
-global-ML acquisition) on the same seeds (common random numbers).
+estimation (``straight``) and this suite's default method (``suite``: the far-field fan transit, then the
+trajectory planner, with global-ML acquisition) on the same seeds (common random numbers).
 
 Writes ``OUT/swarm_size/``: ``results.parquet`` (the ``M`` column tells the swarm sizes
 apart; series are named ``planned_M3``, ``straight_M3``, ``suite_M3`` ... in the recording), ``config.json``,
@@ -34,8 +34,10 @@ constraints, static emitter at the origin) for M = 3, 4, 5 UAVs. Start layouts: 
 paper's 400 m square for M = 4; its first three corners for M = 3; the square plus its
 centre for M = 5 (this suite's choice; the paper gives only M = 4). Policies: the paper's
 one-step CRLB-driven planner (`planned`), the straight-line baseline (`straight`: pursuit, then loiter
-on R_l, with the paper's estimation) and this suite's default method (`suite`, the multi-step
-trajectory planner); {runs} Monte Carlo runs × {steps} steps, seed {seed}, the same seeds for every M.
+on R_l, with the paper's estimation) and this suite's default method (`suite`: the far-field fan
+transit, in which the two outer UAVs fly 40° either side of the estimated bearing until the range is resolved,
+then the multi-step trajectory planner); {runs} Monte Carlo runs × {steps} steps, seed {seed}, the same seeds
+for every M.
 
 **What to look at.**
 - *RMSE over runs*: Fig 6 — the paper: "as M becomes larger, a lower and more stable
