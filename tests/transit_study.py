@@ -9,8 +9,9 @@ estimator at that bound that issue 13's literal rule counts lost within steps 31
 ``python -m tests.transit_study arms RUNS SEEDS [ARMS [CASE]]``: the default method with and without the fan, and
 the fan's angle and hand-over varied, RUNS closed-loop runs per arm at each seed of SEEDS (comma-separated; run r
 of seed s draws from ``default_rng([s, r])``, every arm the same). ARMS: comma-separated ``no_fan`` (no transit:
-the trajectory planner from the first step) or ``ANGLE_DEG/RTOL`` (the default method for a static emitter is
-40/0.03; default: no_fan, 40/0.03, 50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
+the trajectory planner from the first step), ``ANGLE_DEG/RTOL`` (the default method for a static emitter is
+40/0.03) or ``ANGLE_DEG/RTOL/SLACK`` (:class:`ArrivalFan`, measured and not taken; default: no_fan, 40/0.03,
+50/0.03, 60/0.03, 40/0.02); CASE: ``M4`` (default), ``M3``, ``M5``
 (``paper_scenario(M)``) or ``cv`` (the moving emitter of §5.4). Prints per arm and seed the runs lost by the
 literal rule and the expected count of an estimator at the track bound on the same paths (20 error records per
 run, as the report draws them), the filter's RMSE over steps 36-46, medians over runs of the first step with
@@ -36,10 +37,10 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-from tdoa.dynamics import wrap_angle
+from tdoa.dynamics import step_uavs, wrap_angle
 from tdoa.estimators.likelihood import accumulated_nll
 from tdoa.fim import fim
-from tdoa.planner import margins
+from tdoa.planner import FanTransit, TrajectoryPlanner, formation_time, margins
 from tdoa.report.claims_track import LOST_AFTER, is_lost
 from tdoa.scenario import paper_scenario
 from tdoa.simulate import run_episode
@@ -104,15 +105,46 @@ def _arm(name: str, case: str):
     sc = paper_scenario(M, emitter=emitter)
     if name == "no_fan":  # the trajectory planner from the first step (the default for a moving emitter)
         return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
-    angle, rtol = (float(v) for v in name.split("/"))
+    angle, rtol = (float(v) for v in name.split("/")[:2])
     planner = dataclasses.replace(sc.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
     return dataclasses.replace(sc, planner=planner)
+
+
+class ArrivalFan(FanTransit):
+    """A variant measured and not taken (docs/planner.md): the fan also hands over once it has delayed the
+    formation-time bound about the estimate by more than ``slack`` steps, against a shadow swarm that pursues the
+    estimate (turning at u_max) from the first transit step."""
+
+    def __init__(self, config, planner, slack: float):
+        super().__init__(config, planner)
+        self.slack, self._shadow = slack, None
+
+    def _resolved(self, state, ux, uy, rho):
+        if super()._resolved(state, ux, uy, rho):
+            return True
+        cfg, est = self.config, np.asarray(state.estimate, dtype=float)
+        X, H = np.asarray(state.positions, dtype=float), np.asarray(state.headings, dtype=float)
+        if self._shadow is None:
+            self._shadow = (X.copy(), H.copy())
+        else:
+            Xs, Hs = self._shadow
+            to = np.arctan2(est[1] - Xs[:, 1], est[0] - Xs[:, 0])
+            Hs = wrap_angle(Hs + np.clip(wrap_angle(to - Hs), -cfg.u_max, cfg.u_max))
+            self._shadow = (step_uavs(Xs, Hs, cfg.v0, cfg.T), Hs)
+        Xs, Hs = self._shadow
+        return formation_time(X, H, est, cfg).steps - formation_time(Xs, Hs, est, cfg).steps > self.slack
+
+
+def _policy(name: str, sc):
+    """``"planned"``, or for an arm ``ANGLE/RTOL/SLACK`` the arrival-aware variant of the fan."""
+    parts = name.split("/")
+    return ArrivalFan(sc.planner, TrajectoryPlanner(sc.planner), float(parts[2])) if len(parts) == 3 else "planned"
 
 
 def _one(job: tuple[str, str, int, int]) -> dict:
     name, case, seed, run = job
     sc = _arm(name, case)
-    ep = run_episode(sc, "planned", rng=np.random.default_rng([seed, run]))
+    ep = run_episode(sc, _policy(name, sc), rng=np.random.default_rng([seed, run]))
     err = np.hypot(*(ep.ekf_mean - ep.truth).T)
     b = scenario_track_bound(sc, ep.uav, ep.truth)
     below = np.flatnonzero(ep.crlb_true <= 1.2 * 400.0 / sc.M)  # 1.2x the UAA limit on R_l = 1 km
