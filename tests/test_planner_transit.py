@@ -72,6 +72,17 @@ def test_make_planner_puts_the_fan_in_front_only_when_asked():
         FanTransit(PlannerConfig(), Recording())
 
 
+@pytest.mark.parametrize("M", [3, 4, 5])
+def test_the_default_method_flies_the_fan_for_a_static_emitter_only(M):
+    """paper_scenario: the suite's method puts the fan in front of its planner for a static emitter; a moving emitter
+    (the fan arrives too late there, docs/planner.md) and the paper's preset fly their planner from the first step."""
+    assert paper_scenario(M).planner.transit == "fan"
+    assert isinstance(make_planner(paper_scenario(M).planner), FanTransit)
+    assert paper_scenario(M, emitter="cv").planner.transit is None
+    assert paper_scenario(M, preset="paper").planner.transit is None
+    assert paper_scenario(M, emitter="cv", preset="paper").planner.transit is None
+
+
 def test_the_fan_steers_the_outer_pair_off_the_bearing_within_the_turn_limit():
     """The UAVs outermost across the bearing head for bearing -/+ transit_angle, the others for the bearing; every
     heading changes by at most u_max a step, and the targets are reached and then held."""
