@@ -110,35 +110,41 @@ def _arm(name: str, case: str):
     return dataclasses.replace(sc, planner=planner)
 
 
-class ArrivalFan(FanTransit):
-    """A variant measured and not taken (docs/planner.md): the fan also hands over once it has delayed the
-    formation-time bound about the estimate by more than ``slack`` steps, against a shadow swarm that pursues the
-    estimate (turning at u_max) from the first transit step."""
+class ArrivalFan:
+    """A variant measured and not taken (docs/planner.md): the fan (``fan``, a :class:`FanTransit`) also hands over
+    once it has delayed the formation-time bound about the estimate by more than ``slack`` steps, against a shadow
+    swarm that pursues the estimate (turning at u_max) from the first step."""
 
-    def __init__(self, config, planner, slack: float):
-        super().__init__(config, planner)
-        self.slack, self._shadow = slack, None
+    name = "arrival_fan"
 
-    def _resolved(self, state, ux, uy, rho):
-        if super()._resolved(state, ux, uy, rho):
-            return True
-        cfg, est = self.config, np.asarray(state.estimate, dtype=float)
-        X, H = np.asarray(state.positions, dtype=float), np.asarray(state.headings, dtype=float)
-        if self._shadow is None:
-            self._shadow = (X.copy(), H.copy())
-        else:
+    def __init__(self, fan: FanTransit, slack: float):
+        self.fan, self.slack, self._shadow = fan, slack, None
+
+    def plan(self, state):
+        if not self.fan.handed_over:
+            cfg, est = self.fan.config, np.asarray(state.estimate, dtype=float)
+            X, H = np.asarray(state.positions, dtype=float), np.asarray(state.headings, dtype=float)
+            if self._shadow is None:
+                self._shadow = (X.copy(), H.copy())
+            else:
+                Xs, Hs = self._shadow
+                to = np.arctan2(est[1] - Xs[:, 1], est[0] - Xs[:, 0])
+                Hs = wrap_angle(Hs + np.clip(wrap_angle(to - Hs), -cfg.u_max, cfg.u_max))
+                self._shadow = (step_uavs(Xs, Hs, cfg.v0, cfg.T), Hs)
             Xs, Hs = self._shadow
-            to = np.arctan2(est[1] - Xs[:, 1], est[0] - Xs[:, 0])
-            Hs = wrap_angle(Hs + np.clip(wrap_angle(to - Hs), -cfg.u_max, cfg.u_max))
-            self._shadow = (step_uavs(Xs, Hs, cfg.v0, cfg.T), Hs)
-        Xs, Hs = self._shadow
-        return formation_time(X, H, est, cfg).steps - formation_time(Xs, Hs, est, cfg).steps > self.slack
+            if formation_time(X, H, est, cfg).steps - formation_time(Xs, Hs, est, cfg).steps > self.slack:
+                self.fan.handed_over = True
+        return self.fan.plan(state)
 
 
 def _policy(name: str, sc):
     """``"planned"``, or for an arm ``ANGLE/RTOL/SLACK`` the arrival-aware variant of the fan."""
     parts = name.split("/")
-    return ArrivalFan(sc.planner, TrajectoryPlanner(sc.planner), float(parts[2])) if len(parts) == 3 else "planned"
+    return (
+        ArrivalFan(FanTransit(sc.planner, TrajectoryPlanner(sc.planner)), float(parts[2]))
+        if len(parts) == 3
+        else "planned"
+    )
 
 
 def _one(job: tuple[str, str, int, int]) -> dict:
