@@ -105,7 +105,7 @@ def make_policy(policy: str | Policy, scenario: Scenario) -> Policy:
     return table[policy](scenario.planner)
 
 
-def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracker, t0: float) -> EstimateResult:
+def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracker) -> EstimateResult:
     """The step's fix (result object with position, covariance, status).
 
     While the tracker is acquiring (no track yet, or its latest fix was not taken, except for M = 3
@@ -125,17 +125,17 @@ def _fix(scenario: Scenario, z: np.ndarray, sensors: np.ndarray, tracker: Tracke
     # would choose between the two roots by 1/2 log det Sigma alone, and a restart would follow its choice.
     acquiring = tracker.track is None or (tracker.rejected > 0 and not (ambiguous and sensors.shape[0] == 3))
     if (acquiring and scenario.acquire == "global_ml") or (scenario.estimator == "ml" and tracker.prediction is None):
-        return ml.ml_fix(z, sensors, noise, ref, start="global", t0=t0, checks=False)
+        return ml.ml_fix(z, sensors, noise, ref, start="global", checks=False)
     if scenario.estimator == "ml":
         x0 = np.array(tracker.prediction.position, dtype=float)
-        res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", t0=t0, checks=False)
+        res = ml.ml_fix(z, sensors, noise, ref, x0, start="local", checks=False)
         if _fits(res, sensors, scenario.max_fix_range, ambiguous):
             return res
-        return ml.ml_fix(z, sensors, noise, ref, x0, start="global", t0=t0, checks=False)
+        return ml.ml_fix(z, sensors, noise, ref, x0, start="global", checks=False)
     hint = tracker.estimate
     if scenario.estimator == "closed_form":
-        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, t0=t0, checks=False)
-    res = sdp.sdp_fix(z, sensors, noise, ref, hint, reweight=scenario.sdp_reweight, t0=t0, checks=False)
+        return closed_form.closed_form_fix(z, sensors, noise, ref, hint, checks=False)
+    res = sdp.sdp_fix(z, sensors, noise, ref, hint, reweight=scenario.sdp_reweight, checks=False)
     if scenario.estimator == "sdp+ml" and res.ok:
         res = ml.ml_fix(z, sensors, noise, ref, res.position, start="local", checks=False)
     return res
@@ -161,11 +161,12 @@ def _fits(res: EstimateResult, sensors: np.ndarray, max_range: float, ambiguous:
     return res.residual <= chi2_999(M - 2)
 
 
-def _bounds(pts: list[list[float]], x_true: np.ndarray, estimate: np.ndarray | None, noise):
+def _bounds(sensors: np.ndarray, x_true: np.ndarray, estimate: np.ndarray | None, noise):
     """(tr CRLB J1+J2 at the truth, tr CRLB J1 at the truth, tr CRLB at the estimate, (J11, J12, J22) at the truth).
 
     A sensor on the point gives an infinite bound and a NaN J (the model is singular there).
     """
+    pts = sensors.tolist()
     try:
         j11, j12, j22, j2 = fim_terms(pts, *x_true.tolist(), noise, True)
     except ValueError:
@@ -236,7 +237,6 @@ def _record(
     fix: EstimateResult,
     step: TrackStep,
     plan: _Plan,
-    pts: list[list[float]],
     scenario: Scenario,
     times: tuple[float, float],
 ) -> dict:
@@ -246,7 +246,7 @@ def _record(
     est_for_margins = x_true * np.nan if estimate is None else estimate
     # margins of x(k+1) against x_hat(k) and against the true x_t(k+1), in one batched call
     g = margins(np.stack([X_next, X_next]), np.stack([est_for_margins, x_true_next])[:, None, :], cfg)
-    crlb_true, crlb_j1, crlb_est, J = _bounds(pts, x_true, estimate, scenario.noise)
+    crlb_true, crlb_j1, crlb_est, J = _bounds(X, x_true, estimate, scenario.noise)
     q = math.nan if track is None else nees(estimate - x_true, track.position_covariance)
     tr, det = J[0] + J[2], J[0] * J[2] - J[1] ** 2
     disc = math.sqrt(max(0.25 * tr * tr - det, 0.0))
@@ -302,9 +302,8 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         x_true = truth[k - 1]
         z = draw_tdoa(X, x_true, scenario.noise, scenario.ref, rng)
         t0 = time.perf_counter()
-        pts = X.tolist()
-        fix = _fix(scenario, z, X, tracker, t0)
-        step = track_step(tracker, fix, z, X, pts, scenario)
+        fix = _fix(scenario, z, X, tracker)
+        step = track_step(tracker, fix, z, X, scenario)
         track = step.tracker.track
         shift = cfg.T * track.x[1::2] if track is not None and track.x.shape[0] == 4 else None
         keep = update_keep_out(keep, fix, z, X, step.tracker, scenario, history, shift)
@@ -314,7 +313,7 @@ def run_episode(scenario: Scenario, policy: str | Policy, *, rng: np.random.Gene
         t2 = time.perf_counter()
         X_next = step_uavs(X, plan.headings, cfg.v0, cfg.T)
         x_true_next = truth[k]
-        rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, pts, scenario, (t1 - t0, t2 - t1)))
+        rows.append(_record(k, X, H, X_next, x_true, x_true_next, fix, step, plan, scenario, (t1 - t0, t2 - t1)))
         X, H, tracker = X_next, plan.headings, step.tracker
         track = tracker.track
         if keep.shape[0] and track is not None and track.x.shape[0] == 4:  # hypotheses move with the track

@@ -159,17 +159,15 @@ class TrackStep:
     nis: float
 
 
-def bound_r(
-    pred: TrackState, fix_position: np.ndarray, pts: list[list[float]], scenario: Scenario
-) -> np.ndarray | None:
+def bound_r(pred: TrackState, fix_position: np.ndarray, sensors: np.ndarray, scenario: Scenario) -> np.ndarray | None:
     """Eq (40)'s ``R = J^-1`` (2, 2) [m^2] at the fix if ``EKFConfig.fix_r_at == "fix"``, else at the prediction (J2 as
     ``EKFConfig.variance_term``); None where it is infinite (a sensor on the point or a singular J: no information).
 
-    ``pts`` is ``sensors.tolist()``.
+    ``sensors (M, 2)`` [m] are the step's UAV positions.
     """
     ax, ay = fix_position.tolist() if scenario.ekf.fix_r_at == "fix" else pred.position.tolist()
     try:
-        r11, r12, r22 = inverse_2x2(*fim_points(pts, ax, ay, scenario.noise, scenario.ekf.variance_term))
+        r11, r12, r22 = inverse_2x2(*fim_points(sensors.tolist(), ax, ay, scenario.noise, scenario.ekf.variance_term))
     except ValueError:  # a sensor on the point
         return None
     if not (math.isfinite(r11) and math.isfinite(r12) and math.isfinite(r22)):
@@ -370,13 +368,12 @@ def track_step(
     fix: EstimateResult,
     z: np.ndarray,
     X: np.ndarray,
-    pts: list[list[float]],
     scenario: Scenario,
 ) -> TrackStep:
     """One step of the tracker: gate and update with this step's fix (or z), then predict (module docstring).
 
-    ``z (M-1,)`` is the step's TDOA snapshot (the tdoa update mode), ``X (M, 2)`` the sensors and
-    ``pts`` their ``tolist()``; all come from the loop itself, so nothing is re-validated.
+    ``z (M-1,)`` is the step's TDOA snapshot (the tdoa update mode), ``X (M, 2)`` the sensors; both come from
+    the loop itself, so nothing is re-validated.
     """
     ekf = scenario.ekf
     track, rejected, estimate = tracker.track, tracker.rejected, tracker.estimate
@@ -398,7 +395,7 @@ def track_step(
         use = fix_ok
         R = spread = None
         if fix_ok and ekf.update == "fix":
-            R = bound_r(pred, fix.position, pts, scenario)
+            R = bound_r(pred, fix.position, X, scenario)
             spread = None if R is None else fix_r(pred, R, fix, z, X, scenario)
             R = R if spread is None else spread
             if R is not None:  # None: no information, the update skips the fix, so the gate passes it
@@ -423,7 +420,7 @@ def track_step(
             elif meas is None:
                 step = EKFStep(pred, UpdateStatus.NO_MEASUREMENT)
             else:
-                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, pts, R=R)
+                step = update_state(pred, ekf, X, scenario.noise, scenario.ref, meas, R=R)
             track = step.state
             if fix_ok and not use:
                 status = "gated"

@@ -180,8 +180,8 @@ def test_tracker_keeps_the_window_and_its_track_is_the_summed_likelihood_maximum
     seen = []
     real = trk.track_step
 
-    def spy(tracker, fix, z, X, pts, scenario):
-        out = real(tracker, fix, z, X, pts, scenario)
+    def spy(tracker, fix, z, X, scenario):
+        out = real(tracker, fix, z, X, scenario)
         seen.append((tracker, out, z.copy(), X.copy()))
         return out
 

@@ -208,12 +208,12 @@ def test_the_tracker_uses_the_posterior_in_the_threshold_region():
     X = sc.start_positions
     rng = np.random.default_rng(11)
     z0 = simulate_tdoa(X, np.zeros(2), sc.noise, rng=rng)
-    first = track_step(Tracker(), ml_fix(z0, X, sc.noise, sc.ref, start="global", checks=False), z0, X, X.tolist(), sc)
+    first = track_step(Tracker(), ml_fix(z0, X, sc.noise, sc.ref, start="global", checks=False), z0, X, sc)
     assert first.status == "initialised"
     pred = first.tracker.prediction
     z = simulate_tdoa(X, np.zeros(2), sc.noise, rng=rng)
     fix = ml_fix(z, X, sc.noise, sc.ref, pred.position, start="local", checks=False)
-    out = track_step(first.tracker, fix, z, X, X.tolist(), sc)
+    out = track_step(first.tracker, fix, z, X, sc)
     assert out.status == "applied"
     mu, C = posterior_moments(z, X, sc.noise, sc.ref, pred.position, pred.position_covariance)
     np.testing.assert_allclose(out.tracker.track.position, mu, rtol=0, atol=1e-9)
@@ -255,8 +255,8 @@ def test_m3_tracker_takes_the_cartesian_grid_near_the_swarm_and_the_polar_grid_f
         z = simulate_tdoa(X, emitter, sc.noise, rng=np.random.default_rng(4))
         pred = TrackState(mean, P)
         fix = ml_fix(z, X, sc.noise, sc.ref, mean, start="local", checks=False)
-        assert fix_r(pred, bound_r(pred, fix.position, X.tolist(), sc), fix, z, X, sc) is not None
-        out = track_step(Tracker(pred, pred, mean, 0), fix, z, X, X.tolist(), sc)
+        assert fix_r(pred, bound_r(pred, fix.position, X, sc), fix, z, X, sc) is not None
+        out = track_step(Tracker(pred, pred, mean, 0), fix, z, X, sc)
         assert out.status == "applied"
         grid = posterior_moments if far else posterior_moments_cartesian
         mu, C = grid(z, X, sc.noise, sc.ref, mean, P)

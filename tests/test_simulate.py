@@ -251,11 +251,11 @@ def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
     seen = []
     track_step = sim.track_step
 
-    def spy(tracker, fix, z, X, pts, scenario):
+    def spy(tracker, fix, z, X, scenario):
         if tracker.track is not None and tracker.rejected > 0:
             local = ml_fix(z, X, scenario.noise, scenario.ref, tracker.prediction.position, start="local", checks=False)
             seen.append(np.abs(fix.position - local.position).max())
-        return track_step(tracker, fix, z, X, pts, scenario)
+        return track_step(tracker, fix, z, X, scenario)
 
     monkeypatch.setattr(sim, "track_step", spy)
     run_episode(sc, "planned", rng=np.random.default_rng(np.random.SeedSequence(0).spawn(32)[31]))

@@ -74,14 +74,14 @@ def test_fix_r_uses_the_spread_only_in_the_threshold_region():
     z = simulate_tdoa(SENSORS, np.zeros(2), SC.noise, rng=np.random.default_rng(0))
     fix = ml_fix(z, SENSORS, SC.noise, SC.ref, checks=False)
     pred = ekf_init(np.array([300.0, -200.0]), 1e6 * np.eye(2), sc.ekf)
-    R = bound_r(pred, fix.position, SENSORS.tolist(), sc)
+    R = bound_r(pred, fix.position, SENSORS, sc)
     assert fix_r(pred, R, fix, z, SENSORS, bound) is None
     np.testing.assert_array_equal(fix_r(pred, R, fix, z, SENSORS, sc), likelihood_spread(z, SENSORS, fix, sc))
     near = uaa(4, 3000.0)
     z = simulate_tdoa(near, np.array([200.0, -100.0]), SC.noise, rng=np.random.default_rng(1))
     fix = ml_fix(z, near, SC.noise, SC.ref, checks=False)
     pred = ekf_init(np.array([210.0, -95.0]), 100.0 * np.eye(2), sc.ekf)
-    assert fix_r(pred, bound_r(pred, fix.position, near.tolist(), sc), fix, z, near, sc) is None
+    assert fix_r(pred, bound_r(pred, fix.position, near, sc), fix, z, near, sc) is None
 
 
 def test_an_uncertain_prediction_at_a_collapsed_point_keeps_the_spread_for_a_far_fix():
@@ -99,7 +99,7 @@ def test_an_uncertain_prediction_at_a_collapsed_point_keeps_the_spread_for_a_far
     inside = SENSORS.mean(axis=0) + np.array([150.0, 100.0])
     for P0, spread in ((3.0e8, True), (100.0, False)):
         pred = ekf_init(inside, P0 * np.eye(2), sc.ekf)
-        R = bound_r(pred, fix.position, SENSORS.tolist(), sc)
+        R = bound_r(pred, fix.position, SENSORS, sc)
         got = fix_r(pred, R, fix, z, SENSORS, sc)
         if spread:
             np.testing.assert_array_equal(got, likelihood_spread(z, SENSORS, fix, sc))
@@ -122,7 +122,7 @@ def test_track_step_updates_with_the_spread_as_r():
     R = likelihood_spread(z, SENSORS, fix, sc)
     start = ekf_init(np.array([500.0, -300.0]), 4.0e6 * np.eye(2), sc.ekf)
     pred = predict_state(start, sc.ekf)
-    out = track_step(Tracker(start, pred, start.position, 0), fix, z, SENSORS, SENSORS.tolist(), sc)
+    out = track_step(Tracker(start, pred, start.position, 0), fix, z, SENSORS, sc)
     assert out.status == "applied"
     Pi, Ri = np.linalg.inv(pred.P), np.linalg.inv(R)
     P = np.linalg.inv(Pi + Ri)

@@ -103,14 +103,13 @@ def localize_closed_form(
 
 def closed_form_fix(
     z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, hint: np.ndarray | None = None, *,
-    throw: bool = False, t0: float | None = None, checks: bool = True,
+    throw: bool = False, checks: bool = True,
 ) -> EstimateResult:  # fmt: skip
     """:func:`localize_closed_form` on inputs known to be valid (the closed loop's; ``min_aperture`` 1 m).
 
-    ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry);
     ``checks=False`` skips the residual and threshold checks of :func:`~tdoa.estimators.result.build_result`.
     """
-    t0 = time.perf_counter() if t0 is None else t0
+    t0 = time.perf_counter()
     p = trusted_problem(z, sensors, noise, ref)
     return build_result("closed_form", p, solve_closed_form(p, hint, checks), t0, throw=throw, checks=checks)
 

@@ -409,19 +409,18 @@ def update_state(
     noise: NoiseModel,
     ref: int,
     meas: np.ndarray,
-    pts: list[list[float]] | None = None,
     R: np.ndarray | None = None,
 ) -> EKFStep:
     """:func:`ekf_update` on checked inputs: ``s (M, 2)`` float, ``meas`` the fix (2,) or z (M-1,) float.
 
-    For the closed loop, which validates once per episode; ``pts`` is ``s.tolist()`` if the caller has it.
+    For the closed loop, which validates once per episode.
     ``R`` (fix mode): the fix's covariance [m^2], finite SPD (2, 2), if the caller has it (the tracker:
     the R its innovation gate used, eq (40)'s ``J^-1`` or a threshold-region fix's likelihood
     spread); None computes eq (40)'s ``J^-1`` here.
     """
     p = state.position
     if config.update == "fix":
-        pts = s.tolist() if pts is None else pts
+        pts = s.tolist()
         px, py = p.tolist()
         if not _min_range(pts, px, py) > 0.0:
             return EKFStep(state, UpdateStatus.SENSOR_AT_PREDICTION)

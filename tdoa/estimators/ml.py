@@ -239,17 +239,15 @@ def ml_fix(
     *,
     start: str = "global",
     throw: bool = False,
-    t0: float | None = None,
     checks: bool = True,
 ) -> EstimateResult:
     """:func:`localize_ml` on inputs known to be valid (the closed loop's), other knobs at their defaults.
 
     ``z (M-1,)``, ``sensors (M, 2)`` finite float64 arrays, ``ref`` a valid index, ``x0`` None or a
-    finite ``(2,)`` array. ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts
-    from (default: entry); ``checks=False`` skips the residual and threshold checks of
+    finite ``(2,)`` array. ``checks=False`` skips the residual and threshold checks of
     :func:`~tdoa.estimators.result.build_result`.
     """
-    t0 = time.perf_counter() if t0 is None else t0
+    t0 = time.perf_counter()
     p = trusted_problem(z, sensors, noise, ref)
     return build_result("ml", p, solve_ml(p, x0, start=start), t0, throw=throw, checks=checks)
 

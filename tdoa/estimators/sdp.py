@@ -158,14 +158,13 @@ def localize_sdp(
 
 def sdp_fix(
     z: np.ndarray, sensors: np.ndarray, noise: NoiseModel, ref: int, hint: np.ndarray | None = None, *,
-    reweight: int = 1, throw: bool = False, t0: float | None = None, checks: bool = True,
+    reweight: int = 1, throw: bool = False, checks: bool = True,
 ) -> EstimateResult:  # fmt: skip
     """:func:`localize_sdp` on inputs known to be valid (the closed loop's), other knobs at their defaults.
 
-    ``t0`` is the ``time.perf_counter()`` the call's ``solve_time_s`` counts from (default: entry);
     ``checks=False`` skips the residual and threshold checks of :func:`~tdoa.estimators.result.build_result`.
     """
-    t0 = time.perf_counter() if t0 is None else t0
+    t0 = time.perf_counter()
     p = trusted_problem(z, sensors, noise, ref)
     return build_result("sdp", p, solve_sdp(p, hint, reweight=reweight), t0, throw=throw, checks=checks)
 
