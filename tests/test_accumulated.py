@@ -249,7 +249,7 @@ def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
     assert np.nanmax(ep.nees[refined]) < 100.0
 
 
-def _polar_sum(Z, S, centre, radius, n_bearings, n_ranges):
+def polar_sum(Z, S, centre, radius, n_bearings, n_ranges):
     """``(x, y, rad, L)``: ``sum_j l_j`` of the snapshots ``Z, S`` on a polar grid about ``centre``, ``n_bearings``
     bearings by ``n_ranges`` ranges ``rad`` log-spaced from 200 m to ``radius``."""
     th = np.linspace(-np.pi, np.pi, n_bearings, endpoint=False)
@@ -262,7 +262,7 @@ def summed_likelihood_optimum(Z, S, centre, radius):
     """Independent global optimum of ``sum_j l_j`` (paper noise, reference 0; also used by ``tests.transit_study``):
     the sum on a polar grid about ``centre`` (360 bearings x 300 ranges out to ``radius``), then BFGS on the
     per-snapshot public likelihood from its lowest point."""
-    x, y, _, L = _polar_sum(Z, S, centre, radius, 360, 300)
+    x, y, _, L = polar_sum(Z, S, centre, radius, 360, 300)
     i = np.unravel_index(np.argmin(L), L.shape)
     res = minimize(_total, np.array([x[i], y[i]]), args=(Z, S), jac=True, method="BFGS", options={"gtol": 1e-9})
     return res.x, float(res.fun)
@@ -281,7 +281,7 @@ def summed_likelihood_optimum(Z, S, centre, radius):
 EXPANSION_NATS = 0.25
 
 
-def _run_stream(seed: int, run: int) -> np.random.Generator:
+def run_stream(seed: int, run: int) -> np.random.Generator:
     """Run ``run``'s stream in ``run_monte_carlo(sc, ["planned"], seed=seed)`` (its spawned seed sequence)."""
     return np.random.default_rng(np.random.SeedSequence(seed).spawn(run + 1)[run])
 
@@ -331,7 +331,7 @@ def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, ru
     (EXPANSION_NATS)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
     sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=transit))
-    rng = np.random.default_rng(seed) if run is None else _run_stream(seed, run)
+    rng = np.random.default_rng(seed) if run is None else run_stream(seed, run)
     ep, Z, S = episode_with_snapshots(sc, rng)
     refined = np.flatnonzero(ep.ekf_status == "accumulated")
     steps = [k for k in refined if k < ACCUMULATE_WINDOW or (k + 1) % 5 == 0]
@@ -353,7 +353,7 @@ def _batch_posterior(Z, S, truth, centre, radius):
     mass where the density exceeds the truth's; uniform on [0, 1] if the posterior is honest). A polar grid (720
     bearings x 700 ranges log-spaced from 200 m, area element ``r^2 d(log r) d theta``) for the level and the
     extent, then the moments on a 401 x 401 grid over +-6 standard deviations of the first pass."""
-    x, y, rad, L = _polar_sum(Z, S, centre, radius, 720, 700)
+    x, y, rad, L = polar_sum(Z, S, centre, radius, 720, 700)
     l_truth = _total(truth, Z, S)[0]
     w = np.exp(-(L - L.min())) * rad[:, None] ** 2
     w /= w.sum()
@@ -389,7 +389,7 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40), no_fan: bool 
     levels, nees, nees_post, ratio, offset, exact, expanded = [], [], [], [], [], [], []
     for seed in seeds:
         for run in range(n_runs):
-            ep, Z, S = episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), _run_stream(seed, run))
+            ep, Z, S = episode_with_snapshots(dataclasses.replace(sc, n_steps=max(steps)), run_stream(seed, run))
             for k in steps:
                 level, m, cov = _batch_posterior(Z[:k], S[:k], ep.truth[0], S[k - 1].mean(axis=0), sc.max_fix_range)
                 levels.append(level)

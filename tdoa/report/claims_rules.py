@@ -109,7 +109,7 @@ RULES = {
     f"filter of the linear Gaussian model of the same information, seeds [{ORACLE_SEED}, run]), with a 95% bootstrap "
     "interval over runs: if it is well above 0 the literal target is beyond what any unbiased estimator can do on "
     "those paths (the Cramér–Rao sense; the far-field maximum-likelihood estimate of every snapshot stays above the "
-    "bound, docs/filter.md). The default method's far-field fan transit is a path that holds more than the "
+    "bound, and the batch posterior's best estimates of the rule lose as many runs, docs/filter.md). The default method's far-field fan transit is a path that holds more than the "
     "trajectory planner's own (the no_fan arm, counted the same way, is reported beside it).",
     "bound": f"per run of suite and window of steps ({', '.join(f'{a}–{b}' for a, b in BOUND_WINDOWS)}, cut at K): "
     "the sums over the window of err² and tr B_k, "
