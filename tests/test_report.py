@@ -30,6 +30,7 @@ from tdoa.report import VERDICTS, build_report, load_studies, theory
 from tdoa.report.__main__ import main as report_main
 from tdoa.report.bootstrap import Interval, bootstrap, interval_verdict, median_ratio
 from tdoa.report.claims import build_claims
+from tdoa.report.claims_limits import SAFETY_STUDIES
 from tdoa.report.claims_track import oracle_lost
 from tdoa.report.data import scenarios_of
 from tdoa.report.faults import fault_table, sweep_faults
@@ -713,6 +714,38 @@ def test_safety_claim_counts_every_violation_of_the_default_method(results):
     assert "fan transit (the no_fan arm, reported only; distance_rule seed 0): 1 steps inside R_l (in 1 runs)" in (
         claim.measured
     ), claim.measured
+
+
+def test_safety_claim_counts_a_run_once_and_by_its_swarm_size(results):
+    """SAFETY counts episodes: runs of different swarm sizes with the same run index are different runs, and an
+    episode that two studies both fly is counted once, its steps too. The fixture draws swarm_size's M = 4 suite runs
+    at the same point of its random stream as distance_rule's suite runs, so they are equal, as in the real studies
+    (swarm_size's M = 4 cell is distance_rule's seed 0)."""
+    studies_ = load_studies(results)
+    sw, dr = studies_["swarm_size"], studies_["distance_rule"]
+    suite_rows = sum(int((studies_[n].df["policy"] == "suite").sum()) for n in SAFETY_STUDIES)
+    twins = sw.df[(sw.df["policy"] == "suite") & (sw.df["M"] == 4)]
+    dr_suite = dr.df[dr.df["policy"] == "suite"]
+    np.testing.assert_array_equal(twins["err"].to_numpy(), dr_suite["err"].to_numpy())
+    runs_text = r"over (\d+) steps of (\d+) distinct runs"
+    steps, runs = map(int, re.search(runs_text, _claim(studies_, "SAFETY").measured).groups())
+    assert steps == suite_rows - len(twins)
+    df = sw.df.copy()
+    suite = df["policy"] == "suite"
+    for M in (3, 5):  # run 2 of two swarm sizes: two runs, not one
+        df.loc[df.index[suite & (df["M"] == M) & (df["run"] == 2)][40], "margin_g2_true"] = -1.0
+    studies_["swarm_size"] = dataclasses.replace(sw, df=df)
+    claim = _claim(studies_, "SAFETY")
+    assert "suite: 2 steps inside R_l of the true emitter (in 2 runs)" in claim.measured, claim.measured
+    copy = dr.df.assign(M=99)  # distance_rule's episodes again, under another label: the same outcomes
+    studies_["swarm_size"] = dataclasses.replace(sw, df=pd.concat([df, copy], ignore_index=True))
+    assert _claim(studies_, "SAFETY").measured == claim.measured
+    row = copy.index[copy["policy"] == "suite"][40]
+    copy.loc[row, "err"] += 1.0  # that run is a different episode now
+    n = int(((copy["policy"] == "suite") & (copy["run"] == copy.loc[row, "run"])).sum())
+    studies_["swarm_size"] = dataclasses.replace(sw, df=pd.concat([df, copy], ignore_index=True))
+    final = re.search(runs_text, _claim(studies_, "SAFETY").measured).groups()
+    assert tuple(map(int, final)) == (steps + n, runs + 1)
 
 
 def test_every_study_policy_has_its_own_colour():

@@ -92,13 +92,28 @@ def moving_limit_claim(sd: StudyData) -> Claim:
     return _limit_row(sd, "S54_LIMIT", "§5.4 + Theorem 3 (this suite)", statement, links)
 
 
+#: The columns that identify an episode's outcome in the safety count: two studies that fly the same cell (the same
+#: scenario, seed and run) record equal values, and the safety row counts that episode once.
+_EPISODE_COLUMNS = ("step", "x_true", "y_true", "err", "margin_g2_true", "margin_g4", "max_turn")
+
+
+def _episodes(g: pd.DataFrame) -> dict[bytes, pd.DataFrame]:
+    """One policy's rows of a frame by episode (``M``, ``run``), keyed by the bytes of its outcome columns."""
+    out = {}
+    for _, ep in g.groupby(["M", "run"], sort=True):
+        ep = ep.sort_values("step")
+        out[ep[list(_EPISODE_COLUMNS)].to_numpy(dtype=float).tobytes()] = ep
+    return out
+
+
 @guarded_claim
 def safety_claim(studies: dict[str, StudyData]) -> Claim:
     """Every closed-loop run of the default method, every study and seed: constraint violations against the truth.
 
     Counted, not estimated: a step inside R_l of the true emitter (``margin_g2_true < 0``), a UAV pair
     closer than c_l (``margin_g4 < 0``; the pair limits do not depend on the emitter, so the planned margin
-    is the true one) and a turn above u_max (``max_turn``). The paper's planner is counted for reference.
+    is the true one) and a turn above u_max (``max_turn``). The paper's planner is counted for reference. An
+    episode that two studies both fly (``swarm_size``'s M = 4 cell is ``distance_rule``'s seed 0) is counted once.
     """
     key, where = "SAFETY", "§4 eq (52)–(56) (this suite)"
     statement = (
@@ -106,7 +121,9 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
         "closer than c_l and no turn above u_max, in any run of any closed-loop study."
     )
     rule = RULES["safety"]
-    counts: dict[str, list[int]] = {"suite": [0, 0, 0, 0], "no_fan": [0, 0, 0, 0], "planned": [0, 0, 0, 0]}
+    # per policy: steps inside R_l, episodes with one, pair steps, turns, steps counted, episodes counted
+    counts: dict[str, list[int]] = {p: [0] * 6 for p in ("suite", "no_fan", "planned")}
+    episodes: dict[str, set[bytes]] = {p: set() for p in counts}
     seen, no_fan_seen, seeds, runs = [], [], set(), []
     for name in SAFETY_STUDIES:
         sd0 = studies.get(name)
@@ -120,11 +137,17 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
                 g = sd.df[sd.df["policy"] == policy]
                 if g.empty:
                     continue
-                inside = g["margin_g2_true"] < 0
-                c[0] += int(inside.sum())
-                c[1] += int(g.loc[inside, "run"].nunique())
-                c[2] += int((g["margin_g4"] < 0).sum())
-                c[3] += int((g["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
+                for digest, ep in _episodes(g).items():
+                    if digest in episodes[policy]:
+                        continue
+                    episodes[policy].add(digest)
+                    inside = int((ep["margin_g2_true"] < 0).sum())
+                    c[0] += inside
+                    c[1] += inside > 0
+                    c[2] += int((ep["margin_g4"] < 0).sum())
+                    c[3] += int((ep["max_turn"] > u_max * (1.0 + TURN_RTOL)).sum())
+                    c[4] += len(ep)
+                    c[5] += 1
                 if policy == "no_fan":
                     no_fan_seen.append(f"{name} seed {sd.seed}")
                 if policy == "suite":
@@ -137,14 +160,15 @@ def safety_claim(studies: dict[str, StudyData]) -> Claim:
     verdict = "holds" if s[0] == 0 and s[2] == 0 and s[3] == 0 else "differs"
     no_fan = (
         f" Without the far-field fan transit (the no_fan arm, reported only; {', '.join(no_fan_seen)}): {f[0]} "
-        f"steps inside R_l (in {f[1]} runs), {f[2]} pair steps, {f[3]} turns."
+        f"steps inside R_l (in {f[1]} runs), {f[2]} pair steps, {f[3]} turns, over {f[4]} steps of {f[5]} runs."
         if no_fan_seen
         else ""
     )
     measured = (
         f"suite: {s[0]} steps inside R_l of the true emitter (in {s[1]} runs), {s[2]} UAV-pair steps closer than "
-        f"c_l, {s[3]} turns above u_max.{no_fan} The paper's planner (reported only): {p[0]} steps inside R_l (in "
-        f"{p[1]} runs), {p[2]} pair steps, {p[3]} turns. Studies: {', '.join(seen)}."
+        f"c_l, {s[3]} turns above u_max, over {s[4]} steps of {s[5]} distinct runs.{no_fan} The paper's planner "
+        f"(reported only): {p[0]} steps inside R_l (in {p[1]} runs), {p[2]} pair steps, {p[3]} turns, over {p[4]} "
+        f"steps of {p[5]} runs. Studies: {', '.join(seen)}; a run two studies both fly is counted once."
     )
     return Claim(key, where, statement, measured, verdict, (("test", "tests/test_closed_loop.py"),), min(runs), rule,
                  tuple(sorted(s for s in seeds if isinstance(s, int))))  # fmt: skip

@@ -97,7 +97,8 @@ RULES = {
     "safety": "counted over every step of every run of the suite policy in distance_rule (all seeds), swarm_size "
     "and dynamic_emitter: steps inside R_l of the true emitter (g2 against the truth < 0), UAV-pair steps closer "
     "than c_l (g4 < 0) and turns above u_max. holds if all three counts are 0; differs otherwise (a count, no "
-    "interval). The paper's planner is counted for reference only.",
+    "interval). A run that two studies both fly (the same scenario, seed and run: swarm_size's M = 4 cell is "
+    "distance_rule's seed 0) is counted once. The paper's planner is counted for reference only.",
     "nees": "per run of suite: the median over steps 2–30 of the position NEES (x − x̂)ᵀ P⁻¹ (x − x̂) with the filter's "
     "P_k|k; then the median over runs with its 95% bootstrap interval. holds if the interval lies inside the χ²₂ "
     "95% band of one NEES value [0.05, 7.38]; differs if it lies wholly outside; else inconclusive.",
@@ -109,8 +110,9 @@ RULES = {
     f"filter of the linear Gaussian model of the same information, seeds [{ORACLE_SEED}, run]), with a 95% bootstrap "
     "interval over runs: if it is well above 0 the literal target is beyond what any unbiased estimator can do on "
     "those paths (the Cramér–Rao sense; the far-field maximum-likelihood estimate of every snapshot stays above the "
-    "bound, and the batch posterior's best estimates of the rule lose as many runs, docs/filter.md). The default method's far-field fan transit is a path that holds more than the "
-    "trajectory planner's own (the no_fan arm, counted the same way, is reported beside it).",
+    "bound, and the batch posterior's best estimates of the rule lose as many runs, docs/filter.md). The default "
+    "method's far-field fan transit is a path that holds more than the trajectory planner's own (the no_fan arm, "
+    "counted the same way, is reported beside it).",
     "bound": f"per run of suite and window of steps ({', '.join(f'{a}–{b}' for a, b in BOUND_WINDOWS)}, cut at K): "
     "the sums over the window of err² and tr B_k, "
     "B_k the track bound at the truth (frame column crlb_trace_track: the CRB on the position from snapshots 1..k "
