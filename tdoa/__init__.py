@@ -11,6 +11,7 @@ closed-loop simulation with its Monte Carlo runner (§5).
 
 from . import printed
 from .equal_range import (
+    double_angle_reach,
     eq46_residuals,
     eq48_targets,
     equal_range_eta,
@@ -112,6 +113,7 @@ __all__ = [
     "crlb",
     "crlb_trace",
     "difference_matrix",
+    "double_angle_reach",
     "eq46_residuals",
     "eq48_targets",
     "equal_range_eta",

@@ -23,6 +23,7 @@ from ._validate import as_positive
 from .fim import as_sym2
 
 __all__ = [
+    "double_angle_reach",
     "eq46_residuals",
     "eq48_targets",
     "equal_range_eta",
@@ -154,6 +155,20 @@ def eq46_residuals(P_prior: object, J: object) -> tuple[np.ndarray, np.ndarray]:
     return first, second
 
 
+def double_angle_reach(M: int) -> float:
+    """The largest ``|sum_i e^{2i theta_i}|`` of M bearings with ``sum_i e^{i theta_i} = 0`` (an equal-range layout
+    with ``s = 0``, eq 34): how far the targets of eq (48) can lie from 0.
+
+    Even M: M (half the UAVs on one bearing, half on the opposite one). Odd M = 2m + 1: M (M - 3) / (M - 1), reached
+    by m UAVs at phi, m at pi - phi and one at -pi/2 with sin phi = 1/(2m), so 0 for M = 3 (only the equilateral
+    triangle has ``sum u = 0``). An odd number of bearings cannot all lie on one line through the centre with their
+    unit vectors cancelling, so odd M falls short of M; that this layout is the largest is checked numerically
+    (``tests/theorems/test_theorem4_posterior_bound.py``), not proved here.
+    """
+    M = check_M(M)
+    return float(M) if M % 2 == 0 else M * (M - 3) / (M - 1)
+
+
 def eq48_targets(P_prior: object, M: int, r: float, beta: float) -> tuple[float, float, bool]:
     """Corrected eq (48): the angle sums that make an equal-range swarm meet eq (45) with equality.
 
@@ -163,9 +178,9 @@ def eq48_targets(P_prior: object, M: int, r: float, beta: float) -> tuple[float,
     Returns
     -------
     (c, s, feasible)
-        The two targets and whether some layout meets them: ``|c + i s| <= M``
-        for M >= 4; for M = 3 only ``c = s = 0`` (P a multiple of I), since
-        ``sum u = 0`` forces an equilateral layout.
+        The two targets and whether some layout meets them: ``|c + i s|`` at most
+        :func:`double_angle_reach` (M for even M, M (M - 3)/(M - 1) for odd M), so for M = 3
+        only ``c = s = 0`` (P a multiple of I), since ``sum u = 0`` forces an equilateral layout.
     """
     P = as_sym2(P_prior, "P_prior")
     if P.shape != (2, 2):
@@ -177,8 +192,5 @@ def eq48_targets(P_prior: object, M: int, r: float, beta: float) -> tuple[float,
         raise ValueError("P_prior must be positive definite (det P > 0)")
     c = (P[0, 0] - P[1, 1]) / (eta1 * det)
     s = 2.0 * P[0, 1] / (eta1 * det)
-    if M == 3:  # sum u = 0 forces an equilateral layout, whose sum e^{2i theta} is 0
-        feasible = bool(np.hypot(c, s) <= 1e-9)
-    else:
-        feasible = bool(np.hypot(c, s) <= M)
+    feasible = bool(np.hypot(c, s) <= double_angle_reach(M) + 1e-9)  # M = 3: the reach is 0, so c = s = 0
     return float(c), float(s), feasible

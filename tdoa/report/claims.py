@@ -85,7 +85,7 @@ def theorem_claims(static: StudyData) -> list[Claim]:
          "Tr P(k+1|k+1) ≥ 4/(J11 + J22 + (p11 + p22)/det P), equality iff J11 − J22 = (p11 − p22)/det P and "
          "J11 = 2p12/det P (eq 46); at equal ranges Σ sin 2θ_i = p12/(η1 det P) (eq 48).",
          " Equality iff P⁻¹ + J ∝ I: the second condition of (46) is J12 = p12/det P and eq (48) reads "
-         "Σ sin 2θ_i = 2p12/(η1 det P) (feasible iff |c + is| ≤ M).",
+         "Σ sin 2θ_i = 2p12/(η1 det P) (feasible iff |c + is| ≤ M for even M, ≤ M(M − 3)/(M − 1) for odd M).",
          (("test", _T + "test_theorem4_posterior_bound.py"), _DOC)),
     )  # fmt: skip
     out = []

@@ -7,10 +7,11 @@ import pytest
 from filterpy.kalman import update as kf_update
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, minimize
 
 from tdoa import (
     DistanceDependentNoise,
+    double_angle_reach,
     eq46_residuals,
     eq48_targets,
     equal_range_eta,
@@ -123,3 +124,55 @@ def test_report_row_for_theorem4():
     assert ev.numbers["corrected_gap"] <= 1e-10 and ev.numbers["printed_gap"] > 1e-6
     assert theorem4_verdict(ev.numbers) == "holds with correction"
     assert theorem4_verdict({**ev.numbers, "min_ratio": 0.99}) == "false"
+
+
+def _odd_reach_layout(M):
+    """m bearings at phi, m at pi - phi and one at -pi/2, sin phi = 1/(2m), M = 2m + 1."""
+    m = (M - 1) // 2
+    phi = np.arcsin(1.0 / (2 * m))
+    return np.concatenate([np.full(m, phi), np.full(m, np.pi - phi), [-np.pi / 2]])
+
+
+@pytest.mark.parametrize("M", [3, 4, 5, 6, 7, 8, 9])
+def test_double_angle_reach_is_attained_and_no_search_exceeds_it(M):
+    """``double_angle_reach(M)``: a layout with sum e^{i theta} = 0 reaches it (half and half on a line for even M, the
+    odd-M layout of its docstring), and a constrained search from 40 random starts (SLSQP, maximising
+    |sum e^{2i theta}| subject to sum e^{i theta} = 0) finds nothing above it and, for M >= 4, its maximum within 1e-6
+    of it: the independent check of the odd-M value, which is not proved."""
+    reach = double_angle_reach(M)
+    theta = _odd_reach_layout(M) if M % 2 else np.repeat([0.0, np.pi], M // 2)
+    z = np.exp(1j * theta)
+    assert abs(z.sum()) < 1e-12 and abs(np.sum(z**2)) == pytest.approx(reach, abs=1e-12)
+    rng = np.random.default_rng(M)
+    cons = {"type": "eq", "fun": lambda t: np.array([np.cos(t).sum(), np.sin(t).sum()])}
+    found = []
+    for _ in range(40):
+        res = minimize(lambda t: -np.cos(2 * t).sum(), rng.uniform(0, 2 * np.pi, M), method="SLSQP",
+                       constraints=[cons], options={"maxiter": 500, "ftol": 1e-14})  # fmt: skip
+        if abs(np.exp(1j * res.x).sum()) < 1e-8:  # a layout with sum u = 0
+            found.append(abs(np.exp(2j * res.x).sum()))
+    assert len(found) >= 20 and max(found) <= reach + 1e-8
+    if M >= 4:
+        assert max(found) >= reach - 1e-6
+
+
+def test_odd_m_eq48_targets_beyond_the_reach_are_infeasible():
+    """M = 5, P = diag(400, 100) m^2: |c + i s| = 3.0 lies between the odd-M reach 2.5 and M = 5. eq48_targets says
+    infeasible, no layout meets the targets (least squares from 20 starts leaves a residual), and the best equal-range
+    posterior misses eq (45). Scaled to 2.4 (P = diag(400, c) with the same eta1), the targets are met exactly."""
+    P = np.diag([400.0, 100.0])
+    c, s, feasible = eq48_targets(P, 5, R, NOISE.beta)
+    assert c == pytest.approx(3.0, rel=1e-3) and s == 0.0 and not feasible
+    theta, resid = _solve_angles(5, c, s)
+    assert resid > 1e-2
+    J = fim(equal_range_sensors(theta, R), np.zeros(2), NOISE)
+    assert np.trace(posterior_covariance(P, J)) > posterior_trace_bound(P, J) * (1 + 1e-4)
+    eta1, _ = equal_range_eta(5, R, NOISE.beta)
+    p22 = 400.0 / (1.0 + 2.4 * eta1 * 400.0)  # (p11 - p22)/(eta1 p11 p22) = 2.4
+    c2, s2, feasible2 = eq48_targets(np.diag([400.0, p22]), 5, R, NOISE.beta)
+    assert c2 == pytest.approx(2.4, rel=1e-9) and feasible2
+    theta2, resid2 = _solve_angles(5, c2, s2)
+    assert resid2 < 1e-10
+    J2 = fim(equal_range_sensors(theta2, R), np.zeros(2), NOISE)
+    P2 = np.diag([400.0, p22])
+    assert np.trace(posterior_covariance(P2, J2)) == pytest.approx(posterior_trace_bound(P2, J2), rel=1e-9)
