@@ -8,7 +8,7 @@ __all__ = ["wrap_angle", "step_uavs", "cv_transition", "cv_noise_gain", "emitter
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Wrap angles [rad] to [-pi, pi)."""
+    """Wrap angles [rad] to [-pi, pi) (+pi for an input within rounding of -pi from below)."""
     return np.mod(np.asarray(a) + np.pi, 2.0 * np.pi) - np.pi
 
 

@@ -10,7 +10,8 @@ theta_i of the emitter seen from the sensors):
   ``eta1 = (1/r^2)(1/beta + 2(M-2)/M)`` and ``eta2 = (1/r^2)(1/(M beta) - 2/M^2)``  (eq 29, corrected)
 * ``tr J = M eta1 - eta2 |sum u|^2`` (eq 35) and, when ``eta2 >= 0`` (``beta <= M/2``),
   ``tr J^-1 >= 4 / tr J >= 4 / (M eta1)``, with equality iff ``sum u = 0`` and
-  ``sum e^{2 i theta} = 0`` (eq 30-31), e.g. a uniform angular array.
+  ``sum e^{2 i theta} = 0`` (eq 30-31), e.g. a uniform angular array, while ``beta < M/2``; at ``beta = M/2``
+  ``eta2 = 0`` and ``sum e^{2 i theta} = 0`` alone suffices.
 
 The forms as the paper prints them are in :mod:`tdoa.printed`.
 """

@@ -99,7 +99,7 @@ def unit_terms(
     c : list of float or None
         ``c_i = d ln sigma^2 / dr (r_i)`` [1/m]; None when ``variance_term`` is False or the noise is constant.
     bad : int or None
-        Index of the first sensor on the emitter (range 0 or not finite; the lists are then
+        Index of the first sensor on the emitter (range 0 or NaN; the lists are then
         partial), else None.
     """
     r: list[float] = []
@@ -358,9 +358,12 @@ def crlb(
 ) -> np.ndarray:
     """Cramér-Rao bound ``J^-1`` [m^2], shape (..., 2, 2) (eq 7).
 
-    A singular FIM (see :data:`SINGULAR_RTOL`), e.g. sensors collinear with the
-    emitter under constant noise, gives ``+inf`` on the diagonal and 0 off it:
-    the bound is infinite, never NaN.
+    A singular FIM (see :data:`SINGULAR_RTOL`), e.g. an emitter between collinear
+    sensors under constant noise, gives ``+inf`` on the diagonal and 0 off it:
+    the bound is infinite, never NaN. An emitter on the sensors' line beyond them
+    (every unit vector equal) under constant noise has J = 0 up to rounding, which the
+    relative test cannot always tell from a small J: the bound then comes out huge
+    (~1e34 m^2) but finite.
     """
     s, e = _validated(sensors, emitter, noise, ref)
     return _pack(*inverse_2x2(*_fim_components(s, e, noise, bool(variance_term))))

@@ -56,7 +56,7 @@ def unit_vectors(sensors: np.ndarray, emitter: np.ndarray) -> np.ndarray:
 
 
 def bearings(sensors: object, emitter: object) -> np.ndarray:
-    """Bearings theta_i [rad] in (-pi, pi] of the emitter seen from each sensor, shape ``(..., M)``."""
+    """Bearings theta_i [rad] in [-pi, pi] (arctan2) of the emitter seen from each sensor, shape ``(..., M)``."""
     s = as_points(sensors, "sensors")
     e = as_points(emitter, "emitter")
     d = e[..., None, :] - s

@@ -26,7 +26,8 @@ the estimate, a short list of *hypotheses* (:attr:`~tdoa.planner.PlanningState.k
   track's region ``(x_fix - x_hat)^T P^-1 (x_fix - x_hat) > range_sigma^2`` (the region the
   planner's robust buffer describes) while the estimate lies outside the fix's 99.9% region (under
   ``C_fix``), and the snapshots of the :data:`WINDOW` - 1 steps before it, which the fix did not
-  use, prefer the fix to the region's point nearest it, ``p``, by the likelihood ratio
+  use, prefer the fix to ``p``, the region's edge on the segment from the estimate to the fix (its point nearest
+  the fix in the track's metric ``P^-1``, not in metres), by the likelihood ratio
   ``2 sum_j (l_j(p) - l_j(x_fix)) > chi2_2(99.9%)`` (:func:`window_log_ratio`; points moved back
   along the track's velocity for a moving emitter). This is a track that has lost the emitter
   while the fixes near it are weighed as far-field fixes or gated. Not with M = 3: an exactly
@@ -135,7 +136,7 @@ def _rules_out_track(fix: EstimateResult, sensors: np.ndarray, tracker: Tracker,
         return False
     if not q > cfg.range_sigma**2:  # the fix inside the track's region
         return False
-    edge = estimate + (x - estimate) * (cfg.range_sigma / np.sqrt(q))  # the region's point nearest the fix
+    edge = estimate + (x - estimate) * (cfg.range_sigma / np.sqrt(q))  # region edge towards the fix
     return window_log_ratio(edge, x, recent, scenario, shift) > CHI2_2DOF_999
 
 

@@ -214,7 +214,8 @@ def optimal_geometry(
     """Figure 2: the uniform angular array (eq 37) of ``M`` sensors at range ``r`` around ``emitter``.
 
     Theorem 3 (docs/math.md): at equal ranges it minimises tr CRLB whenever ``beta <= M/2`` (with J1 alone at any beta);
-    for M = 4, 5 it is the unique minimiser (up to rotation), for M = 3 too.
+    for M = 4, 5 it is the unique minimiser (up to rotation), for M = 3 too, while ``beta < M/2`` (at ``beta = M/2``
+    the variance term cancels ``|sum u|^2`` in tr J and other layouts tie).
 
     Parameters
     ----------

@@ -53,8 +53,9 @@ __all__ = [
 #: :func:`posterior_moments` and :func:`posterior_moments_cartesian`: nodes per grid axis, the grid's half-width in
 #: standard deviations, the most grids it tries, and the margin (posterior standard deviations) the grid must keep.
 POSTERIOR_NODES, POSTERIOR_SIGMAS, POSTERIOR_PASSES, POSTERIOR_MARGIN = 25, 6.0, 6, 5.0
-#: The largest node spacing it accepts, in posterior standard deviations: for a Gaussian sampled at spacing h the
-#: relative error of a midpoint moment is ~exp(-2 pi^2 sd^2 / h^2), 1.6e-4 at h = 1.5 sd.
+#: The largest node spacing it accepts, in posterior standard deviations: a Gaussian sampled at spacing h, at the
+#: worst offset of the nodes, gives its mean to 1.3e-3 sd and its variance to 5.4e-3 (relative) at h = 1.5 sd
+#: (2e-7 at h = 1 sd); the error falls as ~(4 pi^2 sd^2 / h^2) exp(-2 pi^2 sd^2 / h^2) (Poisson summation).
 POSTERIOR_SPACING = 1.5
 #: :func:`posterior_moments_cartesian`: nodes per grid axis, the most grids it tries, and how closely two successive
 #: grids' moments must agree (means in the posterior's smallest standard deviation, standard deviations relative).
@@ -551,9 +552,10 @@ def posterior_moments_cartesian(
     overstate its local width, is resolved). A lobe narrower than the spacing of every grid tried (a
     second root among the sensors, where the noise is smallest) can fall between the nodes and be missed.
 
-    Why a second grid: with three sensors (M = 3) each snapshot is exactly determined, and its likelihood
-    has two peaks of equal height (the two roots) wherever the emitter is, one of them often among or
-    behind the sensors, where the polar grid does not reach. The prediction rules the wrong root out, and
+    Why a second grid: with three sensors (M = 3) each snapshot is exactly determined, and in much of the
+    plane its likelihood has two peaks of zero residual (the two roots; their heights differ by the
+    ``1/2 log det Sigma`` of each), one of them often among or behind the sensors, where the polar grid does
+    not reach. The prediction rules the wrong root out, and
     a grid about the prediction covers whatever part of the plane the prior holds, near field or far.
     Points on a sensor have no likelihood and carry no weight. None when ``cov`` is singular or no grid
     of ``CARTESIAN_PASSES`` is accepted (a posterior that keeps widening).

@@ -24,7 +24,8 @@ An estimator validates its inputs once (:mod:`tdoa.estimators.problem`), solves,
   and that the likelihood ratio alone lets through (``log det Sigma`` favours the near point,
   whose noise is small). These are the far field's threshold region, where a mean-only fix
   collapses onto the sensors (small ``J1^-1`` there, an error a thousand times the reported
-  sigma). THRESHOLD;
+  sigma). THRESHOLD. The set is conservative: where a point near ``max_range`` only just fits (its noise is
+  far larger), it also flags accurate near-field fixes (docs/math.md §6.1 says where);
 * the range test: the reported sigma along the range direction (from the sensors' centroid) must
   be below :data:`RANGE_RTOL` of the distance plus the aperture, else the range is nearly
   unobservable and its error skewed. THRESHOLD;

@@ -2,8 +2,13 @@ r"""The formation-time bound: the fewest steps after which the swarm can stand a
 
 The best feasible layout is a uniform angular array (UAA) on the circle R_l about the emitter
 (Theorem 3 with the distance rule): M UAVs at equal angular spacing, any rotation. No policy can
-reach the limit that layout gives before every UAV can stand on its slot at the same step, so the
-first such step is a lower bound on when any policy can reach the physical limit.
+stand as that UAA before every UAV can stand on its slot at the same step, so the first such step
+is a lower bound on when any policy can form it. For M = 3, 4, 5 the UAA is the only equal-range
+layout with the bound, so this also bounds when the limit can be reached; from M = 6 other layouts tie
+(two interleaved equilateral triangles for M = 6), which a swarm may reach sooner. With Table 1's
+R_l = r0 the layout exactly on R_l has no variance term (J2 = 0 for r <= r0); just outside r0 it has,
+and the infimum over r > R_l is about 0.01% below the bound on R_l (99.990 against 100 m² for M = 4,
+sigma0 = 10 m), immaterial next to the margins the report's rows use.
 
 Per UAV, a lower bound on the steps to stand exactly on a point ``q``: the flown polygon (steps of
 length ``L = v0 T``, heading change ``<= u_max`` at each waypoint), preceded by the step flown into
