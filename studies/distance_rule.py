@@ -25,7 +25,7 @@ import sys
 from collections.abc import Sequence
 
 from tdoa.planner import PlannerConfig
-from tdoa.scenario import Scenario, paper_scenario
+from tdoa.scenario import Scenario, paper_scenario, replace_planner
 
 from ._cli import Arm, study_main
 
@@ -74,8 +74,8 @@ def arms() -> list[Arm]:
     base = scenario()
     j1 = dataclasses.replace(base, planner=PlannerConfig.paper(variance_term=False))
     suite = paper_scenario()
-    no_fan = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, transit=None))
-    horizon = dataclasses.replace(suite, planner=dataclasses.replace(suite.planner, strategy="barrier"))
+    no_fan = replace_planner(suite, transit=None)
+    horizon = replace_planner(suite, strategy="barrier")
     return [
         Arm("default", base, ("planned", "straight")),
         Arm("j1_objective", j1, ("planned",), rename={"planned": "planned_j1"}),

@@ -15,7 +15,14 @@ from .paper import TABLE1_UAV_START
 from .planner import margins
 from .planner.config import PlannerConfig
 
-__all__ = ["Scenario", "paper_scenario", "initial_positions", "scenario_to_dict", "scenario_from_dict"]
+__all__ = [
+    "Scenario",
+    "paper_scenario",
+    "initial_positions",
+    "replace_planner",
+    "scenario_to_dict",
+    "scenario_from_dict",
+]
 
 ESTIMATORS = ("ml", "sdp+ml", "sdp", "closed_form")
 ACQUIRE = ("global_ml", "estimator")
@@ -256,6 +263,13 @@ def paper_scenario(
         ),
         **method,
     )
+
+
+def replace_planner(scenario: Scenario, **changes) -> Scenario:
+    """``scenario`` with the :class:`~tdoa.planner.PlannerConfig` fields in ``changes`` replaced, e.g.
+    ``replace_planner(paper_scenario(), transit=None)``: the suite's method without its far-field fan (the
+    ``no_fan`` arm of ``distance_rule``). The new config validates its fields as ``PlannerConfig`` does."""
+    return dataclasses.replace(scenario, planner=dataclasses.replace(scenario.planner, **changes))
 
 
 _NOISES = {"ConstantNoise": ConstantNoise, "DistanceDependentNoise": DistanceDependentNoise}

@@ -163,7 +163,7 @@ _PLANNER_LIMITS: dict[str, dict[str, Any]] = {
     "orbit_zone": dict(unit="m", low=0, doc="band outside R_l where the co-rotation rule applies (2 rho)"),
     "range_sigma": dict(low=0, doc="robust range margins in predicted std. devs. (0: off)"),
     "range_margin_cap": dict(unit="m", low=0, doc="upper bound of the robust range margin"),
-    "transit": dict(choices=("fan", "none"), doc="far-field transit ('none': off; the static bases fly the fan)"),
+    "transit": dict(choices=("fan", "none"), doc="far-field transit ('none': off; the base table1 flies the fan)"),
     "transit_angle": dict(
         unit="rad", low=0, high=float(np.pi / 2), low_open=True, doc="the fan's outer UAVs fly this far off the bearing"
     ),

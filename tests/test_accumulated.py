@@ -27,7 +27,7 @@ from tdoa.estimators.result import range_test
 from tdoa.fim import fim
 from tdoa.measurement import simulate_tdoa
 from tdoa.noise import paper_noise
-from tdoa.scenario import paper_scenario
+from tdoa.scenario import paper_scenario, replace_planner
 from tdoa.simulate import run_episode
 from tdoa.tracker import ACCUMULATE_WINDOW, accumulated_refinement, judged_restart
 
@@ -241,7 +241,7 @@ def test_a_first_fix_collapsed_among_the_sensors_is_not_refined():
     planner's paths (no transit), so the test flies those: transit=None."""
     rng = np.random.default_rng(np.random.SeedSequence(1).spawn(28)[27])
     sc = paper_scenario()
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+    sc = replace_planner(sc, transit=None)
     ep = run_episode(sc, "planned", rng=rng)
     assert ep.ekf_status[0] == "initialised" and np.hypot(*(ep.fix[0] - ep.truth[0])) > 10_000.0
     refined = ep.ekf_status == "accumulated"
@@ -330,7 +330,7 @@ def test_a_refined_track_is_the_global_maximum_of_every_snapshot_so_far(seed, ru
     ``default_rng([0, 31])`` (``run`` None: seeded directly) are the runs whose expansion cost the most measured
     (EXPANSION_NATS)."""
     sc = dataclasses.replace(paper_scenario(), n_steps=50)
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=transit))
+    sc = replace_planner(sc, transit=transit)
     rng = np.random.default_rng(seed) if run is None else run_stream(seed, run)
     ep, Z, S = episode_with_snapshots(sc, rng)
     refined = np.flatnonzero(ep.ekf_status == "accumulated")
@@ -385,7 +385,7 @@ def measure(seeds: list[int], n_runs: int, steps=(10, 20, 30, 40), no_fan: bool 
 
     sc = paper_scenario()
     if no_fan:
-        sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+        sc = replace_planner(sc, transit=None)
     levels, nees, nees_post, ratio, offset, exact, expanded = [], [], [], [], [], [], []
     for seed in seeds:
         for run in range(n_runs):

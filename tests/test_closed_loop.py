@@ -12,8 +12,6 @@ its ``no_fan`` arm, the same runs with ``transit=None`` (the default before the 
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -21,7 +19,7 @@ from scipy import stats
 
 from tdoa import crlb_trace, paper_noise, uaa
 from tdoa.planner import formation_time
-from tdoa.scenario import paper_scenario
+from tdoa.scenario import paper_scenario, replace_planner
 from tdoa.simulate import run_monte_carlo
 
 SEEDS = (0, 1, 2)
@@ -32,7 +30,7 @@ UAA_BOUND = float(crlb_trace(uaa(4, paper_scenario().planner.R_l), np.zeros(2), 
 
 def _no_fan():
     sc = paper_scenario()
-    return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+    return replace_planner(sc, transit=None)
 
 
 @pytest.fixture(scope="module")

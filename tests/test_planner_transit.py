@@ -14,7 +14,7 @@ from tdoa.noise import paper_noise
 from tdoa.paper import TABLE1_UAV_START
 from tdoa.planner import FanTransit, PlannerConfig, PlanningState, PlanResult, PlanStatus, make_planner, margins
 from tdoa.planner.trajectory import TrajectoryPlanner
-from tdoa.scenario import paper_scenario
+from tdoa.scenario import paper_scenario, replace_planner
 from tdoa.simulate import run_episode
 from tdoa.track_bound import scenario_track_bound
 
@@ -180,7 +180,7 @@ def test_the_fan_lowers_the_track_bound_in_the_loop_at_every_seed():
     """
     fan = dataclasses.replace(paper_scenario(), n_steps=60)
     assert fan.planner.transit == "fan"  # the default method for a static emitter
-    no_fan = dataclasses.replace(fan, planner=dataclasses.replace(fan.planner, transit=None))
+    no_fan = replace_planner(fan, transit=None)
     for seed in (0, 1, 2):
         b = {}
         for name, sc in (("no_fan", no_fan), ("fan", fan)):

@@ -13,7 +13,14 @@ import pytest
 from tdoa import ConstantNoise, paper_noise
 from tdoa.io import load_results, manifest, save_results
 from tdoa.paper import TABLE1_UAV_START
-from tdoa.scenario import Scenario, initial_positions, paper_scenario, scenario_from_dict, scenario_to_dict
+from tdoa.scenario import (
+    Scenario,
+    initial_positions,
+    paper_scenario,
+    replace_planner,
+    scenario_from_dict,
+    scenario_to_dict,
+)
 
 
 def test_paper_scenario_is_table1():
@@ -127,3 +134,17 @@ def test_bad_sdp_reweight():
     """sdp_reweight must be a non-negative integer."""
     with pytest.raises(ValueError, match="sdp_reweight must be an integer >= 0"):
         dataclasses.replace(Scenario(), sdp_reweight=-1)
+
+
+def test_replace_planner_changes_only_the_named_planner_fields():
+    """replace_planner: a new scenario whose PlannerConfig differs in the named fields only (the original unchanged),
+    validated as PlannerConfig validates; an unknown field or a bad value is an error naming it."""
+    sc = paper_scenario()
+    out = replace_planner(sc, transit=None, c_l=250.0)
+    assert out.planner.transit is None and out.planner.c_l == 250.0 and sc.planner.transit == "fan"
+    assert out.planner == dataclasses.replace(sc.planner, transit=None, c_l=250.0)
+    assert dataclasses.replace(out, planner=sc.planner) == sc
+    with pytest.raises(ValueError, match="transit_rtol"):
+        replace_planner(sc, transit_rtol=2.0)
+    with pytest.raises(TypeError, match="no_such_field"):
+        replace_planner(sc, no_such_field=1)

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from tdoa.dynamics import wrap_angle
-from tdoa.scenario import paper_scenario
+from tdoa.scenario import paper_scenario, replace_planner
 from tdoa.simulate import COLUMNS, run_episode, run_monte_carlo
 
 SHORT = dataclasses.replace(paper_scenario(), n_steps=12)
@@ -247,7 +247,7 @@ def test_m3_track_refines_from_its_prediction_after_a_gated_fix(monkeypatch):
     from tdoa.estimators.ml import ml_fix
 
     sc = paper_scenario(3)
-    sc = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+    sc = replace_planner(sc, transit=None)
     seen = []
     track_step = sim.track_step
 

@@ -19,7 +19,7 @@ import pytest
 
 from tdoa import simulate
 from tdoa.planner import PlannerConfig
-from tdoa.scenario import paper_scenario, scenario_problems, validate_scenario
+from tdoa.scenario import paper_scenario, replace_planner, scenario_problems, validate_scenario
 from tdoa.sweep import (
     KEYS,
     SCENARIO_KEYS,
@@ -352,7 +352,7 @@ def test_validate_scenario_accepts_every_paper_start_and_names_the_violated_limi
     for M in range(3, 9):
         assert validate_scenario(paper_scenario(M)) is not None
     sc = paper_scenario(5)
-    bad = dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, c_l=300.0))
+    bad = replace_planner(sc, c_l=300.0)
     with pytest.raises(ValueError, match=r"planner.c_l = 300 m: UAV\d and UAV5 start 282.8 m apart"):
         validate_scenario(bad)
     loose = dataclasses.replace(sc.planner, u_max=float(np.deg2rad(0.2)), viability=False)

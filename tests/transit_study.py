@@ -28,7 +28,6 @@ at the filter's estimate exceeds the global maximum's.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -42,7 +41,7 @@ from tdoa.estimators.likelihood import accumulated_nll
 from tdoa.fim import fim
 from tdoa.planner import FanTransit, TrajectoryPlanner, formation_time, margins
 from tdoa.report.claims_track import LOST_AFTER, is_lost
-from tdoa.scenario import paper_scenario
+from tdoa.scenario import paper_scenario, replace_planner
 from tdoa.simulate import run_episode
 from tdoa.track_bound import TrackModel, efficient_track_errors, scenario_track_bound
 
@@ -104,10 +103,9 @@ def _arm(name: str, case: str):
     M, emitter = (4, "cv") if case == "cv" else (int(case[1:]), "static")
     sc = paper_scenario(M, emitter=emitter)
     if name == "no_fan":  # the trajectory planner from the first step (the default for a moving emitter)
-        return dataclasses.replace(sc, planner=dataclasses.replace(sc.planner, transit=None))
+        return replace_planner(sc, transit=None)
     angle, rtol = (float(v) for v in name.split("/")[:2])
-    planner = dataclasses.replace(sc.planner, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
-    return dataclasses.replace(sc, planner=planner)
+    return replace_planner(sc, transit="fan", transit_angle=math.radians(angle), transit_rtol=rtol)
 
 
 class ArrivalFan:
